@@ -483,8 +483,12 @@ def test_one_policy_for_a_pool_gives_each_task_its_own_design(agent):
     assert design[1, :2].sum() < design[0, :2].sum(), design
     # ... and each task's own design, scored on that task, beats the other task's design
     assert own[1] > swapped[1] and (agent == "sac" or own[0] > swapped[0]), (own, swapped)
-    # the design asked for the first task is GREEDY
-    np.testing.assert_allclose(act[:, 0], res.greedy_action, atol=1e-6)
+    # GREEDY is the policy's design for every task of the pool, each scored on its own task
+    chex.assert_shape(res.greedy_action, (1, 2, 3))
+    np.testing.assert_allclose(act, res.greedy_action, atol=1e-6)
+    for i in range(2):
+        single = pool.replace(task=jm.Ellipse(pool.task.a[i], pool.task.b[i]))
+        np.testing.assert_allclose(res.greedy_reward[0, i], single(act[0, i]), atol=1e-6)
     if agent == "sac":  # the policy starts wider than the target entropy -3: alpha falls from 0.2
         assert np.all(np.asarray(res.extras["alpha"]) < 0.2)
 

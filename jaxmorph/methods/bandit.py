@@ -39,7 +39,7 @@ from jaxmorph.problem import Problem
 
 __all__ = [
     "step_draws", "uniform_from_bits", "index_from_bits", "replay", "n_tasks", "observe",
-    "first_context", "episode_rewards", "report_progress", "NumericConfig", "sweep", "mlp_shape",
+    "first_context", "all_contexts", "episode_rewards", "report_progress", "NumericConfig", "sweep", "mlp_shape",
     "init_mlp_params", "ACTIVATIONS", "check_real", "check_widths", "check_bool",
 ]
 
@@ -88,9 +88,16 @@ def n_tasks(problem: Problem) -> int | None:
 
 
 def first_context(problem: Problem) -> jax.Array:
-    """The observation used for GREEDY: the task's context (task 0's for a pool), shape ``(obs,)``."""
+    """One observation, shape ``(obs,)``: the task's context (task 0's for a pool); used to
+    initialise networks."""
     ctx = problem.task.context()
     return ctx if n_tasks(problem) is None else ctx[0]
+
+
+def all_contexts(problem: Problem) -> jax.Array:
+    """The observations GREEDY is asked for: ``(obs,)`` for one task, ``(K, obs)`` for a pool (one
+    GREEDY action per task, each scored on its own task by ``problem``)."""
+    return problem.task.context()
 
 
 def observe(bits: jax.Array, problem: Problem):

@@ -28,8 +28,9 @@ task.
 
 **Task pools (contextual mode).** If ``problem.task`` has a batch shape ``(K,)``, every episode
 draws one of the K tasks uniformly, observes that task's context and is rewarded by that task
-alone; GREEDY is then the policy's action for task 0, and :func:`policy_action` gives the action
-for any context.
+alone; GREEDY is then the policy's action for every task of the pool (``greedy_action`` of shape
+``(S, K, dim)``, ``greedy_reward`` ``(S, K)``, each task scored on its own reward, as PPO does), and
+:func:`policy_action` gives the action for any context.
 
 **Memory.** The replay buffer takes ``buffer_size * (7 + dim + 1) * 4`` bytes per seed in float32:
 4.4 MB at the paper's 1e5 rows and ``dim = 3``, so 128 seeds in one call take 563 MB (networks and
@@ -302,7 +303,8 @@ def build(config: SACConfig) -> core.Method:
         return state, core.Evals(actions, rewards)
 
     def recommend(state: SACState, problem):
-        mean, _ = actor_for(problem).apply(state.actor, bandit.first_context(problem))
+        # every task of a pool gets its own GREEDY action: (dim,) or (K, dim)
+        mean, _ = actor_for(problem).apply(state.actor, bandit.all_contexts(problem))
         return jnp.tanh(mean)
 
     def extras(state: SACState, problem):
