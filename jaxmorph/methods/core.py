@@ -18,6 +18,7 @@ and is jit-compiled once per (method, problem structure, budget): all seeds in o
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -38,6 +39,7 @@ __all__ = [
     "n_steps_for_budget",
     "canonicalize",
     "TRACE_COUNT",
+    "resolve_devices",
 ]
 
 
@@ -277,9 +279,93 @@ def keys_from_seeds(seeds) -> jax.Array:
     return jax.vmap(jax.random.PRNGKey)(jnp.asarray(arr))
 
 
-def solve_seeds(method: Method, problem: Problem, keys: jax.Array, budget: int | None = None) -> Result:
-    """All seeds (one per key) in one jit-compiled call; compiled once per method/structure/budget."""
+def solve_seeds(
+    method: Method, problem: Problem, keys: jax.Array, budget: int | None = None, devices=None
+) -> Result:
+    """All seeds (one per key) in one jit-compiled call; compiled once per method/structure/budget.
+
+    Args:
+      method, problem: what to run.
+      keys: PRNG keys, one per seed.
+      budget: evaluations per seed (default: the method's).
+      devices: ``None`` (the default device), ``"all"`` (every device of the job: all local GPUs
+        or CPU devices, or every host's devices after ``jax.distributed.initialize``), an int ``n``
+        (the first ``n`` of ``jax.devices()``) or a sequence of devices. The seed axis is then
+        sharded over a 1-D mesh of those devices (``shard_map``); seeds that do not divide the
+        device count are padded with extra keys whose runs are dropped (a run depends only on its
+        own key, so the real seeds' results are those of the single-device call).
+    """
+    devices = None if devices is None else resolve_devices(devices)
     n_steps = n_steps_for_budget(method, budget)
-    out = _solve_seeds_jit(method, n_steps, problem, keys)
     n_evals = method.init_evals + n_steps * method.evals_per_step
+    if devices is None:
+        out = _solve_seeds_jit(method, n_steps, problem, keys)
+    else:
+        out = _solve_seeds_sharded(method, n_steps, problem, keys, devices)
     return Result(**out, n_evals=n_evals, method=method.name, problem=problem.name)
+
+
+# --------------------------------------------------------------------------------------------
+# Seeds sharded across devices and hosts.
+# --------------------------------------------------------------------------------------------
+
+
+def resolve_devices(devices) -> tuple:
+    """The devices named by ``devices`` (see :func:`solve_seeds`), validated."""
+    all_devices = jax.devices()
+    if isinstance(devices, str):
+        if devices != "all":
+            raise ValueError(f"devices must be 'all', an int, or a sequence of devices, got {devices!r}")
+        return tuple(all_devices)
+    if isinstance(devices, (int, np.integer)) and not isinstance(devices, bool):
+        if not 1 <= int(devices) <= len(all_devices):
+            raise ValueError(
+                f"devices={int(devices)} but this job has {len(all_devices)} device(s) "
+                f"({all_devices[0].platform}); on a CPU, set XLA_FLAGS=--xla_force_host_platform_device_count=N "
+                "before importing jax for N CPU devices"
+            )
+        return tuple(all_devices[: int(devices)])
+    try:
+        devs = tuple(devices)
+    except TypeError:
+        raise TypeError(f"devices must be 'all', an int, or a sequence of devices, got {devices!r}") from None
+    if not devs or not all(isinstance(d, jax.Device) for d in devs):
+        raise TypeError(f"devices must be a non-empty sequence of jax devices, got {devices!r}")
+    if len(set(devs)) != len(devs):
+        raise ValueError(f"devices must not repeat a device, got {devices!r}")
+    return devs
+
+
+@functools.lru_cache(maxsize=64)
+def _sharded_fn(method: Method, n_steps: int, devices: tuple):
+    from jax.sharding import Mesh, PartitionSpec as P
+
+    mesh = Mesh(np.asarray(devices, dtype=object), ("seeds",))
+    # Each device runs the vmapped driver on its block of keys; the problem is replicated.
+    fn = jax.shard_map(
+        functools.partial(_solve_seeds, method, n_steps),
+        mesh=mesh,
+        in_specs=(P(), P("seeds")),
+        out_specs=P("seeds"),
+        check_vma=False,
+    )
+    return mesh, jax.jit(fn)
+
+
+def _solve_seeds_sharded(method, n_steps, problem, keys, devices):
+    from jax.sharding import NamedSharding, PartitionSpec as P
+
+    mesh, fn = _sharded_fn(method, n_steps, devices)
+    keys = np.asarray(jax.random.key_data(keys) if jnp.issubdtype(keys.dtype, jax.dtypes.prng_key) else keys)
+    n = keys.shape[0]
+    pad = (-n) % len(devices)
+    if pad:  # padding keys: runs that are computed and dropped
+        extra = np.asarray(jax.vmap(jax.random.PRNGKey)(jnp.arange(pad) + 2**30))
+        keys = np.concatenate([keys, extra.astype(keys.dtype)])
+    sharded_keys = jax.device_put(keys, NamedSharding(mesh, P("seeds")))
+    out = fn(problem, sharded_keys)
+    if jax.process_count() > 1:  # every host gets every seed's result
+        from jax.experimental import multihost_utils
+
+        out = multihost_utils.process_allgather(out, tiled=True)
+    return jax.tree_util.tree_map(lambda x: x[:n], out)

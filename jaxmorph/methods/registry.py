@@ -62,6 +62,7 @@ def optimize(
     seeds=(0,),
     budget: int | None = None,
     keys=None,
+    devices=None,
     **overrides: Any,
 ) -> Result:
     """Run ``method`` on ``problem`` for every seed in one jit-compiled call.
@@ -73,6 +74,9 @@ def optimize(
       budget: reward evaluations per seed (default: the method's paper budget). Never exceeded:
         the number of steps is the largest that fits.
       keys: PRNG keys of shape ``(S, 2)`` (or typed keys) instead of ``seeds``.
+      devices: shard the seeds over devices: ``None`` (default device), ``"all"``, an int or a
+        sequence of devices (see :func:`~jaxmorph.methods.core.solve_seeds`; seed counts that do
+        not divide the devices are padded, and the padding runs dropped).
       **overrides: config fields of the method (e.g. ``popsize=16`` for CMA-ES).
 
     Returns:
@@ -90,4 +94,4 @@ def optimize(
         raise TypeError(f"method must be a name or a Method, got {method!r}; accepted names: {', '.join(available())}")
     if keys is None:
         keys = keys_from_seeds(seeds)
-    return solve_seeds(m, problem, keys, budget)
+    return solve_seeds(m, problem, keys, budget, devices=devices)
