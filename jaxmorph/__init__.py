@@ -6,7 +6,8 @@ Public API:
 * the reward: :func:`reward`, :func:`reward_terms`, :func:`reward_checked`, :class:`Weights`;
 * kinematics: :mod:`jaxmorph.kinematics`;
 * design spaces: :class:`BoxSpace`, :class:`PhiSpace`; problems: :class:`Problem`,
-  :mod:`jaxmorph.problems`.
+  :mod:`jaxmorph.problems`;
+* n-link planar arms (kinematics, DLS IK, reward, :class:`NLinkSpace`): :mod:`jaxmorph.arms`.
 """
 
 from jaxmorph import kinematics
@@ -41,3 +42,8 @@ __all__ = [
 from jaxmorph.methods import Result, available, get_method, optimize  # noqa: E402
 
 __all__ += ["Result", "available", "get_method", "optimize"]
+
+from jaxmorph import arms  # noqa: E402
+from jaxmorph.arms import NLinkSpace  # noqa: E402
+
+__all__ += ["NLinkSpace", "arms"]

@@ -12,7 +12,7 @@ from typing import Any
 import jax
 
 from jaxmorph import _checks
-from jaxmorph.reward import REWARD_KINDS, Weights, design_terms, reward_from_terms
+from jaxmorph.reward import REWARD_KINDS, Weights, reward_from_terms
 from jaxmorph.spaces import BoxSpace, PhiSpace, Space
 from jaxmorph.tasks import Circle, Ellipse, Rectangle, Task, default_n_points
 
@@ -98,13 +98,13 @@ class Problem:
         return Problem(**args)
 
     def design(self, action: jax.Array) -> jax.Array:
-        """Designs ``(..., 3)`` for actions ``(..., dim)``."""
+        """Designs for actions ``(..., dim)``: ``(..., 3)`` for the 2R spaces."""
         return self.space.to_design(action)
 
     def terms(self, action: jax.Array):
         """Named reward terms of actions ``(..., dim)`` (a NaN action gives NaN terms)."""
         r2, weight = self.task.radii_sq(self.n_points)
-        return design_terms(self.design(action), self.task, self.weights, self.temperature, r2, weight)
+        return self.space.terms(self.design(action), self.task, self.weights, self.temperature, r2, weight)
 
     def __call__(self, action: jax.Array) -> jax.Array:
         """Rewards of actions ``(..., dim)`` -> ``(...)``."""

@@ -17,6 +17,7 @@ import numpy as np
 
 from jaxmorph import _checks
 from jaxmorph._pytree import Struct
+from jaxmorph.reward import design_terms
 
 __all__ = ["Space", "BoxSpace", "PhiSpace"]
 
@@ -31,6 +32,10 @@ class Space(Struct):
 
     def from_design(self, design: jax.Array) -> jax.Array:
         raise NotImplementedError
+
+    def terms(self, design, task, weights, temperature, r2, weight):
+        """Reward terms of ``design`` (the 2R kernel; :class:`~jaxmorph.arms.NLinkSpace` overrides it)."""
+        return design_terms(design, task, weights, temperature, r2, weight)
 
     def _check_action(self, action):
         if jnp.shape(action)[-1:] != (self.dim,):

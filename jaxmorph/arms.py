@@ -1,0 +1,500 @@
+"""Planar n-link arms: forward kinematics, the Jacobian, manipulability, damped-least-squares IK,
+the paper's reward terms for n links, and a design space that plugs them into :class:`Problem`.
+
+Conventions: ``lengths`` ``(n,)`` = (L1, ..., Ln) in metres; ``angles`` ``(n,)`` are relative joint
+angles (joint ``i`` turns link ``i`` relative to link ``i - 1``; link 1 relative to the base x axis);
+optional joint ``offsets`` ``(n,)`` are added to the joint variables (the arm's zero posture), so
+``forward_kinematics(L, q, o) == forward_kinematics(L, q + o)``. For n = 2 these are exactly the
+conventions of :mod:`jaxmorph.kinematics`.
+
+**Reachable set.** An n-link arm with free joints reaches exactly the annulus
+``r_min <= |p| <= r_max`` with ``r_max = sum L`` and ``r_min = max(0, max L - (sum of the others))``
+(= ``|L1 - L2|`` for n = 2). A path sample outside it is unreachable by construction; one inside it
+is reachable when the IK below brings the tip within ``tol * sum L`` of it (failures are counted as
+unreachable, never silently scored).
+
+**Inverse kinematics** (:func:`inverse_kinematics`). Damped least squares with a fixed iteration
+count, so it compiles into one ``jit``::
+
+    e  = p_target - fk(q)                         # position error, metres
+    A  = J J^T + lambda^2 I,  lambda^2 = |e|^2 / 2 + (damping * sum L)^2   (Levenberg-Marquardt)
+    dq = J^T A^-1 e  +  gain * (I - J^T A^-1 J) grad_q h(q),   h = det(J J^T) / P^2
+    q  = q + clip(dq, -max_step, max_step)
+
+*Redundancy resolution*: for n > 2 the task leaves an (n - 2)-dimensional self-motion; the second
+term is a gradient step on the squared normalised manipulability ``h`` projected on the (damped)
+null space of ``J``, so among the configurations reaching a point the IK drifts toward one of
+higher manipulability (Liegeois' gradient projection). The last ``polish`` iterations drop it and
+do plain DLS, so the position converges without the secondary objective pulling. The damping grows
+with the error (large steps far away) and vanishes near convergence but for a small floor that keeps
+``A`` invertible at singular postures. For n = 2 the null space is empty and the iteration converges
+to the elbow-up solution of the closed form from the default start (elbow at -90 deg).
+
+*Along the path*: path points are split into contiguous segments of ``segment`` points; segments are
+solved in parallel (``vmap``), and within a segment points are solved in path order (``lax.scan``),
+each warm-started from the previous point's solution (``iters`` iterations), the first from the
+start posture (``first_iters`` iterations). Every start is first turned about the base so that its
+tip points at the target (joint 1 is free: the problem is rotation invariant).
+
+**Reward.** The reward of a planar arm depends on the path only through the sample radii (joint 1
+rotates any configuration onto any point of the same radius, with the same manipulability), so the
+IK is solved for targets ``(r_k, 0)`` in path order, with the task's symmetry-compressed radii and
+their multiplicities, exactly like the 2R reward. The terms are the 2R reward's
+(:class:`~jaxmorph.reward.Terms`, same names, same hybrid formula):
+
+* ``coverage = N_reach / N``; ``w_k = sqrt(det(J J^T))`` at the IK solution; ``w_bar`` its mean over
+  the reachable samples;
+* ``wn_bar = w_bar / P`` with the **n-link normaliser** ``P = sum_{i<j} L_i L_j`` (``= L1 L2`` for
+  n = 2, so ``wn = |sin theta2|`` there). ``P`` is homogeneous of degree 2 like ``w`` (``wn`` is
+  scale free) and tends to the (n-1)-link value when a link vanishes. It is *not* an upper bound of
+  ``w`` for n >= 3: the maximum manipulability over all postures is within about -15% / +12% of
+  ``P`` on random designs, so ``wn`` can slightly exceed 1;
+* ``B = W_in [b - r_min]_+^2 + W_out [r_max - a]_+^2`` on the reachable annulus above;
+* ``D_unr = W_unr (1 - cov)``, ``D_len = W_len sum L``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxmorph import _checks
+from jaxmorph.kinematics import safe_sqrt
+from jaxmorph.reward import Terms
+from jaxmorph.spaces import Space
+
+__all__ = [
+    "IKConfig",
+    "IKResult",
+    "NLinkSpace",
+    "annulus",
+    "default_posture",
+    "forward_kinematics",
+    "inverse_kinematics",
+    "jacobian",
+    "manipulability",
+    "normaliser",
+    "nlink_terms",
+    "problem",
+]
+
+
+# --------------------------------------------------------------------------------------------
+# Kinematics of one arm (vmap or the batched wrappers for many).
+# --------------------------------------------------------------------------------------------
+
+
+def _fk1(lengths, angles):
+    a = jnp.cumsum(angles)
+    return jnp.stack([jnp.sum(lengths * jnp.cos(a)), jnp.sum(lengths * jnp.sin(a))])
+
+
+_jac1 = jax.jacfwd(_fk1, argnums=1)
+
+
+def _with_offsets(angles, offsets):
+    return angles if offsets is None else angles + offsets
+
+
+def forward_kinematics(lengths, angles, offsets=None) -> jax.Array:
+    """Tip position ``(..., 2)`` of arms ``lengths (..., n)`` at joint angles ``(..., n)``."""
+    q = _with_offsets(jnp.asarray(angles), offsets)
+    return jnp.vectorize(_fk1, signature="(n),(n)->(k)")(jnp.asarray(lengths), q)
+
+
+def jacobian(lengths, angles, offsets=None) -> jax.Array:
+    """``d(x, y) / d(q_1..q_n)`` by ``jax.jacfwd``, shape ``(..., 2, n)``."""
+    q = _with_offsets(jnp.asarray(angles), offsets)
+    return jnp.vectorize(_jac1, signature="(n),(n)->(k,n)")(jnp.asarray(lengths), q)
+
+
+def _det_jjt(j):
+    a = jnp.sum(j[..., 0, :] ** 2, -1)
+    d = jnp.sum(j[..., 1, :] ** 2, -1)
+    b = jnp.sum(j[..., 0, :] * j[..., 1, :], -1)
+    return a * d - b * b
+
+
+def manipulability(lengths, angles, offsets=None) -> jax.Array:
+    """Yoshikawa's ``sqrt(det(J J^T))``, shape ``(...)``; 0 with a zero (finite) gradient where
+    ``det`` rounds to <= 0 at a singular posture."""
+    return safe_sqrt(_det_jjt(jacobian(lengths, angles, offsets)))
+
+
+def normaliser(lengths) -> jax.Array:
+    """The n-link normaliser of ``wn``: ``P = sum_{i<j} L_i L_j`` (``L1 L2`` for n = 2, exactly)."""
+    lengths = jnp.asarray(lengths)
+    n = lengths.shape[-1]
+    mask = np.triu(np.ones((n, n), bool), 1)
+    outer = lengths[..., :, None] * lengths[..., None, :]
+    return jnp.sum(jnp.where(mask, outer, 0.0), axis=(-2, -1))
+
+
+def annulus(lengths) -> tuple[jax.Array, jax.Array]:
+    """``(r_min, r_max)`` of the reachable annulus: ``max(0, max L - others)`` and ``sum L``.
+
+    The sum of the other links is summed directly (not ``sum L - max L``), so for n = 2 ``r_min``
+    is exactly ``|L1 - L2|``, bit for bit as in the 2R reward.
+    """
+    lengths = jnp.asarray(lengths)
+    i = jnp.argmax(lengths, axis=-1)
+    n = lengths.shape[-1]
+    is_max = jnp.arange(n) == i[..., None]
+    lmax = jnp.max(lengths, axis=-1)
+    others = jnp.sum(jnp.where(is_max, 0.0, lengths), axis=-1)
+    return jnp.maximum(lmax - others, 0.0), jnp.sum(lengths, axis=-1)
+
+
+def default_posture(n: int, dtype=None) -> jax.Array:
+    """The IK's default start: joint 1 at 0, every other joint at ``-pi / n`` (for n = 2, the elbow
+    at -90 deg, the closed form's elbow-up side)."""
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    return jnp.concatenate([jnp.zeros((1,), dtype), jnp.full((n - 1,), -jnp.pi / n, dtype)])
+
+
+# --------------------------------------------------------------------------------------------
+# Damped-least-squares IK.
+# --------------------------------------------------------------------------------------------
+
+
+class IKConfig(NamedTuple):
+    """IK settings (all static: a change recompiles).
+
+    Attributes:
+      iters: DLS iterations per warm-started path point.
+      first_iters: iterations for the first point of each segment (from the start posture),
+        rounded up to a multiple of ``iters``.
+      polish: final iterations of each solve without the null-space term.
+      null_gain: step size of the null-space manipulability gradient (0: pure DLS).
+      damping: floor of the damping, as a fraction of the arm's reach ``sum L``.
+      tol: a reachable point's final position error must be ``<= tol * sum L``.
+      segment: path points per warm-started segment (segments are solved in parallel).
+      max_step: per-iteration clip of each joint step [rad].
+    """
+
+    iters: int = 8
+    first_iters: int = 40
+    polish: int = 4
+    null_gain: float = 1.0
+    damping: float = 1e-3
+    tol: float = 1e-4
+    segment: int = 16
+    max_step: float = 0.5
+
+
+class IKResult(NamedTuple):
+    """IK solutions for ``M`` points: joint variables ``(M, n)`` (offsets not included), the final
+    position error ``(M,)`` in metres, and ``reachable`` ``(M,)`` (inside the annulus and converged)."""
+
+    angles: jax.Array
+    error: jax.Array
+    reachable: jax.Array
+
+
+def _safe_angle(v):
+    ok = jnp.sum(v * v) > jnp.finfo(v.dtype).tiny
+    v = jnp.where(ok, v, jnp.array([1.0, 0.0], v.dtype))
+    return jnp.arctan2(v[1], v[0])
+
+
+def _aim(lengths, q, target):
+    """Turn joint 1 so that the tip of posture ``q`` points at ``target``."""
+    return q.at[0].add(_safe_angle(target) - _safe_angle(_fk1(lengths, q)))
+
+
+def _grad_det(lengths, q, j):
+    """``d det(J J^T) / dq`` in closed form (no nested autodiff, which dominated compile time).
+
+    With ``R_i`` the vector from joint ``i`` to the tip, column ``i`` of ``J`` is ``perp(R_i)`` and
+    ``dJ[:, i] / dq_k = -R_max(i, k)``; ``d det(M) = 2 tr(adj(M) J dJ^T)`` for ``M = J J^T``.
+    """
+    a = jnp.cumsum(q)
+    links = lengths[:, None] * jnp.stack([jnp.cos(a), jnp.sin(a)], -1)  # (n, 2)
+    r = jnp.cumsum(links[::-1], 0)[::-1]  # R_i = sum_{m >= i} link_m
+    m00, m11, m01 = jnp.sum(j[0] ** 2), jnp.sum(j[1] ** 2), jnp.sum(j[0] * j[1])
+    adj = jnp.stack([jnp.stack([m11, -m01]), jnp.stack([-m01, m00])])
+    g = adj @ j  # (2, n)
+    n = q.shape[0]
+    idx = np.maximum(np.arange(n)[:, None], np.arange(n)[None, :])  # [k, i] -> max(i, k)
+    return -2.0 * jnp.einsum("ai,kia->k", g, r[idx])
+
+
+def _dls_solve(lengths, q, target, n_iter, cfg: IKConfig, scale):
+    """``n_iter`` DLS iterations from ``q`` toward ``target`` (see the module doc)."""
+    dtype = q.dtype
+    floor = (cfg.damping * scale) ** 2
+    p2 = normaliser(lengths) ** 2
+
+    def body(t, q):
+        j = _jac1(lengths, q)
+        e = target - _fk1(lengths, q)
+        lam2 = 0.5 * jnp.sum(e * e) + floor
+        a = jnp.sum(j[0] ** 2) + lam2
+        d = jnp.sum(j[1] ** 2) + lam2
+        b = jnp.sum(j[0] * j[1])
+        det = a * d - b * b  # >= lam2^2 > 0: A is SPD
+        inv = jnp.stack([jnp.stack([d, -b]), jnp.stack([-b, a])]) / det
+        dq = j.T @ (inv @ e)
+        if cfg.null_gain:
+            g = _grad_det(lengths, q, j) / p2  # gradient of h = det(J J^T) / P^2
+            g_null = g - j.T @ (inv @ (j @ g))
+            gain = jnp.where(t < n_iter - cfg.polish, jnp.asarray(cfg.null_gain, dtype), 0.0)
+            dq = dq + gain * g_null
+        return q + jnp.clip(dq, -cfg.max_step, cfg.max_step)
+
+    return jax.lax.fori_loop(0, n_iter, body, _aim(lengths, q, target))
+
+
+def _ik_path(lengths, points, start, cfg: IKConfig):
+    """Joint variables ``(M, n)`` for the ``M`` points of one arm (segments in parallel, warm
+    starts along each segment)."""
+    m = points.shape[0]
+    s = max(1, min(cfg.segment, m))
+    g = -(-m // s)
+    pad = g * s - m
+    pts = jnp.concatenate([points, jnp.broadcast_to(points[-1:], (pad, 2))]) if pad else points
+    pts = pts.reshape(g, s, 2)
+    scale = jnp.sum(lengths)
+
+    # The first point is solved ceil(first_iters / iters) times in a row, so one compiled solve
+    # (``iters`` iterations) serves every point.
+    reps = max(1, -(-cfg.first_iters // cfg.iters))
+
+    def segment(seg):
+        targets = jnp.concatenate([jnp.broadcast_to(seg[:1], (reps, 2)), seg[1:]])
+
+        def step(q, target):
+            q = _dls_solve(lengths, q, target, cfg.iters, cfg, scale)
+            return q, q
+
+        _, qs = jax.lax.scan(step, start, targets)
+        return qs[reps - 1 :]
+
+    return jax.vmap(segment)(pts).reshape(g * s, -1)[:m]
+
+
+def _reach_tolerance(rmin, rmax, dtype):
+    """The 2R reward's edge tolerances on squared radii (:func:`jaxmorph.kinematics.reach_tolerance`)
+    written for an annulus ``[rmin, rmax]``: a few ulps of each edge."""
+    eps = float(jnp.finfo(dtype).eps)
+    return 4 * eps * rmin * (rmin + rmax), 4 * eps * rmax * rmax
+
+
+def _in_annulus(r2, rmin, rmax):
+    tol_in, tol_out = _reach_tolerance(rmin, rmax, r2.dtype)
+    return (r2 - rmin * rmin >= -tol_in) & (rmax * rmax - r2 >= -tol_out)
+
+
+def inverse_kinematics(lengths, points, start=None, offsets=None, config: IKConfig = IKConfig()) -> IKResult:
+    """DLS inverse kinematics of one arm for a path of points (see the module doc).
+
+    Args:
+      lengths: ``(n,)`` link lengths (> 0).
+      points: ``(M, 2)`` targets in path order (warm starts follow this order).
+      start: ``(n,)`` physical start posture (default: the offsets if given, else
+        :func:`default_posture`).
+      offsets: optional ``(n,)`` joint offsets; the returned angles are joint variables ``q`` with
+        ``forward_kinematics(lengths, q, offsets)`` at the targets.
+      config: :class:`IKConfig`.
+
+    Returns:
+      :class:`IKResult`. ``jax.vmap`` it for many arms; it works under ``jit`` and ``grad``.
+    """
+    lengths = jnp.asarray(lengths)
+    points = jnp.asarray(points, lengths.dtype)
+    if lengths.ndim != 1 or points.ndim != 2 or points.shape[-1] != 2:
+        raise ValueError(
+            f"lengths must have shape (n,) and points (M, 2), got {lengths.shape} and {points.shape}"
+        )
+    n = lengths.shape[0]
+    if start is None:
+        start = default_posture(n, lengths.dtype) if offsets is None else jnp.asarray(offsets, lengths.dtype)
+    q = _ik_path(lengths, points, jnp.asarray(start, lengths.dtype), config)
+    err = safe_sqrt(jnp.sum((points - jax.vmap(_fk1, (None, 0))(lengths, q)) ** 2, -1))
+    rmin, rmax = annulus(lengths)
+    reachable = _in_annulus(jnp.sum(points * points, -1), rmin, rmax) & (err <= config.tol * rmax)
+    if offsets is not None:
+        q = q - offsets
+    return IKResult(q, err, reachable)
+
+
+# --------------------------------------------------------------------------------------------
+# Reward terms for n links.
+# --------------------------------------------------------------------------------------------
+
+
+def _terms1(lengths, start, extra_ok, r2, weight, lo, hi, msr, weights, temperature, cfg):
+    """Terms of one arm on one task's squared radii ``(M,)`` with multiplicities ``weight``."""
+    dtype = r2.dtype
+    valid = jnp.all(lengths > 0) & jnp.all(jnp.isfinite(lengths)) & extra_ok
+    safe_l = jnp.where(valid, lengths, 0.1)  # keep NaN out of the IK (and its gradient)
+    safe_start = jnp.where(valid, start, 0.0)
+    rmin, rmax = annulus(safe_l)
+    r = safe_sqrt(r2)
+    targets = jnp.stack([r, jnp.zeros_like(r)], -1)
+    q = _ik_path(safe_l, targets, safe_start, cfg)
+    tips = jax.vmap(_fk1, (None, 0))(safe_l, q)
+    err = safe_sqrt(jnp.sum((targets - tips) ** 2, -1))
+    converged = (err <= cfg.tol * rmax).astype(dtype)
+    if temperature is None:
+        ind = _in_annulus(r2, rmin, rmax).astype(dtype) * converged
+    else:
+        tol_in, tol_out = _reach_tolerance(rmin, rmax, dtype)
+        t = jnp.asarray(temperature, dtype)
+        tiny = jnp.finfo(dtype).tiny
+        d_in = (r2 - rmin * rmin + tol_in) / jnp.maximum(r + rmin, tiny)
+        d_out = (rmax * rmax - r2 + tol_out) / jnp.maximum(r + rmax, tiny)
+        ind = jax.nn.sigmoid(d_in / t) * jax.nn.sigmoid(d_out / t) * converged
+    w = safe_sqrt(jax.vmap(lambda qk: _det_jjt(_jac1(safe_l, qk)))(q))
+    n_reach = jnp.sum(weight * ind)
+    w_bar = jnp.sum(weight * ind * w) / jnp.maximum(n_reach, 1.0)
+    wn_bar = w_bar / normaliser(safe_l)
+    coverage = n_reach / jnp.sum(weight)
+    band = weights.inner * jnp.maximum(lo - rmin, 0.0) ** 2 + weights.outer * jnp.maximum(rmax - hi, 0.0) ** 2
+    nan = jnp.asarray(jnp.nan, dtype)
+
+    def guard(x):
+        return jnp.where(valid, x, nan)
+
+    return Terms(
+        coverage=guard(coverage),
+        w_bar=guard(w_bar),
+        wn_bar=guard(wn_bar),
+        band_penalty=guard(band),
+        unreach_penalty=guard(weights.unr * (1.0 - coverage)),
+        length_penalty=guard(weights.length * rmax),
+        n_reach=guard(n_reach),
+        r_min=guard(rmin),
+        r_max=guard(rmax),
+        mean_sq_radius=jnp.asarray(msr, dtype),
+    )
+
+
+def nlink_terms(design, n, offsets, task, weights, temperature, r2, weight, config: IKConfig = IKConfig()) -> Terms:
+    """Reward terms of n-link designs on ``task`` given its squared radii ``r2`` and multiplicities.
+
+    Args:
+      design: ``(..., n)`` link lengths, or ``(..., 2n - 1)`` = lengths and the offsets of joints
+        2..n (``offsets=True``), which are then the IK's start posture.
+      n: number of links; offsets: whether the design carries joint offsets.
+      task, weights, temperature, r2, weight: as in :func:`jaxmorph.reward.design_terms`.
+      config: :class:`IKConfig`.
+
+    Returns:
+      :class:`~jaxmorph.reward.Terms` with the broadcast of the design and task batch shapes.
+    """
+    design = jnp.asarray(design)
+    if not jnp.issubdtype(design.dtype, jnp.floating):
+        design = design.astype(jnp.result_type(float))
+    d = 2 * n - 1 if offsets else n
+    if design.shape[-1:] != (d,):
+        raise ValueError(f"a {n}-link design{' with offsets' if offsets else ''} has {d} components, got shape {design.shape}")
+    dtype = jnp.result_type(design, r2)
+    design = design.astype(dtype)
+    lo, hi = task.band()
+    msr = task.mean_sq_radius()
+    batch = jnp.broadcast_shapes(design.shape[:-1], r2.shape[:-1], jnp.shape(lo), jnp.shape(msr))
+    m = r2.shape[-1]
+    k = int(np.prod(batch)) if batch else 1
+
+    def flat(x, tail):
+        return jnp.broadcast_to(jnp.asarray(x, dtype), batch + tail).reshape((k,) + tail)
+
+    ds = flat(design, (d,))
+    lengths = ds[:, :n]
+    if offsets:
+        start = jnp.concatenate([jnp.zeros((k, 1), dtype), ds[:, n:]], -1)
+        extra_ok = jnp.all(jnp.isfinite(ds[:, n:]), -1)
+    else:
+        start = jnp.broadcast_to(default_posture(n, dtype), (k, n))
+        extra_ok = jnp.ones((k,), bool)
+    fn = jax.vmap(_terms1, (0, 0, 0, 0, None, 0, 0, 0, None, None, None))
+    out = fn(
+        lengths, start, extra_ok, flat(r2, (m,)), jnp.asarray(weight, dtype), flat(lo, ()), flat(hi, ()),
+        flat(msr, ()), weights, temperature, config,
+    )
+    return jax.tree_util.tree_map(lambda x: x.reshape(batch), out)
+
+
+# --------------------------------------------------------------------------------------------
+# The design space, and problems.
+# --------------------------------------------------------------------------------------------
+
+
+class NLinkSpace(Space):
+    """The tanh box for an n-link arm: one action per link length, ``L_i in [low, high]``, and with
+    ``offsets=True`` one more per joint 2..n, its offset in ``[offset_low, offset_high]`` (the IK's
+    start posture; default ``[-pi, 0]``, the elbow-up side). Designs are ``(L1..Ln[, o2..on])``.
+
+    Its :meth:`terms` is the n-link reward, so ``Problem(task, NLinkSpace(3))`` is a 3-link problem
+    that every method optimises unchanged.
+    """
+
+    _fields = ("low", "high")
+
+    def __init__(self, n: int, low=0.05, high=0.60, offsets: bool = False, offset_low=-np.pi,
+                 offset_high=0.0, ik: IKConfig = IKConfig()):
+        n = _checks.check_int("n", n, minimum=2)
+        if not isinstance(ik, IKConfig):
+            raise TypeError(f"ik must be an IKConfig, got {ik!r}")
+        lo = np.broadcast_to(np.asarray(low, np.float64), (n,))
+        hi = np.broadcast_to(np.asarray(high, np.float64), (n,))
+        if offsets:
+            lo = np.concatenate([lo, np.broadcast_to(np.asarray(offset_low, np.float64), (n - 1,))])
+            hi = np.concatenate([hi, np.broadcast_to(np.asarray(offset_high, np.float64), (n - 1,))])
+        _checks.check_finite("low", lo)
+        _checks.check_finite("high", hi)
+        if not np.all(hi > lo):
+            raise ValueError(f"high must exceed low component-wise, got low={lo.tolist()}, high={hi.tolist()}")
+        if not np.all(lo[:n] > 0):
+            raise ValueError(f"link-length bounds must be > 0, got low={lo[:n].tolist()}")
+        self._set(low=lo.copy(), high=hi.copy(), n=n, offsets=bool(offsets), ik=ik)
+
+    def tree_flatten(self):
+        return (self.low, self.high), (self.n, self.offsets, self.ik)
+
+    @classmethod
+    def tree_unflatten(cls, aux, children):
+        obj = object.__new__(cls)
+        obj._set(low=children[0], high=children[1], n=aux[0], offsets=aux[1], ik=aux[2])
+        return obj
+
+    def replace(self, **kw):
+        raise TypeError("NLinkSpace is immutable; build a new one")
+
+    def __repr__(self):
+        return f"NLinkSpace(n={self.n}, offsets={self.offsets})"
+
+    @property
+    def dim(self) -> int:
+        return 2 * self.n - 1 if self.offsets else self.n
+
+    def to_design(self, action):
+        a = self._check_action(action)
+        return self.low + 0.5 * (a + 1.0) * (self.high - self.low)
+
+    def from_design(self, design):
+        return 2.0 * (jnp.asarray(design) - self.low) / (self.high - self.low) - 1.0
+
+    def terms(self, design, task, weights, temperature, r2, weight):
+        return nlink_terms(design, self.n, self.offsets, task, weights, temperature, r2, weight, self.ik)
+
+
+def problem(name_or_task, n: int = 3, offsets: bool = False, ik: IKConfig = IKConfig(), **overrides):
+    """An n-link problem: one of the paper's (``"ellipse"``, ``"rectangle"``, by name, with its
+    reward kind and N) or any task, with the :class:`NLinkSpace` of ``n`` links.
+
+    ``overrides`` go to :meth:`~jaxmorph.problem.Problem.replace` (``kind=``, ``n_points=``, ...).
+    """
+    from jaxmorph.problem import Problem, paper
+
+    space = NLinkSpace(n, offsets=offsets, ik=ik)
+    if isinstance(name_or_task, str):
+        base = paper(name_or_task)
+        if name_or_task == "circle":  # the paper's circle lives on the 2R phi space; use r_hyb here
+            base = base.replace(kind="hybrid", n_points=720)
+        return base.replace(space=space, name=f"{name_or_task}-{n}link", **overrides)
+    return Problem(name_or_task, space, **{"name": f"{type(name_or_task).__name__.lower()}-{n}link", **overrides})
