@@ -10,10 +10,11 @@ never does. :class:`MorphologyEnv` is the paper's single-step contextual bandit 
   from ``rng``;
 * ``step(state, action)`` -> reward ``problem(action)`` (the one reward evaluation, on the task
   the observation described), ``done = 1``: every episode is one step, terminal, never truncated;
-* ``state.metrics`` carries the design (``L1``, ``L2``, ``theta2``), the ``coverage`` of the step
-  and ``action_clipped`` (see below), so Brax's evaluator reports ``eval/episode_L1`` etc. beside
-  ``eval/episode_reward``; ``state.info`` carries ``design`` (3,), ``action`` (dim,) and
-  ``task_index``.
+* ``state.metrics`` carries the design, one metric per component (:attr:`MorphologyEnv.design_names`:
+  ``L1``, ``L2``, ``theta2`` for the 2R spaces; ``L1`` .. ``Ln`` and the offsets ``o2`` .. ``on`` for
+  an :class:`~jaxmorph.arms.NLinkSpace`), the ``coverage`` of the step and ``action_clipped`` (see
+  below), so Brax's evaluator reports ``eval/episode_L1`` etc. beside ``eval/episode_reward``;
+  ``state.info`` carries ``design`` (design size,), ``action`` (dim,) and ``task_index``.
 
 Actions: the map is the paper's tanh box, exactly as jaxmorph's own agents use it. Brax's PPO and
 SAC policies (``NormalTanhDistribution``) already squash their Gaussian sample with ``tanh``, so the
@@ -92,6 +93,7 @@ class MorphologyEnv(Env):
     Attributes:
       problem: the wrapped problem.
       n_tasks: ``K`` for a pool, ``None`` for a single task.
+      design_names: the names of the design's components, its metrics in ``state.metrics``.
     """
 
     def __init__(self, problem: Optional[Problem] = None):
@@ -103,6 +105,7 @@ class MorphologyEnv(Env):
         self.problem = problem
         self.n_tasks = k if k else None
         self._contexts = jnp.asarray(problem.task.context(), _DTYPE)
+        self.design_names = _design_names(problem)
 
     def __repr__(self):
         pool = "" if self.n_tasks is None else f", pool of {self.n_tasks} tasks"
@@ -129,10 +132,10 @@ class MorphologyEnv(Env):
         zero = jnp.zeros((), _DTYPE)
         info = {
             "task_index": idx,
-            "design": jnp.zeros((3,), _DTYPE),
+            "design": jnp.zeros((len(self.design_names),), _DTYPE),
             "action": jnp.zeros((self.action_size,), _DTYPE),
         }
-        metrics = {"L1": zero, "L2": zero, "theta2": zero, "coverage": zero, "action_clipped": zero}
+        metrics = {**{name: zero for name in self.design_names}, "coverage": zero, "action_clipped": zero}
         return State(
             pipeline_state=None, obs=self.context(idx), reward=zero, done=zero, metrics=metrics, info=info
         )
@@ -155,7 +158,7 @@ class MorphologyEnv(Env):
         reward = reward_from_terms(terms, problem.kind).astype(_DTYPE)
         design = design.astype(_DTYPE)
         metrics = {  # keep what wrappers added (EvalWrapper keeps "reward" there)
-            **state.metrics, "L1": design[0], "L2": design[1], "theta2": design[2],
+            **state.metrics, **{name: design[i] for i, name in enumerate(self.design_names)},
             "coverage": jnp.asarray(terms.coverage, _DTYPE), "action_clipped": n_clipped,
         }
         info = {**state.info, "design": design, "action": action}
@@ -180,6 +183,15 @@ class MorphologyEnv(Env):
         if self.n_tasks is None:
             return self.problem
         return self.problem.replace(task=contextual.task_at(self.problem.task, idx))
+
+
+def _design_names(problem: Problem) -> tuple[str, ...]:
+    """Names of the design components: (L1, L2, theta2) for the 2R spaces, L1..Ln[, o2..on] for n links."""
+    size = jax.eval_shape(problem.design, jax.ShapeDtypeStruct((problem.dim,), _DTYPE)).shape[-1]
+    n = getattr(problem.space, "n", None)  # NLinkSpace: n link lengths, then n - 1 joint offsets
+    if n is None:
+        return ("L1", "L2", "theta2")[:size] if size <= 3 else tuple(f"d{i}" for i in range(size))
+    return tuple(f"L{i + 1}" for i in range(n)) + tuple(f"o{i + 2}" for i in range(size - n))
 
 
 class RedrawTaskWrapper(Wrapper):
@@ -233,7 +245,7 @@ def wrap(
 
 
 class PolicyDesign(NamedTuple):
-    """What a trained policy proposes: ``action (..., dim)``, ``design (..., 3)``, ``reward (...)``."""
+    """What a trained policy proposes: ``action (..., dim)``, ``design (..., design size)``, ``reward (...)``."""
 
     action: jax.Array
     design: jax.Array

@@ -175,6 +175,22 @@ def test_jit_and_vmap_over_keys(env):
     np.testing.assert_allclose(np.asarray(out.reward), ref_reward(np.asarray(actions)), atol=2e-6)
 
 
+def test_n_link_problems_two_links_reward_is_the_closed_form_2r_reward():
+    env3 = envs.MorphologyEnv(jm.arms.problem("ellipse", n=3, offsets=True))
+    assert env3.action_size == 5 and env3.observation_size == 7
+    assert env3.design_names == ("L1", "L2", "L3", "o2", "o3")
+    env2 = envs.MorphologyEnv(jm.arms.problem("ellipse", n=2))  # DLS IK, no closed form inside
+    assert env2.action_size == 2 and env2.design_names == ("L1", "L2")
+    actions = np.array([[-0.0857, -0.7171], [0.0, -0.4], [0.3, 0.1], [-0.9, 0.9]], np.float32)
+    states = jax.vmap(env2.reset)(jax.random.split(jax.random.PRNGKey(0), 4))
+    out = jax.jit(jax.vmap(env2.step))(states, jnp.asarray(actions))
+    np.testing.assert_array_equal(np.asarray(out.done), np.ones(4))
+    np.testing.assert_allclose(np.asarray(out.info["design"]), box_design(np.c_[actions, np.zeros(4)])[:, :2], atol=1e-6)
+    closed_form = ref_reward(np.c_[actions, np.zeros(4)])  # the 2R closed-form reward of (L1, L2)
+    np.testing.assert_allclose(np.asarray(out.reward), closed_form, atol=3e-5)
+    assert set(out.metrics) == {"L1", "L2", "coverage", "action_clipped"}
+
+
 # ----------------------------------------------------------------------------------------------
 # Task pools
 
