@@ -3,7 +3,8 @@
 ``jaxmorph demo`` optimises the paper's ellipse with CMA-ES over five seeds in one compiled call
 and prints each design beside the true optimum (dense grid) and the gap.
 ``jaxmorph optimize`` runs any method on any paper problem; ``jaxmorph ground-truth`` prints the
-optimum of each paper problem and the paper's two baselines.
+optimum of each paper problem and the paper's two baselines. ``jaxmorph reproduce --out DIR``
+runs the paper's whole Results protocol and writes its tables, figures and a summary to DIR.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 
 def _die(msg: str) -> None:
@@ -76,9 +78,101 @@ def _ground_truth(args) -> int:
     return 0
 
 
+def _reproduce(args) -> int:
+    import numpy as np
+
+    from jaxmorph import experiments as ex
+    from jaxmorph import report
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        _die(f"--out {str(out)!r} exists and is not a directory")
+    if out.is_dir() and any(out.iterdir()) and not args.force:
+        _die(f"--out {str(out)!r} exists and is not empty; pass --force to overwrite its files")
+    seeds = _seeds(args.seeds) if args.seeds is not None else None
+    overrides = {k: v for k, v in (("seeds", seeds), ("episodes", args.episodes)) if v is not None}
+    try:
+        protocol = ex.quick(**overrides) if args.quick else ex.Protocol(**overrides)
+    except (ValueError, TypeError) as exc:
+        flag = "--episodes" if "episodes" in str(exc) else "--seeds" if "seed" in str(exc) else "reproduce"
+        _die(f"{flag}: {exc}")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        _die(f"--out {str(out)!r}: cannot create the directory ({exc.strerror})")
+    todo = ex.plan(protocol)
+    print(f"jaxmorph reproduce ({protocol.label}): {len(protocol.tasks)} tasks, {len(todo)} runs, "
+          f"seeds {list(protocol.seeds)}, {protocol.episodes} episodes, {ex.default_workers()} at a time; "
+          f"writing to {out}", flush=True)
+    t0 = time.perf_counter()
+    truths, written = {}, []
+
+    def on_truth(g):
+        truths[g.task] = g
+        report.write_ground_truth(out, truths)  # on disk before any run (atomic, rewritten per task)
+        print(f"[ground truth] {g.task:<9} L1={g.design[0]:.5f} m  L2={g.design[1]:.5f} m  "
+              f"{g.kind} reward {g.reward:.6f}  ({g.n_evals} evaluations, {g.seconds:.1f} s)", flush=True)
+
+    def on_run(run, i, n):
+        written.append(report.write_per_seed(out, run).name)
+        opt = truths[run.task].reward
+        gap, ggap = opt - run.best_reward64, opt - run.greedy_reward64
+        print(f"[{i:>2}/{n}] {run.task:<9} {ex.LABELS.get(run.method, run.method):<8} "
+              f"{len(run.seeds)} seeds x {run.result.n_evals:>5} evals  {run.seconds:6.1f} s  "
+              f"BEST gap median {float(np.median(gap)):.1e}  GREEDY gap median {float(np.median(ggap)):.1e}  "
+              f"[{time.perf_counter() - t0:.0f} s]", flush=True)
+
+    try:
+        outcome = ex.run(protocol, on_truth=on_truth, on_run=on_run)
+        t_fig = time.perf_counter()
+        print("writing tables, figures and summary.md ...", flush=True)
+        paths = report.write_all(out, outcome, command="jaxmorph reproduce " + " ".join(args.argv))
+    except KeyboardInterrupt:
+        print(f"jaxmorph: interrupted after {time.perf_counter() - t0:.1f} s; the {len(written)} finished runs' "
+              f"per-seed CSVs{' and ground_truth.csv' if truths else ''} in {out} are complete", file=sys.stderr)
+        return 130
+    print(f"wrote {len(paths)} files to {out} (tables and figures {time.perf_counter() - t_fig:.1f} s)")
+    print(f"wall time {outcome.wall_s:.1f} s for the {protocol.label} protocol "
+          f"(jax {outcome.env['jax']} on {outcome.env['device']}; load {outcome.env['load']} at start, "
+          f"{outcome.env['load_end']} at end)")
+    print(f"summary: {out / report.SUMMARY}")
+    return 0
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line on stderr and exit status 2."""
+
+    def error(self, message):
+        _die(f"{message} (see `{self.prog} --help`)")
+
+
+def _reproduce_parser(sub):
+    p = sub.add_parser(
+        "reproduce",
+        help="run the paper's Results protocol; write its tables, figures and summary.md to --out",
+        description=(
+            "Run the paper's Results protocol end to end: the circle phi benchmark (SAC, DDPG, PPO, the "
+            "phi grid sweep, PSO, BO, CMA-ES, gradient ascent), the ellipse and the rectangle (SAC, DDPG, "
+            "PPO, and CMA-ES, PSO, gradient ascent on the same budget of evaluations), the equal-dex and "
+            "band-match baselines and the dense-grid ground truth (float64). Writes CSV tables, PNG "
+            "figures and summary.md to --out; ground_truth.csv and each run's per-seed CSV are written "
+            "as soon as they are known, atomically, so Ctrl-C keeps what finished (exit status 130)."
+        ),
+    )
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (created; must be empty unless --force)")
+    p.add_argument("--quick", action="store_true",
+                   help="reduced protocol for CI: seeds 1 2 and 512 episodes (unless --seeds/--episodes are given)")
+    p.add_argument("--seeds", nargs="+", default=None, metavar="SEED", help="distinct integer seeds (default: 1 2 3 4 5)")
+    p.add_argument("--episodes", type=int, default=None, metavar="N",
+                   help="RL episodes per seed, also the evaluation budget of CMA-ES/PSO/gradient on the "
+                        "ellipse and rectangle (default: 5000; at least 128)")
+    p.add_argument("--force", action="store_true", help="write into an existing non-empty --out directory")
+    return p
+
+
 def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="jaxmorph", description=__doc__.split("\n\n")[0])
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="jaxmorph", description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p_demo = sub.add_parser("demo", help="CMA-ES on the paper's ellipse, 5 seeds, with the gap to the true optimum")
     p_demo.add_argument("--x64", action="store_true", help="compute the ground truth in float64")
@@ -95,7 +189,13 @@ def main(argv=None) -> int:
     p_gt = sub.add_parser("ground-truth", help="true optima and the paper's baselines for ellipse and rectangle")
     p_gt.add_argument("--x64", action="store_true", help="evaluate in float64")
 
+    _reproduce_parser(sub)
+
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
+    if args.command == "reproduce":
+        args.argv = argv[1:]
+        return _reproduce(args)
     if args.command == "demo":
         return _run("cmaes", "ellipse", (1, 2, 3, 4, 5), None, args.x64)
     if args.command == "optimize":
