@@ -46,10 +46,11 @@ The environment is registered with Brax as ``"jaxmorph"``:
 ``brax.envs.get_environment("jaxmorph", problem=...)``.
 
 Compatibility: brax 0.14.2's trainers (``ppo.train``, ``sac.train``, ``brax.training.pmap``) call
-``jax.device_put_replicated``, which JAX removed in 0.10.0 (google/brax issue 671), so on a current
-JAX they fail before training starts. Importing this module restores that one name, *only if JAX
-lacks it*, as ``flax.jax_utils.replicate`` (flax's public in-line definition of it: a stack of
-copies placed with a ``NamedSharding`` over the devices); see :func:`ensure_brax_compat`.
+``jax.device_put_replicated``, which JAX 0.10 no longer provides (google/brax issue 671), so on a
+current JAX they fail before training starts. Importing this module (never ``import jaxmorph``)
+restores that one name, *only if JAX lacks it*, as ``flax.jax_utils.replicate`` (flax's public
+in-line definition of it: a stack of copies placed with a ``NamedSharding`` over the devices) on a
+mesh axis named ``"i"``; see :func:`ensure_brax_compat`. Nothing else of JAX or brax is changed.
 """
 
 from __future__ import annotations
