@@ -373,11 +373,16 @@ def fig_annulus(outcome: ex.Outcome, task: str, path) -> Path:
         labels.append(ex.LABELS[r.method])
     k = len(runs)
     ax.vlines(k, lo, hi, color="k", lw=6, alpha=0.8)
+    for y in (lo, hi):
+        ax.axhline(y, color="k", ls=":", lw=0.8)
+    ax.plot([], [], "k:", lw=0.8, label=f"optimum's annulus [{lo:.3f}, {hi:.3f}] m")
     labels.append("optimum")
     ax.set_xticks(range(k + 1), labels)
     ax.set_ylabel("radius [m]")
     ax.set_title(f"{task} (r_hyb): learned annulus [|L1 − L2|, L1 + L2], BEST, mean ± std over seeds")
-    ax.legend(fontsize=8, loc="upper right")
+    top = max([hi, a] + [float(np.max(ex.annulus(r.designs("best"))[1])) for r in runs])
+    ax.set_ylim(0, top + 0.12)  # room for the legend above the bars
+    ax.legend(fontsize=8, loc="upper center", ncol=2)
     ax.set_xlim(-0.6, k + 0.6)
     fig.tight_layout()
     return _save(fig, path)
