@@ -19,6 +19,7 @@ count, so it compiles into one ``jit``::
     e  = p_target - fk(q)                         # position error, metres
     A  = J J^T + lambda^2 I,  lambda^2 = |e|^2 / 2 + (damping * sum L)^2   (Levenberg-Marquardt)
     dq = J^T A^-1 e  +  gain * (I - J^T A^-1 J) grad_q h(q),   h = det(J J^T) / P^2
+    P  = sum_{i<j} L_i L_j                         (a fixed scale: h is dimensionless)
     q  = q + clip(dq, -max_step, max_step)
 
 *Redundancy resolution*: for n > 2 the task leaves an (n - 2)-dimensional self-motion; the second
@@ -29,6 +30,12 @@ do plain DLS, so the position converges without the secondary objective pulling.
 with the error (large steps far away) and vanishes near convergence but for a small floor that keeps
 ``A`` invertible at singular postures. For n = 2 the null space is empty and the iteration converges
 to the elbow-up solution of the closed form from the default start (elbow at -90 deg).
+
+*Derivatives*: the iterations carry none (their inputs are held fixed); one damped Gauss-Newton
+step from the solution, ``q + J^+ (p - fk(q))``, does: its value is the solution's (to the IK
+tolerance) and its derivative is that of the minimum-norm posture correction keeping the tip on the
+target, ``dq/dL = -J^+ dfk/dL`` (for n = 2, the closed form's implicit derivative; tested). Cheaper
+to compile and run than differentiating the unrolled loop, and finite everywhere.
 
 *Along the path*: path points are split into contiguous segments of ``segment`` points; segments are
 solved in parallel (``vmap``), and within a segment points are solved in path order (``lax.scan``),
@@ -44,11 +51,14 @@ their multiplicities, exactly like the 2R reward. The terms are the 2R reward's
 
 * ``coverage = N_reach / N``; ``w_k = sqrt(det(J J^T))`` at the IK solution; ``w_bar`` its mean over
   the reachable samples;
-* ``wn_bar = w_bar / P`` with the **n-link normaliser** ``P = sum_{i<j} L_i L_j`` (``= L1 L2`` for
-  n = 2, so ``wn = |sin theta2|`` there). ``P`` is homogeneous of degree 2 like ``w`` (``wn`` is
-  scale free) and tends to the (n-1)-link value when a link vanishes. It is *not* an upper bound of
-  ``w`` for n >= 3: the maximum manipulability over all postures is within about -15% / +12% of
-  ``P`` on random designs, so ``wn`` can slightly exceed 1;
+* ``wn_bar = w_bar / w_max`` with the **n-link normaliser** ``w_max(L)``, the largest manipulability
+  of the arm over all postures (:func:`max_manipulability`): ``L1 L2`` for n = 2 (exactly, so
+  ``wn = |sin theta2|`` there), and for n >= 3 the best of three fixed-iteration ascents on
+  ``log det(J J^T)`` (within 2.5e-4 relative of a 20-start SciPy optimum on 24 random designs,
+  n = 3..8, always from below). So ``wn`` is scale free and in ``[0, 1]`` (up to that 2.5e-4), like
+  ``|sin theta2|``: the fraction of the arm's best manipulability used along the path. (A closed
+  form such as ``sum_{i<j} L_i L_j``, also ``L1 L2`` for n = 2, is not a bound for n >= 3, and an
+  optimiser exploits it: with it the best 3-link ellipse design had ``wn_bar = 1.02``.)
 * ``B = W_in [b - r_min]_+^2 + W_out [r_max - a]_+^2`` on the reachable annulus above;
 * ``D_unr = W_unr (1 - cov)``, ``D_len = W_len sum L``.
 """
@@ -76,7 +86,7 @@ __all__ = [
     "inverse_kinematics",
     "jacobian",
     "manipulability",
-    "normaliser",
+    "max_manipulability",
     "nlink_terms",
     "problem",
 ]
@@ -124,13 +134,48 @@ def manipulability(lengths, angles, offsets=None) -> jax.Array:
     return safe_sqrt(_det_jjt(jacobian(lengths, angles, offsets)))
 
 
-def normaliser(lengths) -> jax.Array:
-    """The n-link normaliser of ``wn``: ``P = sum_{i<j} L_i L_j`` (``L1 L2`` for n = 2, exactly)."""
-    lengths = jnp.asarray(lengths)
+def _pair_sum(lengths) -> jax.Array:
+    """``sum_{i<j} L_i L_j`` (``L1 L2`` for n = 2): the IK's scale for ``det(J J^T)``."""
     n = lengths.shape[-1]
     mask = np.triu(np.ones((n, n), bool), 1)
     outer = lengths[..., :, None] * lengths[..., None, :]
     return jnp.sum(jnp.where(mask, outer, 0.0), axis=(-2, -1))
+
+
+def _max_manipulability1(lengths, iters: int):
+    n = lengths.shape[0]
+    if n == 2:
+        return lengths[0] * lengths[1]
+    dtype = lengths.dtype
+    signs = (-1.0) ** np.arange(n - 1)
+    starts = jnp.asarray(
+        np.stack([np.r_[0, np.full(n - 1, -np.pi / n)], np.r_[0, np.full(n - 1, -np.pi / 2)], np.r_[0, -np.pi / 2 * signs]]),
+        dtype,
+    )
+
+    fixed = jax.lax.stop_gradient(lengths)
+
+    def ascend(q):
+        def body(_, q):
+            j = _jac1(fixed, q)
+            g = _grad_det(fixed, q, j) / jnp.maximum(_det_jjt(j), jnp.finfo(dtype).tiny)  # d log det
+            return q + jnp.clip(0.2 * g.at[0].set(0.0), -0.3, 0.3)
+
+        return jax.lax.fori_loop(0, iters, body, q)
+
+    # Gradient by the envelope theorem: d w_max / dL = dw/dL at the maximising posture (held fixed),
+    # so no derivative flows through the ascent.
+    w = safe_sqrt(_det_jjt(jax.vmap(_jac1, (None, 0))(lengths, jax.vmap(ascend)(starts))))
+    return jnp.max(w)
+
+
+def max_manipulability(lengths, iters: int = 80) -> jax.Array:
+    """The n-link normaliser ``w_max``: the largest ``sqrt(det(J J^T))`` over all postures, shape
+    ``(...)``. Exactly ``L1 L2`` for n = 2; for n >= 3 the best of ``iters`` steps of gradient
+    ascent on ``log det(J J^T)`` from three fixed postures (curled by ``-pi/n``, by ``-pi/2``, and
+    zig-zag), which converges from below (see the module doc for its accuracy)."""
+    lengths = jnp.asarray(lengths)
+    return jnp.vectorize(lambda l: _max_manipulability1(l, iters), signature="(n)->()")(lengths)
 
 
 def annulus(lengths) -> tuple[jax.Array, jax.Array]:
@@ -226,7 +271,7 @@ def _dls_solve(lengths, q, target, n_iter, cfg: IKConfig, scale):
     """``n_iter`` DLS iterations from ``q`` toward ``target`` (see the module doc)."""
     dtype = q.dtype
     floor = (cfg.damping * scale) ** 2
-    p2 = normaliser(lengths) ** 2
+    p2 = _pair_sum(lengths) ** 2
 
     def body(t, q):
         j = _jac1(lengths, q)
@@ -265,15 +310,33 @@ def _ik_path(lengths, points, start, cfg: IKConfig):
 
     def segment(seg):
         targets = jnp.concatenate([jnp.broadcast_to(seg[:1], (reps, 2)), seg[1:]])
+        fl, fs = fixed[0], fixed[2]
 
         def step(q, target):
-            q = _dls_solve(lengths, q, target, cfg.iters, cfg, scale)
+            q = _dls_solve(fl, q, target, cfg.iters, cfg, jnp.sum(fl))
             return q, q
 
-        _, qs = jax.lax.scan(step, start, targets)
+        _, qs = jax.lax.scan(step, fs, targets)
         return qs[reps - 1 :]
 
-    return jax.vmap(segment)(pts).reshape(g * s, -1)[:m]
+    # The solve itself carries no derivative; one differentiable damped Gauss-Newton step from its
+    # solution does: q + J^+ (p - fk(q)) has the value of the solution (to the IK tolerance) and the
+    # derivative of the minimum-norm posture correction that keeps the tip on the target,
+    # dq/dL = -J^+ dfk/dL (for n = 2, exactly the implicit-function derivative of the closed form).
+    fixed = jax.lax.stop_gradient((lengths, pts, start))
+    q = jax.vmap(segment)(fixed[1]).reshape(g * s, -1)[:m]
+    return jax.vmap(_gauss_newton, (None, 0, 0, None))(lengths, q, points, (cfg.damping * scale) ** 2)
+
+
+def _gauss_newton(lengths, q, target, floor):
+    j = _jac1(lengths, q)
+    e = target - _fk1(lengths, q)
+    lam2 = 0.5 * jnp.sum(e * e) + floor  # the solve's damping: a far miss takes a short step
+    a = jnp.sum(j[0] ** 2) + lam2
+    d = jnp.sum(j[1] ** 2) + lam2
+    b = jnp.sum(j[0] * j[1])
+    inv = jnp.stack([jnp.stack([d, -b]), jnp.stack([-b, a])]) / (a * d - b * b)
+    return q + j.T @ (inv @ e)
 
 
 def _reach_tolerance(rmin, rmax, dtype):
@@ -351,26 +414,23 @@ def _terms1(lengths, start, extra_ok, r2, weight, lo, hi, msr, weights, temperat
     w = safe_sqrt(jax.vmap(lambda qk: _det_jjt(_jac1(safe_l, qk)))(q))
     n_reach = jnp.sum(weight * ind)
     w_bar = jnp.sum(weight * ind * w) / jnp.maximum(n_reach, 1.0)
-    wn_bar = w_bar / normaliser(safe_l)
+    wn_bar = w_bar / max_manipulability(safe_l)
     coverage = n_reach / jnp.sum(weight)
-    band = weights.inner * jnp.maximum(lo - rmin, 0.0) ** 2 + weights.outer * jnp.maximum(rmax - hi, 0.0) ** 2
-    nan = jnp.asarray(jnp.nan, dtype)
-
-    def guard(x):
-        return jnp.where(valid, x, nan)
-
-    return Terms(
-        coverage=guard(coverage),
-        w_bar=guard(w_bar),
-        wn_bar=guard(wn_bar),
-        band_penalty=guard(band),
-        unreach_penalty=guard(weights.unr * (1.0 - coverage)),
-        length_penalty=guard(weights.length * rmax),
-        n_reach=guard(n_reach),
-        r_min=guard(rmin),
-        r_max=guard(rmax),
-        mean_sq_radius=jnp.asarray(msr, dtype),
-    )
+    # The 2R reward's band, unreachable and length penalties, on the n-link annulus; NaN if invalid.
+    values = {
+        "coverage": coverage,
+        "w_bar": w_bar,
+        "wn_bar": wn_bar,
+        "band_penalty": weights.inner * jnp.maximum(lo - rmin, 0.0) ** 2
+        + weights.outer * jnp.maximum(rmax - hi, 0.0) ** 2,
+        "unreach_penalty": weights.unr * (1.0 - coverage),
+        "length_penalty": weights.length * rmax,
+        "n_reach": n_reach,
+        "r_min": rmin,
+        "r_max": rmax,
+    }
+    guarded = {k: jnp.where(valid, v, jnp.asarray(jnp.nan, dtype)) for k, v in values.items()}
+    return Terms(**guarded, mean_sq_radius=jnp.asarray(msr, dtype))
 
 
 def nlink_terms(design, n, offsets, task, weights, temperature, r2, weight, config: IKConfig = IKConfig()) -> Terms:

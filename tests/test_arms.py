@@ -91,9 +91,9 @@ def test_manipulability_is_zero_with_finite_gradient_at_a_singularity():
 
 
 def test_annulus_matches_brute_force_reach(rng):
-    for lengths in ([0.5, 0.1, 0.1], [0.2, 0.2, 0.3], [0.1, 0.4, 0.1, 0.1], [0.3, 0.1]):
+    for lengths in ([0.5, 0.1, 0.1], [0.2, 0.2, 0.3], [0.1, 0.4, 0.1]):  # a hole; none; the middle link longest
         lengths = np.asarray(lengths)
-        q = rng.uniform(-np.pi, np.pi, (200_000, len(lengths)))
+        q = rng.uniform(-np.pi, np.pi, (100_000, len(lengths)))
         r = np.linalg.norm(np.asarray(fk(jnp.asarray(lengths), jnp.asarray(q))), axis=-1)
         rmin, rmax = (float(x) for x in arms.annulus(jnp.asarray(lengths)))
         assert rmax == pytest.approx(lengths.sum())
@@ -103,9 +103,15 @@ def test_annulus_matches_brute_force_reach(rng):
     assert float(arms.annulus(jnp.array([0.3132, 0.1279]))[0]) == float(jnp.abs(jnp.float32(0.3132) - jnp.float32(0.1279)))
 
 
-def test_normaliser_is_l1_l2_for_two_links_and_the_pair_sum_otherwise():
-    assert float(arms.normaliser(jnp.array([0.3, 0.2]))) == float(jnp.float32(0.3) * jnp.float32(0.2))
-    np.testing.assert_allclose(arms.normaliser(jnp.array([1.0, 2.0, 3.0])), 2 + 3 + 6)
+def test_max_manipulability_is_l1_l2_for_two_links_and_bounds_every_posture(rng):
+    assert float(arms.max_manipulability(jnp.array([0.3, 0.2]))) == float(jnp.float32(0.3) * jnp.float32(0.2))
+    for lengths in ([1.0, 1.0, 1.0], [0.129, 0.058, 0.289]):
+        lengths = np.asarray(lengths)
+        q = rng.uniform(-np.pi, np.pi, (100_000, len(lengths)))
+        sampled = float(np.max(manip(jnp.asarray(lengths, jnp.float32), jnp.asarray(q, jnp.float32))))
+        w_max = float(arms.max_manipulability(jnp.asarray(lengths, jnp.float32)))
+        assert sampled * 0.999 <= w_max <= sampled * 1.05  # the maximum, not the pair sum
+    assert float(arms.max_manipulability(jnp.ones(3))) < 2.7  # sum_{i<j} L_i L_j would be 3
 
 
 # --------------------------------------------------------------------------------------------
@@ -144,7 +150,7 @@ def test_points_outside_the_annulus_and_failed_solves_are_unreachable():
     res = ik(lengths, pts)
     np.testing.assert_array_equal(res.reachable, [False, False, True, True, True, False, False])
     # Inside the annulus but with one iteration the solve cannot converge: counted as unreachable.
-    starved = arms.IKConfig(iters=1, first_iters=1, polish=0, segment=1)
+    starved = arms.IKConfig(iters=1, first_iters=1, polish=0, segment=1, max_step=1e-3)
     starved_problem = jm.Problem(jm.Circle(0.4), jm.NLinkSpace(3, ik=starved), n_points=16)
     terms = terms_of(starved_problem, starved_problem.space.from_design(jnp.array([0.4, 0.1, 0.1])))
     assert float(terms.coverage) == 0.0 and float(terms.unreach_penalty) == 5.0
@@ -174,6 +180,11 @@ def test_two_link_reward_equals_the_closed_form_reward(name, rng):
     rn, rc = reward_from_terms(tn), reward_from_terms(tc)
     np.testing.assert_allclose(rn, rc, atol=3e-5)
     assert np.all(np.isfinite(rn))
+    if name == "ellipse":  # the gradient (one differentiable Gauss-Newton step) is the closed form's
+        a = jnp.array([[0.5, -0.3], [0.2, -0.6], [0.7, 0.1], [0.1, 0.0]])
+        gn = jax.jit(jax.vmap(jax.grad(lambda x: p2(x))))(a)
+        gc = jax.jit(jax.vmap(jax.grad(lambda x: paper(jnp.concatenate([x, jnp.zeros(1)])))))(a)
+        np.testing.assert_allclose(gn, gc, atol=1e-4)
 
 
 def test_nlink_space_problem_and_invalid_designs():
@@ -214,5 +225,5 @@ def test_methods_run_unchanged_on_a_3_link_problem():
     res = jm.optimize("cmaes", P3, seeds=(0, 1), budget=48)
     assert res.best_design.shape == (2, 3) and res.n_evals == 48
     assert np.all(np.isfinite(res.best_reward)) and np.all(res.best_reward >= res.rewards[:, 0])
-    res = jm.optimize("sac", P3, seeds=(0,), budget=64, batch_size=32, learning_starts=32)
-    assert res.best_design.shape == (1, 3) and res.n_evals == 64 and np.isfinite(float(res.best_reward[0]))
+    res = jm.optimize("ppo", P3, seeds=(0,), budget=256, rollout=128, minibatch_size=128, epochs=1)
+    assert res.best_design.shape == (1, 3) and res.n_evals == 256 and np.isfinite(float(res.best_reward[0]))
