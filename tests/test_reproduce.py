@@ -90,10 +90,8 @@ def test_quick_run_exits_0_with_progress_and_its_wall_time(quick):
     done = [int(m.group(1)) for ln in lines if (m := re.match(r"\[\s*(\d+)/20\] ", ln))]
     assert done == list(range(1, 21))  # one progress line per run, in order
     wall = float(re.search(r"wall time ([0-9.]+) s for the quick protocol", quick["stdout"]).group(1))
+    # the printed wall time is the run's own (tests assert no timing targets: README measures them)
     assert 0 < wall <= quick["seconds"]
-    # The quick protocol's target is 2 minutes on a quiet 2-core CPU (measured in the README); the
-    # machine running the tests is shared, so this only guards against gross regressions.
-    assert wall < 240
 
 
 def test_every_file_is_written_and_nothing_half_written(quick):
