@@ -145,12 +145,16 @@ def terms_from_radii(
     # 2 L1 L2 |sin theta2_k| = sqrt((rmax^2 - r^2)(r^2 - rmin^2)); zero outside the annulus.
     two_w = safe_sqrt(gap_in * gap_out)
     n_total = jnp.sum(weight)
-    # The weighted sums over samples as matrix-vector products: XLA's CPU backend runs a dot
-    # (multi-threaded) 2-3x faster than a row reduction of the same fused elementwise work.
-    # HIGHEST keeps float32 accumulation on GPUs/TPUs, whose default dot precision is lower.
+    # The two weighted sums over samples as one vector-matrix product ``weight @ X^T`` with X the
+    # (rows, m) stack of both summands: XLA's CPU backend runs it 2-4x faster than row
+    # reductions (or ``X @ weight``) of the same fused elementwise work. HIGHEST keeps float32
+    # accumulation on GPUs/TPUs, whose default dot precision is lower.
     # With the exact indicator, two_w is already 0 wherever ind is (sqrt of a product <= 0).
     w_terms = two_w if temperature is None else ind * two_w
-    sums = jnp.matmul(jnp.stack([ind, w_terms], axis=-2), weight, precision=jax.lax.Precision.HIGHEST)
+    stacked = jnp.stack([ind, w_terms], axis=-2)  # batch + (2, m)
+    sums = jnp.matmul(
+        weight, stacked.reshape(-1, stacked.shape[-1]).T, precision=jax.lax.Precision.HIGHEST
+    ).reshape(stacked.shape[:-1])
     n_reach, w_sum = sums[..., 0], sums[..., 1]
     denom = jnp.maximum(n_reach, 1.0)
     w_bar = 0.5 * w_sum / denom

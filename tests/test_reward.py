@@ -615,7 +615,8 @@ def test_vmap_equals_loop_and_batched_call(name, rng):
     batched = np.asarray(evaluate(d, task)[0])
     vmapped = np.asarray(jax.vmap(evaluate, in_axes=(0, None))(d, task)[0])
     np.testing.assert_allclose(batched[:16, hybrid], loop, atol=1e-6)
-    np.testing.assert_allclose(vmapped, batched, atol=1e-6)
+    # float32 sums over the samples may be accumulated in another order: a few ulps
+    np.testing.assert_allclose(vmapped, batched, rtol=1e-6, atol=1e-6)
     if name == "ellipse":
         # Any leading batch shape; and the eager (not jitted) public call.
         grid = np.asarray(evaluate(d.reshape(16, 16, 3), task)[0])
@@ -635,7 +636,8 @@ def test_batch_of_tasks_times_batch_of_designs(rng):
         np.testing.assert_allclose(got, loop, atol=1e-6)
         # vmap over the tasks gives the same.
         vm = np.asarray(jax.vmap(evaluate, in_axes=(None, 0))(d, make())[0])  # (3 tasks, DB, kinds)
-        np.testing.assert_allclose(np.swapaxes(vm, 0, 1)[:8], loop, atol=1e-6)
+        # (float32 sums over the samples may be accumulated in another order: a few ulps)
+        np.testing.assert_allclose(np.swapaxes(vm, 0, 1)[:8], loop, rtol=1e-6, atol=1e-6)
 
 
 def test_weights_are_a_pytree_vmap_over_sweep():
@@ -683,9 +685,11 @@ def test_temperature_to_zero_converges_to_exact(name, dtype, rng):
             err = np.abs(np.asarray(evaluate_soft(d, task, t), np.float64) - exact)
             max_err.append(err[clear].max())
             mean_err.append(err.mean())
-        # Decreasing (until float32 saturates the sigmoids to exactly the indicator).
-        assert all(y < x or y == 0 for x, y in zip(max_err, max_err[1:])), max_err
-        assert all(y < x or y == 0 for x, y in zip(mean_err, mean_err[1:])), mean_err
+        # Decreasing, until float32 saturates the sigmoids to exactly the indicator (then only the
+        # rounding of the two paths' float32 sums differs: a few ulps of rewards of order 1-5).
+        floor = 0.0 if dtype == np.float64 else 2e-6
+        assert all(y < x or y <= floor for x, y in zip(max_err, max_err[1:])), max_err
+        assert all(y < x or y <= floor for x, y in zip(mean_err, mean_err[1:])), mean_err
         assert max_err[-1] < 1e-5, max_err
         # In the limit the samples on the band-match design's edges count, as in the exact reward.
         np.testing.assert_allclose(np.asarray(evaluate_soft(d, task, 1e-24))[0], exact[0], atol=1e-5)
