@@ -63,7 +63,7 @@ def test_box_grid_is_within_1e3_of_the_optimum_and_matches_brute_force(box_runs,
     pts = _numpy_grid(45, 2)
     actions = np.c_[pts, np.zeros(len(pts))].astype(np.float32)
     r = np.asarray(jax.jit(prob)(jnp.asarray(actions)))
-    np.testing.assert_allclose(np.asarray(res.rewards[0]), r, atol=1e-6, rtol=0)
+    np.testing.assert_allclose(np.asarray(res.rewards[0]), r, atol=1e-6, rtol=1e-6)  # float32 sum order
     np.testing.assert_allclose(float(res.best_reward[0]), r.max(), atol=1e-6, rtol=0)
     np.testing.assert_allclose(np.asarray(res.best_action[0]), actions[np.argmax(r)], atol=1e-7)
     # theta2 is held at the centre of its range (pi/2) for every grid point
@@ -84,11 +84,17 @@ def test_chunking_does_not_change_the_result(box_runs):
     small = jm.optimize("grid", prob, chunk=128)
     assert get_method("grid").evals_per_step == 675
     assert (one.n_evals, small.n_evals) == (2025, 2048)
+    # The same grid point wins; its float32 reward may differ by an ulp between chunk sizes (the sum
+    # over path samples is a matrix product whose accumulation order depends on the block shape).
     for res in (one, small):
         np.testing.assert_array_equal(np.asarray(res.best_action), np.asarray(default.best_action))
-        np.testing.assert_array_equal(np.asarray(res.best_reward), np.asarray(default.best_reward))
-        np.testing.assert_allclose(np.asarray(res.rewards[:, :2025]), np.asarray(default.rewards), atol=1e-6)
-    np.testing.assert_array_equal(np.asarray(small.rewards[0, 2025:]), np.asarray(small.rewards[0, :23]))
+        np.testing.assert_allclose(np.asarray(res.best_reward), np.asarray(default.best_reward), rtol=2.5e-7, atol=0)
+        np.testing.assert_allclose(
+            np.asarray(res.rewards[:, :2025]), np.asarray(default.rewards), atol=1e-6, rtol=1e-6
+        )
+    np.testing.assert_allclose(
+        np.asarray(small.rewards[0, 2025:]), np.asarray(small.rewards[0, :23]), atol=1e-6, rtol=1e-6
+    )
 
 
 def test_every_counted_evaluation_is_a_real_call():
