@@ -35,26 +35,34 @@ def _run(method: str, problem_name: str, seeds, budget, x64: bool) -> int:
 
     if method not in jm.available():
         _die(f"unknown method {method!r}; accepted: {', '.join(jm.available())}")
+    from jaxmorph.experiments import rescore_actions
+
     problem = jm.problems.paper(problem_name)
     t0 = time.perf_counter()
     try:
-        res = jm.optimize(method, problem, seeds=seeds, budget=budget)
+        with jax.enable_x64(x64):
+            res = jm.optimize(method, problem, seeds=seeds, budget=budget)
+            jax.block_until_ready(res)
     except (ValueError, TypeError) as exc:
         _die(str(exc))
-    jax.block_until_ready(res)
     t_run = time.perf_counter() - t0
     t0 = time.perf_counter()
-    gt = optimum(problem, x64=x64)
+    gt = optimum(problem, x64=True)
     t_gt = time.perf_counter() - t0
+    # Gaps in float64: the optimum and each returned action's reward (a float32 run's own reward
+    # can sit an ulp above the float64 optimum, which would print as a negative gap).
+    best = rescore_actions(problem_name, res.best_action)
+    greedy = rescore_actions(problem_name, res.greedy_action)
     print(f"{method} on the paper's {problem_name} ({problem.task!r}), reward {problem.kind!r}, "
-          f"{len(seeds)} seeds x {res.n_evals} evaluations in one jit call: {t_run:.2f} s (incl. compile)")
-    print(f"true optimum (dense grid + zoom, {gt.n_evals} evaluations, {t_gt:.2f} s): "
+          f"{len(seeds)} seeds x {res.n_evals} evaluations in one jit call "
+          f"({'float64' if x64 else 'float32'}): {t_run:.2f} s (incl. compile)")
+    print(f"true optimum (dense grid + zoom in float64, {gt.n_evals} evaluations, {t_gt:.2f} s): "
           f"L1={gt.design[0]:.5f} m  L2={gt.design[1]:.5f} m  reward={gt.reward:.6f}")
+    print("rewards and gaps below: each returned design scored in float64")
     d = res.canonical_designs("best")
     print(f"{'seed':>6} {'L1 [m]':>9} {'L2 [m]':>9} {'BEST':>10} {'gap':>10} {'GREEDY':>10} {'gap':>10}")
     for i, s in enumerate(seeds):
-        b = float(res.best_reward[i])
-        g = float(res.greedy_reward[i])
+        b, g = float(best[i]), float(greedy[i])
         print(f"{s:>6} {d[i, 0]:9.5f} {d[i, 1]:9.5f} {b:10.6f} {gt.reward - b:10.2e} {g:10.6f} {gt.reward - g:10.2e}")
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}")
     return 0
@@ -175,14 +183,14 @@ def main(argv=None) -> int:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p_demo = sub.add_parser("demo", help="CMA-ES on the paper's ellipse, 5 seeds, with the gap to the true optimum")
-    p_demo.add_argument("--x64", action="store_true", help="compute the ground truth in float64")
+    p_demo.add_argument("--x64", action="store_true", help="run the optimiser in float64 (the ground truth always is)")
 
     p_opt = sub.add_parser("optimize", help="run one method on one paper problem over several seeds")
     p_opt.add_argument("--method", default="cmaes", help="method name (see `jaxmorph methods`)")
     p_opt.add_argument("--problem", default="ellipse", choices=("circle", "ellipse", "rectangle"))
     p_opt.add_argument("--seeds", nargs="+", default=["1", "2", "3", "4", "5"], help="integer seeds")
     p_opt.add_argument("--budget", type=int, default=None, help="evaluations per seed (default: paper budget)")
-    p_opt.add_argument("--x64", action="store_true", help="compute the ground truth in float64")
+    p_opt.add_argument("--x64", action="store_true", help="run the optimiser in float64 (the ground truth always is)")
 
     sub.add_parser("methods", help="list the available methods")
 

@@ -2,8 +2,10 @@
 
 import re
 
+import numpy as np
 import pytest
 
+import jaxmorph as jm
 from jaxmorph import cli
 
 
@@ -18,6 +20,9 @@ def test_optimize_prints_designs_beside_the_optimum_and_the_gap(capsys):
         assert l1 >= l2  # canonical designs
         assert gap == pytest.approx(opt - best, abs=2e-6)
         assert gap < 1e-4  # CMA-ES at the paper budget is close to the optimum
+        assert gap > -1e-9  # float64 gaps: never above the float64 optimum beyond its accuracy
+        # the printed BEST is the float64 reward of the printed (canonical) design
+        assert best == pytest.approx(float(jm.reward(np.array([l1, l2, 1.0]), jm.Ellipse(0.40, 0.25))), abs=2e-5)
     assert "jax " in out
 
 
