@@ -73,7 +73,7 @@ import numpy as np
 
 from jaxmorph import _checks
 from jaxmorph.kinematics import safe_sqrt
-from jaxmorph.reward import Terms
+from jaxmorph.reward import Terms, penalties, reach_indicator
 from jaxmorph.spaces import Space
 
 __all__ = [
@@ -339,16 +339,8 @@ def _gauss_newton(lengths, q, target, floor):
     return q + j.T @ (inv @ e)
 
 
-def _reach_tolerance(rmin, rmax, dtype):
-    """The 2R reward's edge tolerances on squared radii (:func:`jaxmorph.kinematics.reach_tolerance`)
-    written for an annulus ``[rmin, rmax]``: a few ulps of each edge."""
-    eps = float(jnp.finfo(dtype).eps)
-    return 4 * eps * rmin * (rmin + rmax), 4 * eps * rmax * rmax
-
-
 def _in_annulus(r2, rmin, rmax):
-    tol_in, tol_out = _reach_tolerance(rmin, rmax, r2.dtype)
-    return (r2 - rmin * rmin >= -tol_in) & (rmax * rmax - r2 >= -tol_out)
+    return reach_indicator(r2, rmin, rmax) > 0
 
 
 def inverse_kinematics(lengths, points, start=None, offsets=None, config: IKConfig = IKConfig()) -> IKResult:
@@ -402,29 +394,21 @@ def _terms1(lengths, start, extra_ok, r2, weight, lo, hi, msr, weights, temperat
     tips = jax.vmap(_fk1, (None, 0))(safe_l, q)
     err = safe_sqrt(jnp.sum((targets - tips) ** 2, -1))
     converged = (err <= cfg.tol * rmax).astype(dtype)
-    if temperature is None:
-        ind = _in_annulus(r2, rmin, rmax).astype(dtype) * converged
-    else:
-        tol_in, tol_out = _reach_tolerance(rmin, rmax, dtype)
-        t = jnp.asarray(temperature, dtype)
-        tiny = jnp.finfo(dtype).tiny
-        d_in = (r2 - rmin * rmin + tol_in) / jnp.maximum(r + rmin, tiny)
-        d_out = (rmax * rmax - r2 + tol_out) / jnp.maximum(r + rmax, tiny)
-        ind = jax.nn.sigmoid(d_in / t) * jax.nn.sigmoid(d_out / t) * converged
+    ind = reach_indicator(r2, rmin, rmax, temperature) * converged
     w = safe_sqrt(jax.vmap(lambda qk: _det_jjt(_jac1(safe_l, qk)))(q))
     n_reach = jnp.sum(weight * ind)
     w_bar = jnp.sum(weight * ind * w) / jnp.maximum(n_reach, 1.0)
     wn_bar = w_bar / max_manipulability(safe_l)
     coverage = n_reach / jnp.sum(weight)
     # The 2R reward's band, unreachable and length penalties, on the n-link annulus; NaN if invalid.
+    band_pen, unr, length = penalties(rmin, rmax, (lo, hi), coverage, weights)
     values = {
         "coverage": coverage,
         "w_bar": w_bar,
         "wn_bar": wn_bar,
-        "band_penalty": weights.inner * jnp.maximum(lo - rmin, 0.0) ** 2
-        + weights.outer * jnp.maximum(rmax - hi, 0.0) ** 2,
-        "unreach_penalty": weights.unr * (1.0 - coverage),
-        "length_penalty": weights.length * rmax,
+        "band_penalty": band_pen,
+        "unreach_penalty": unr,
+        "length_penalty": length,
         "n_reach": n_reach,
         "r_min": rmin,
         "r_max": rmax,

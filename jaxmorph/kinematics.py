@@ -22,6 +22,7 @@ __all__ = [
     "manipulability",
     "manipulability_closed_form",
     "reach_tolerance",
+    "annulus_tolerance",
     "safe_sqrt",
 ]
 
@@ -47,9 +48,12 @@ def reach_tolerance(l1: jax.Array, l2: jax.Array, dtype) -> tuple[jax.Array, jax
     (an ellipse near its minor axis) has neighbouring samples only ~1e-6 apart in ``r^2`` at
     N = 720, and a looser tolerance scaled by ``r_max^2`` for both edges wrongly admitted them.
     """
+    return annulus_tolerance(jnp.abs(l1 - l2), l1 + l2, dtype)
+
+
+def annulus_tolerance(rmin: jax.Array, rmax: jax.Array, dtype) -> tuple[jax.Array, jax.Array]:
+    """:func:`reach_tolerance` for any annulus ``[rmin, rmax]`` (also the n-link arms')."""
     eps = float(jnp.finfo(dtype).eps)
-    rmin = jnp.abs(l1 - l2)
-    rmax = l1 + l2
     return 4 * eps * rmin * (rmin + rmax), 4 * eps * rmax * rmax
 
 

@@ -36,7 +36,7 @@ from jax.experimental import checkify
 
 from jaxmorph import _checks
 from jaxmorph._pytree import Struct
-from jaxmorph.kinematics import reach_tolerance, safe_sqrt
+from jaxmorph.kinematics import annulus_tolerance, safe_sqrt
 from jaxmorph.tasks import Task, default_n_points
 
 __all__ = [
@@ -101,6 +101,40 @@ def _split_design(design: Any) -> tuple[jax.Array, jax.Array]:
     return design[..., 0], design[..., 1]
 
 
+def reach_indicator(r2, rmin, rmax, temperature=None, gap_in=None, gap_out=None):
+    """Reachability of squared radii ``r2`` for the annulus ``[rmin, rmax]`` (broadcasting).
+
+    Exact (``temperature=None``): ``rmin^2 - tol_in <= r2 <= rmax^2 + tol_out`` with the few-ulp
+    tolerances of :func:`~jaxmorph.kinematics.annulus_tolerance`, as a 0/1 float. With a
+    temperature ``T`` (metres): ``sigmoid(d_in / T) * sigmoid(d_out / T)`` of the signed distances
+    ``r - r_min`` and ``r_max - r`` (from the squared gaps with the same tolerances, so the
+    ``T -> 0`` limit is the exact indicator). ``gap_in = r2 - rmin^2`` and ``gap_out = rmax^2 - r2``
+    may be passed when already computed. Shared by the 2R and the n-link rewards.
+    """
+    dtype = jnp.result_type(r2, rmin, rmax)
+    gap_in = r2 - rmin * rmin if gap_in is None else gap_in
+    gap_out = rmax * rmax - r2 if gap_out is None else gap_out
+    tol_in, tol_out = annulus_tolerance(rmin, rmax, dtype)
+    if temperature is None:
+        return ((gap_in >= -tol_in) & (gap_out >= -tol_out)).astype(dtype)
+    r = safe_sqrt(r2)
+    t = jnp.asarray(temperature, dtype)
+    tiny = jnp.finfo(dtype).tiny
+    d_in = (gap_in + tol_in) / jnp.maximum(r + rmin, tiny)
+    d_out = (gap_out + tol_out) / jnp.maximum(r + rmax, tiny)
+    return jax.nn.sigmoid(d_in / t) * jax.nn.sigmoid(d_out / t)
+
+
+def penalties(r_min, r_max, band, coverage, weights: "Weights"):
+    """``(band_penalty, unreach_penalty, length_penalty)`` of an annulus ``[r_min, r_max]`` against
+    the task band ``(lo, hi)`` at a given coverage (the paper's Section 4.2; shared with n links)."""
+    lo, hi = band
+    band_pen = weights.inner * jnp.maximum(lo - r_min, 0.0) ** 2 + weights.outer * jnp.maximum(
+        r_max - hi, 0.0
+    ) ** 2
+    return band_pen, weights.unr * (1.0 - coverage), weights.length * r_max
+
+
 def terms_from_radii(
     l1: jax.Array,
     l2: jax.Array,
@@ -131,17 +165,7 @@ def terms_from_radii(
     rmin2 = (l1e - l2e) ** 2
     gap_in = r2 - rmin2  # >= 0 inside the inner radius
     gap_out = rmax2 - r2  # >= 0 inside the outer radius
-    tol_in, tol_out = reach_tolerance(l1e, l2e, dtype)
-    if temperature is None:
-        ind = ((gap_in >= -tol_in) & (gap_out >= -tol_out)).astype(dtype)
-    else:
-        r = safe_sqrt(r2)
-        t = jnp.asarray(temperature, dtype)
-        # Signed distances r - r_min and r_max - r, from the squared gaps with the exact
-        # indicator's tolerance, so that the T -> 0 limit is the exact indicator.
-        d_in = (gap_in + tol_in) / jnp.maximum(r + jnp.abs(l1e - l2e), jnp.finfo(dtype).tiny)
-        d_out = (gap_out + tol_out) / jnp.maximum(r + l1e + l2e, jnp.finfo(dtype).tiny)
-        ind = jax.nn.sigmoid(d_in / t) * jax.nn.sigmoid(d_out / t)
+    ind = reach_indicator(r2, jnp.abs(l1e - l2e), l1e + l2e, temperature, gap_in, gap_out)
     # 2 L1 L2 |sin theta2_k| = sqrt((rmax^2 - r^2)(r^2 - rmin^2)); zero outside the annulus.
     two_w = safe_sqrt(gap_in * gap_out)
     n_total = jnp.sum(weight)
@@ -160,14 +184,9 @@ def terms_from_radii(
     w_bar = 0.5 * w_sum / denom
     wn_bar = w_bar / jnp.where(valid, l1 * l2, 1.0)
     coverage = n_reach / n_total
-    lo, hi = band
     r_min = jnp.abs(l1 - l2)
     r_max = l1 + l2
-    band_pen = weights.inner * jnp.maximum(lo - r_min, 0.0) ** 2 + weights.outer * jnp.maximum(
-        r_max - hi, 0.0
-    ) ** 2
-    unr = weights.unr * (1.0 - coverage)
-    length = weights.length * r_max
+    band_pen, unr, length = penalties(r_min, r_max, band, coverage, weights)
     nan = jnp.asarray(jnp.nan, dtype)
 
     def guard(x):
