@@ -336,8 +336,9 @@ def sb3_throughput(args, problem, ours: dict):
             rate = args.episodes / dt
             r5 = ours.get((agent, widths, 5), np.nan) / rate
             r1 = ours.get((agent, widths, 1), np.nan) / rate
+            fx = lambda x: "-" if not np.isfinite(x) else f"{x:.1f}x"  # noqa: E731  (seed count not run)
             print(f"{agent:<5} {str(widths):<10} {1e3 * dt / args.episodes:>10.2f} {rate:>10.0f} "
-                  f"{r5:>18.1f}x {r1:>17.1f}x", flush=True)
+                  f"{fx(r5):>19} {fx(r1):>18}", flush=True)
 
 
 def protocol(args, problem, optimum: float, devices) -> dict:
