@@ -76,7 +76,7 @@ def dense_flops(batch: int, sizes) -> int:
     return 2 * batch * sum(a * b for a, b in zip(sizes[:-1], sizes[1:]))
 
 
-def update_flops(agent: str, config, obs_dim: int, act_dim: int) -> int:
+def update_flops(agent: str, config, obs_dim: int, act_dim: int, single_task: bool = True) -> int:
     """Matmul FLOPs of one gradient update (SAC/DDPG) or of one PPO rollout's updates.
 
     Backpropagation through a layer costs two matmuls of its forward size (gradients of the inputs
@@ -87,20 +87,24 @@ def update_flops(agent: str, config, obs_dim: int, act_dim: int) -> int:
     * SAC: twin critics (obs + act -> widths -> 1) trained: 2 x 3 F_c; the actor (obs -> widths ->
       2 act: mean and log-std) trained: 3 F_a, through both critics to their action input: 2 x 2 F_c.
     * DDPG: one critic trained: 3 F_c; the actor (obs -> widths -> act): 3 F_a plus 2 F_c.
+    * With ``dedupe_obs`` (the default) on a single task, the actor runs on one row of the
+      minibatch (every row holds the same context): SAC's actor costs 3 F_a at batch 1; DDPG's
+      whole actor loss (actor and critic) runs at batch 1. ``dedupe_obs=False`` counts every row,
+      as Stable-Baselines3 computes them (the equal-work rows).
     * PPO, per rollout: old log-probs and values of the rollout (F_a + F_v at batch ``rollout``),
       then ``epochs x rollout / minibatch`` steps of 3 (F_a + F_v) at batch ``minibatch``.
     """
     w = tuple(config.widths)
+    if agent in ("sac", "ddpg"):
+        b = config.batch_size
+        b_pi = 1 if (single_task and config.dedupe_obs) else b  # rows the actor (loss) runs on
+        fc = lambda n: dense_flops(n, (obs_dim + act_dim,) + w + (1,))  # noqa: E731
     if agent == "sac":
-        b = config.batch_size
-        fc = dense_flops(b, (obs_dim + act_dim,) + w + (1,))
-        fa = dense_flops(b, (obs_dim,) + w + (2 * act_dim,))
-        return 10 * fc + 3 * fa
+        fa = dense_flops(b_pi, (obs_dim,) + w + (2 * act_dim,))
+        return 10 * fc(b) + 3 * fa
     if agent == "ddpg":
-        b = config.batch_size
-        fc = dense_flops(b, (obs_dim + act_dim,) + w + (1,))
-        fa = dense_flops(b, (obs_dim,) + w + (act_dim,))
-        return 5 * fc + 3 * fa
+        fa = dense_flops(b_pi, (obs_dim,) + w + (act_dim,))
+        return 3 * fc(b) + 2 * fc(b_pi) + 3 * fa
     if agent == "ppo":
         mb, ro = config.minibatch_size, config.rollout
         fa = lambda b: dense_flops(b, (obs_dim,) + w + (act_dim,))  # noqa: E731
@@ -283,37 +287,45 @@ def throughput(args, problem, gemm: float, devices) -> dict:
     obs_dim = int(np.shape(problem.task.context())[-1])
     print(f"\n== 2. Throughput: {args.episodes} episodes per seed; ms per seed-episode; "
           f"GFLOP/s of the updates (counted; % of the matmul's {gemm:.0f})")
-    print(f"{'agent':<5} {'widths':<10} {'seeds':>5} {'compile s':>9} {'run s':>7} {'seed-ep/s':>10} "
+    print(f"{'agent':<14} {'widths':<10} {'seeds':>5} {'compile s':>9} {'run s':>7} {'seed-ep/s':>10} "
           f"{'ms/seed-ep':>10} {'vs 1 seed':>9} {'GFLOP/s':>8} {'% matmul':>8}")
+    print("(sac, ddpg: the defaults, whose actor runs on one row of each minibatch of the single task's "
+          "one context (dedupe_obs); 'all rows': dedupe_obs=False, every row as SB3 computes it, at "
+          "5 seeds: the equal-work comparison)")
     ours = {}
     for agent in args.agents:
         for widths, seed_list in (((64, 64), args.seeds), ((256, 256), args.seeds_large)):
-            method = registry.get_method(agent, widths=widths)
-            cfg = method.config
-            flops = update_flops(agent, cfg, obs_dim, problem.dim)
-            total_flops_per_seed = flops * n_updates(agent, cfg, args.episodes)
-            one = None
-            for s in seed_list:
-                compile_s, run = compile_ours(method, problem, s, args.episodes, devices)
-                jax.block_until_ready(run(0))
-                run_s = min(_common.timed(run, r)[0] for r in (1, 2))
-                per = run_s / (s * args.episodes) * 1e3
-                one = per if one is None and s == seed_list[0] else one
-                gf = s * total_flops_per_seed / run_s / 1e9
-                ours[(agent, widths, s)] = s * args.episodes / run_s
-                print(f"{agent:<5} {str(widths):<10} {s:>5} {compile_s:>9.1f} {run_s:>7.2f} "
-                      f"{s * args.episodes / run_s:>10.0f} {per:>10.3f} {per / one:>9.2f} {gf:>8.1f} "
-                      f"{100 * gf / gemm:>7.0f}%", flush=True)
-            xla = xla_step_flops(method, problem)
-            if agent == "ppo":  # XLA counts a loop body once: the rollout's forward + one minibatch step
-                mb = cfg.minibatch_size
-                one_step = update_flops(agent, dataclasses.replace(cfg, epochs=1, rollout=mb), obs_dim, problem.dim)
-                print(f"      {str(widths):<10} FLOPs per rollout counted {flops / 1e6:.1f} M; of them the "
-                      f"rollout's forward + one minibatch step {one_step / 1e6:.1f} M, XLA's count of one "
-                      f"compiled step (loop bodies once) {xla / 1e6:.1f} M")
-            else:
-                print(f"      {str(widths):<10} FLOPs per update: counted {flops * cfg.updates_per_step / 1e6:.1f} M, "
-                      f"XLA's count of one compiled step {xla / 1e6:.1f} M")
+            variants = [(agent, {}, seed_list)]
+            if agent in ("sac", "ddpg"):
+                variants.append((agent + " all rows", dict(dedupe_obs=False), [5 if 5 in seed_list else seed_list[0]]))
+            for label, overrides, seeds_run in variants:
+                method = registry.get_method(agent, widths=widths, **overrides)
+                cfg = method.config
+                flops = update_flops(agent, cfg, obs_dim, problem.dim)
+                total_flops_per_seed = flops * n_updates(agent, cfg, args.episodes)
+                one = None
+                for s in seeds_run:
+                    compile_s, run = compile_ours(method, problem, s, args.episodes, devices)
+                    jax.block_until_ready(run(0))
+                    run_s = min(_common.timed(run, r)[0] for r in (1, 2))
+                    per = run_s / (s * args.episodes) * 1e3
+                    one = per if one is None else one
+                    gf = s * total_flops_per_seed / run_s / 1e9
+                    ours[(label, widths, s)] = s * args.episodes / run_s
+                    vs1 = f"{per / one:.2f}" if label == agent else "-"
+                    print(f"{label:<14} {str(widths):<10} {s:>5} {compile_s:>9.1f} {run_s:>7.2f} "
+                          f"{s * args.episodes / run_s:>10.0f} {per:>10.3f} {vs1:>9} {gf:>8.1f} "
+                          f"{100 * gf / gemm:>7.0f}%", flush=True)
+                xla = xla_step_flops(method, problem)
+                if agent == "ppo":  # XLA counts a loop body once: the rollout's forward + one minibatch step
+                    mb = cfg.minibatch_size
+                    one_step = update_flops(agent, dataclasses.replace(cfg, epochs=1, rollout=mb), obs_dim, problem.dim)
+                    print(f"{label:<14} {str(widths):<10} FLOPs per rollout counted {flops / 1e6:.1f} M; of them the "
+                          f"rollout's forward + one minibatch step {one_step / 1e6:.1f} M, XLA's count of one "
+                          f"compiled step (loop bodies once) {xla / 1e6:.1f} M")
+                else:
+                    print(f"{label:<14} {str(widths):<10} FLOPs per update: counted {flops * cfg.updates_per_step / 1e6:.1f} M, "
+                          f"XLA's count of one compiled step {xla / 1e6:.1f} M")
     return ours
 
 
@@ -324,7 +336,7 @@ def sb3_throughput(args, problem, ours: dict):
     print(f"\n== 2b. Stable-Baselines3 {_common.version('stable-baselines3')} (torch {torch.__version__}, "
           f"2 threads), 1 seed, identical hyperparameters and networks, {args.episodes} episodes")
     print(f"{'agent':<5} {'widths':<10} {'ms/episode':>10} {'seed-ep/s':>10} {'ours 5 seeds / SB3':>19} "
-          f"{'ours 1 seed / SB3':>18}")
+          f"{'ours 1 seed / SB3':>18} {'all rows, 5 seeds / SB3':>24}")
     for agent in args.agents:
         for widths in ((64, 64), (256, 256)):
             cfg = registry.get_method(agent, widths=widths).config
@@ -336,9 +348,10 @@ def sb3_throughput(args, problem, ours: dict):
             rate = args.episodes / dt
             r5 = ours.get((agent, widths, 5), np.nan) / rate
             r1 = ours.get((agent, widths, 1), np.nan) / rate
+            r5_all = ours.get((agent + " all rows", widths, 5), np.nan) / rate
             fx = lambda x: "-" if not np.isfinite(x) else f"{x:.1f}x"  # noqa: E731  (seed count not run)
             print(f"{agent:<5} {str(widths):<10} {1e3 * dt / args.episodes:>10.2f} {rate:>10.0f} "
-                  f"{fx(r5):>19} {fx(r1):>18}", flush=True)
+                  f"{fx(r5):>19} {fx(r1):>18} {fx(r5_all):>24}", flush=True)
 
 
 def protocol(args, problem, optimum: float, devices) -> dict:

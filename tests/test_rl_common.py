@@ -579,3 +579,41 @@ def test_init_has_the_distributions_of_the_modules_own_initialisers():
     assert k.shape == (2, 10, 16) and not np.allclose(k[0], k[1])
     # several modules from one draw: independent parameters
     assert not np.allclose(k, again["params"]["VmapCritic_0"]["MLP_0"]["Dense_0"]["kernel"])
+
+
+@pytest.mark.parametrize("agent,kw", [("sac", {}), ("sac", {"auto_alpha": True}), ("ddpg", {})])
+def test_dedupe_obs_is_the_every_row_update(agent, kw):
+    """On a single task every minibatch row holds the one context, so evaluating the actor on one
+    row (``dedupe_obs``, the default) is the every-row update SB3 computes, to float32 rounding; on a
+    task pool the rows differ and every row is used (bit for bit the same program)."""
+
+    def run(prob, dedupe):
+        m = jm.get_method(agent, widths=(16, 16), batch_size=32, buffer_size=64, learning_starts=40,
+                          dedupe_obs=dedupe, **kw)
+
+        @jax.jit
+        def go(key):
+            s, _ = m.init(key, prob)
+            s, ev = jax.lax.scan(lambda c, k: m.step(c, k, prob), s, jax.random.split(key, 46))
+            return s, ev.rewards
+
+        return go(jax.random.PRNGKey(3))
+
+    (s1, r1), (s0, r0) = run(problem("ellipse"), True), run(problem("ellipse"), False)
+    assert int(s1.episodes) == 46  # 6 updates after the 40 random episodes
+    np.testing.assert_allclose(np.asarray(r1), np.asarray(r0), atol=1e-5, rtol=0)
+    for net in ("actor", "critic"):
+        chex.assert_trees_all_close(getattr(s1, net), getattr(s0, net), atol=2e-6, rtol=1e-5)
+    # ... and the updates did move the actor (the comparison is not of two untouched inits)
+    init_actor = jm.get_method(agent, widths=(16, 16), **kw).init(jax.random.PRNGKey(3), problem("ellipse"))[0].actor
+    assert max(jax.tree_util.tree_leaves(jax.tree_util.tree_map(
+        lambda a, b: float(jnp.max(jnp.abs(a - b))), s1.actor, init_actor))) > 1e-4
+    (p1, q1), (p0, q0) = run(problem("pool"), True), run(problem("pool"), False)
+    chex.assert_trees_all_equal((p1.actor, p1.critic, q1), (p0.actor, p0.critic, q0))
+
+
+def test_policy_rows():
+    obs = jnp.arange(12.0).reshape(4, 3)
+    assert bandit.policy_rows(problem("ellipse"), obs).shape == (1, 3)
+    assert bandit.policy_rows(problem("ellipse"), obs, dedupe=False) is obs
+    assert bandit.policy_rows(problem("pool"), obs) is obs

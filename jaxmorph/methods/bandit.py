@@ -111,6 +111,20 @@ def observe(bits: jax.Array, problem: Problem):
     return idx, ctx[idx]
 
 
+def policy_rows(problem: Problem, obs: jax.Array, dedupe: bool = True) -> jax.Array:
+    """The observations an update evaluates the policy on.
+
+    A single task's minibatch holds its one context in every row, so the policy's output is the
+    same on every row: with ``dedupe`` it is computed on one row and broadcast against the
+    per-row noise and actions (reverse-mode differentiation sums the rows' gradients back into
+    that one evaluation). The loss and its gradient are the per-row ones up to float rounding, at
+    ``1 / batch`` of the policy's FLOPs. A task pool keeps every row (the rows differ).
+    """
+    if dedupe and n_tasks(problem) is None:
+        return obs[:1]
+    return obs
+
+
 def episode_rewards(problem: Problem, idx, actions: jax.Array) -> jax.Array:
     """Rewards ``(n,)`` of ``actions (n, dim)``, each scored on its episode's task."""
     if idx is None:

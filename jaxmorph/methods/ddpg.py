@@ -18,7 +18,9 @@ random actions) are in the buffer. Per update (SB3's order):
 
 1. sample a minibatch ``(s, a, r)`` with replacement;
 2. one Adam step on the critic for ``mean (Q(s, a) - r)^2``;
-3. one Adam step on the actor for ``-mean Q(s, mu(s))`` (the updated critic);
+3. one Adam step on the actor for ``-mean Q(s, mu(s))`` (the updated critic). On a single task
+   every row's ``s`` is the one context, so the mean is one row's value: with ``dedupe_obs`` (the
+   default) it is computed on one row, the same loss and gradient at 1/batch of the cost;
 4. Polyak update of the target critic and target actor with ``tau``.
 
 The driver tracks BEST; GREEDY (:func:`recommend`) is the actor's output ``mu(s)`` (no noise).
@@ -87,6 +89,11 @@ class DDPGConfig(bandit.NumericConfig):
       updates_per_step: gradient updates after each step's episodes (SB3's ``gradient_steps``;
         default 1). ``episodes_per_step=k, updates_per_step=1`` makes k times fewer updates (faster,
         further from the paper's one update per episode).
+      dedupe_obs: on a single task every minibatch row has the same observation, so each update
+        evaluates the actor on one row and broadcasts it (:func:`~jaxmorph.methods.bandit.policy_rows`;
+        the same loss and gradient up to float rounding, at 1/batch of the actor's FLOPs). Default
+        True; False evaluates it on every row, as Stable-Baselines3 does (the benchmark's
+        equal-work rows). A task pool always uses every row.
       progress_every: print a progress line every this many episodes (0: never).
     """
 
@@ -102,6 +109,7 @@ class DDPGConfig(bandit.NumericConfig):
     learning_starts: int = 256
     episodes_per_step: int = 1
     updates_per_step: int = 1
+    dedupe_obs: bool = True
     progress_every: int = 0
 
     NUMERIC = ("lr", "noise_std", "tau", "gamma")
@@ -112,6 +120,7 @@ class DDPGConfig(bandit.NumericConfig):
             _checks.check_int(name, getattr(self, name), minimum=1)
         _checks.check_int("learning_starts", self.learning_starts, minimum=0)
         _checks.check_int("progress_every", self.progress_every, minimum=0)
+        bandit.check_bool("dedupe_obs", self.dedupe_obs)
         _checks.check_choice("activation", self.activation, tuple(bandit.ACTIVATIONS))
         bandit.check_real("lr", self.lr, low=0.0, low_open=True)
         bandit.check_real("gamma", self.gamma, low=0.0, high=1.0)
@@ -210,9 +219,12 @@ def build(config: DDPGConfig) -> core.Method:
         upd, critic_opt = tx.update(grad, state.critic_opt, state.critic)
         critic_params = optax.apply_updates(state.critic, upd)
 
-        # -- actor: ascend the updated critic along the deterministic policy
+        # -- actor: ascend the updated critic along the deterministic policy. On a single task
+        #    every row holds the same context, so mu(s) and Q(s, mu(s)) are one row's (policy_rows).
+        obs_pi = bandit.policy_rows(problem, obs, config.dedupe_obs)
+
         def actor_loss(p):
-            return -jnp.mean(critic.apply(critic_params, obs, mu.apply(p, obs)))
+            return -jnp.mean(critic.apply(critic_params, obs_pi, mu.apply(p, obs_pi)))
 
         grad = jax.grad(actor_loss)(state.actor)
         upd, actor_opt = tx.update(grad, state.actor_opt, state.actor)

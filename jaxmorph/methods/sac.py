@@ -21,6 +21,11 @@ random actions) are in the buffer. Per update (SB3's order):
 4. one Adam step on the actor for ``mean(alpha log pi(a_pi|s) - min_i Q_i(s, a_pi))``;
 5. Polyak update of the target critic with ``tau``.
 
+On a single task every row's ``s`` is the one context, so the policy's mean and std are the same
+on every row: with ``dedupe_obs`` (the default) steps 2 and 4 compute them on one row and broadcast
+them against each row's noise (the critics still see every row's ``a_pi``), the same losses and
+gradients at 1/batch of the actor's cost.
+
 The driver tracks BEST; GREEDY (:func:`recommend`) is the deterministic policy ``tanh(mean(s))``.
 ``Result.extras`` holds the trained actor (``"actor"``) and critics (``"critic"``) parameters and
 ``alpha`` per seed; :func:`policy_action` asks the trained policy for the design of any (unseen)
@@ -90,6 +95,11 @@ class SACConfig(bandit.NumericConfig):
       updates_per_step: gradient updates after each step's episodes (SB3's ``gradient_steps``;
         default 1). ``episodes_per_step=k, updates_per_step=1`` makes k times fewer updates (faster,
         further from the paper's one update per episode).
+      dedupe_obs: on a single task every minibatch row has the same observation, so each update
+        evaluates the actor on one row and broadcasts it (:func:`~jaxmorph.methods.bandit.policy_rows`;
+        the same loss and gradient up to float rounding, at 1/batch of the actor's FLOPs). Default
+        True; False evaluates it on every row, as Stable-Baselines3 does (the benchmark's
+        equal-work rows). A task pool always uses every row.
       progress_every: print a progress line every this many episodes (0: never).
     """
 
@@ -107,6 +117,7 @@ class SACConfig(bandit.NumericConfig):
     learning_starts: int = 256
     episodes_per_step: int = 1
     updates_per_step: int = 1
+    dedupe_obs: bool = True
     progress_every: int = 0
 
     NUMERIC = ("lr", "alpha", "tau", "gamma")
@@ -117,6 +128,7 @@ class SACConfig(bandit.NumericConfig):
             _checks.check_int(name, getattr(self, name), minimum=1)
         _checks.check_int("learning_starts", self.learning_starts, minimum=0)
         _checks.check_int("progress_every", self.progress_every, minimum=0)
+        bandit.check_bool("dedupe_obs", self.dedupe_obs)
         _checks.check_choice("activation", self.activation, tuple(bandit.ACTIVATIONS))
         bandit.check_real("lr", self.lr, low=0.0, low_open=True)
         bandit.check_real("gamma", self.gamma, low=0.0, high=1.0)
@@ -223,12 +235,14 @@ def build(config: SACConfig) -> core.Method:
         target_entropy = -float(problem.dim) if config.target_entropy is None else config.target_entropy
         bits, eps = draws  # (batch,) words for the minibatch rows, (batch, dim) policy noise
         obs, action, reward = bandit.replay(state.buffer, bits)
+        # the policy's mean and std on one row when every row holds the same context (policy_rows)
+        obs_pi = bandit.policy_rows(problem, obs, config.dedupe_obs)
 
         # -- entropy coefficient
         log_alpha, alpha_opt = state.log_alpha, state.alpha_opt
         if config.auto_alpha:
             alpha = jnp.exp(log_alpha)
-            _, log_prob = sample_action(pi, state.actor, obs, eps)
+            _, log_prob = sample_action(pi, state.actor, obs_pi, eps)
             excess = jax.lax.stop_gradient(log_prob + target_entropy)
             grad = jax.grad(lambda la: -jnp.mean(la * excess))(log_alpha)
             upd, alpha_opt = tx.update(grad, alpha_opt, log_alpha)
@@ -249,7 +263,7 @@ def build(config: SACConfig) -> core.Method:
 
         # -- actor (against the updated critics, on the same policy sample as the alpha step)
         def actor_loss(p):
-            a, log_prob = sample_action(pi, p, obs, eps)
+            a, log_prob = sample_action(pi, p, obs_pi, eps)  # (batch, dim): eps differs per row
             q = jnp.min(critic.apply(critic_params, obs, a), axis=0)
             return jnp.mean(alpha * log_prob - q)
 
