@@ -584,8 +584,8 @@ def test_init_has_the_distributions_of_the_modules_own_initialisers():
 @pytest.mark.parametrize("agent,kw", [("sac", {}), ("sac", {"auto_alpha": True}), ("ddpg", {})])
 def test_dedupe_obs_is_the_every_row_update(agent, kw):
     """On a single task every minibatch row holds the one context, so evaluating the actor on one
-    row (``dedupe_obs``, the default) is the every-row update SB3 computes, to float32 rounding; on a
-    task pool the rows differ and every row is used (bit for bit the same program)."""
+    row (``dedupe_obs``, the default) is the every-row update SB3 computes, to float32 rounding (a
+    task pool keeps every row: ``test_policy_rows``)."""
 
     def run(prob, dedupe):
         m = jm.get_method(agent, widths=(16, 16), batch_size=32, buffer_size=64, learning_starts=40,
@@ -599,6 +599,14 @@ def test_dedupe_obs_is_the_every_row_update(agent, kw):
 
         return go(jax.random.PRNGKey(3))
 
+    def step_flops(dedupe):  # XLA's FLOP count of one compiled step (with its update)
+        m = jm.get_method(agent, widths=(16, 16), batch_size=32, learning_starts=0, dedupe_obs=dedupe, **kw)
+        state, _ = m.init(jax.random.PRNGKey(0), problem("ellipse"))
+        ca = jax.jit(m.step).lower(state, jax.random.PRNGKey(1), problem("ellipse")).compile().cost_analysis()
+        return float((ca[0] if isinstance(ca, (list, tuple)) else ca)["flops"])
+
+    # the one-row path is the one taken (fewer FLOPs: the actor's work no longer scales with batch)
+    assert step_flops(True) < 0.9 * step_flops(False)
     (s1, r1), (s0, r0) = run(problem("ellipse"), True), run(problem("ellipse"), False)
     assert int(s1.episodes) == 46  # 6 updates after the 40 random episodes
     np.testing.assert_allclose(np.asarray(r1), np.asarray(r0), atol=1e-5, rtol=0)
@@ -608,11 +616,10 @@ def test_dedupe_obs_is_the_every_row_update(agent, kw):
     init_actor = jm.get_method(agent, widths=(16, 16), **kw).init(jax.random.PRNGKey(3), problem("ellipse"))[0].actor
     assert max(jax.tree_util.tree_leaves(jax.tree_util.tree_map(
         lambda a, b: float(jnp.max(jnp.abs(a - b))), s1.actor, init_actor))) > 1e-4
-    (p1, q1), (p0, q0) = run(problem("pool"), True), run(problem("pool"), False)
-    chex.assert_trees_all_equal((p1.actor, p1.critic, q1), (p0.actor, p0.critic, q0))
 
 
 def test_policy_rows():
+    """One row on a single task; every row (the same array) on a pool or with ``dedupe=False``."""
     obs = jnp.arange(12.0).reshape(4, 3)
     assert bandit.policy_rows(problem("ellipse"), obs).shape == (1, 3)
     assert bandit.policy_rows(problem("ellipse"), obs, dedupe=False) is obs
