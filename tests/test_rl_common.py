@@ -587,27 +587,25 @@ def test_dedupe_obs_is_the_every_row_update(agent, kw):
     row (``dedupe_obs``, the default) is the every-row update SB3 computes, to float32 rounding (a
     task pool keeps every row: ``test_policy_rows``)."""
 
-    def run(prob, dedupe):
+    def run(dedupe):
+        """46 episodes (6 updates after 40 random ones); the result and XLA's FLOP count."""
         m = jm.get_method(agent, widths=(16, 16), batch_size=32, buffer_size=64, learning_starts=40,
                           dedupe_obs=dedupe, **kw)
+        prob = problem("ellipse")
 
-        @jax.jit
         def go(key):
             s, _ = m.init(key, prob)
             s, ev = jax.lax.scan(lambda c, k: m.step(c, k, prob), s, jax.random.split(key, 46))
             return s, ev.rewards
 
-        return go(jax.random.PRNGKey(3))
+        key = jax.random.PRNGKey(3)
+        compiled = jax.jit(go).lower(key).compile()
+        ca = compiled.cost_analysis()
+        return compiled(key), float((ca[0] if isinstance(ca, (list, tuple)) else ca)["flops"])
 
-    def step_flops(dedupe):  # XLA's FLOP count of one compiled step (with its update)
-        m = jm.get_method(agent, widths=(16, 16), batch_size=32, learning_starts=0, dedupe_obs=dedupe, **kw)
-        state, _ = m.init(jax.random.PRNGKey(0), problem("ellipse"))
-        ca = jax.jit(m.step).lower(state, jax.random.PRNGKey(1), problem("ellipse")).compile().cost_analysis()
-        return float((ca[0] if isinstance(ca, (list, tuple)) else ca)["flops"])
-
+    ((s1, r1), flops1), ((s0, r0), flops0) = run(True), run(False)
     # the one-row path is the one taken (fewer FLOPs: the actor's work no longer scales with batch)
-    assert step_flops(True) < 0.9 * step_flops(False)
-    (s1, r1), (s0, r0) = run(problem("ellipse"), True), run(problem("ellipse"), False)
+    assert flops1 < 0.9 * flops0
     assert int(s1.episodes) == 46  # 6 updates after the 40 random episodes
     np.testing.assert_allclose(np.asarray(r1), np.asarray(r0), atol=1e-5, rtol=0)
     for net in ("actor", "critic"):
