@@ -17,7 +17,7 @@ re-runs experiments gets the warm numbers after the first run.
 To use the cache in your own scripts (before the first jit call)::
 
     jax.config.update("jax_compilation_cache_dir", "/path/to/cache")
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)  # cache every compile
 """
 
 from __future__ import annotations
