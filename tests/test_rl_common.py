@@ -622,3 +622,84 @@ def test_policy_rows():
     assert bandit.policy_rows(problem("ellipse"), obs).shape == (1, 3)
     assert bandit.policy_rows(problem("ellipse"), obs, dedupe=False) is obs
     assert bandit.policy_rows(problem("pool"), obs) is obs
+
+
+def test_double_critic_is_each_critic_on_the_shared_inputs():
+    """The ensemble (each member on its own copy of the inputs, behind an optimisation barrier)
+    gives what each member's own Critic gives on the shared inputs: values and gradients (under
+    jit), and each seed's values under vmap over a seed axis of parameters."""
+    obs = jax.random.normal(jax.random.PRNGKey(0), (32, 7))
+    act = jax.random.uniform(jax.random.PRNGKey(1), (32, 3), minval=-1, maxval=1)
+    pair = jm.methods.nets.DoubleCritic((16, 8))
+    params = pair.init(jax.random.PRNGKey(2), obs, act)
+    member = jm.methods.nets.Critic((16, 8))
+
+    def member_params(i):
+        return {"params": jax.tree_util.tree_map(lambda x: x[i], params["params"]["VmapCritic_0"])}
+
+    def loss_pair(p, a):
+        q = pair.apply(p, obs, a)
+        return jnp.sum(jnp.min(q, axis=0) ** 2) + jnp.sum(q[1])
+
+    def loss_members(p, a):
+        q = jnp.stack([
+            member.apply({"params": jax.tree_util.tree_map(lambda x: x[i], p["params"]["VmapCritic_0"])}, obs, a)
+            for i in range(2)
+        ])
+        return jnp.sum(jnp.min(q, axis=0) ** 2) + jnp.sum(q[1])
+
+    q = pair.apply(params, obs, act)
+    for i in range(2):
+        np.testing.assert_allclose(q[i], member.apply(member_params(i), obs, act), rtol=1e-6, atol=1e-6)
+    g_pair = jax.jit(jax.grad(loss_pair, argnums=(0, 1)))(params, act)
+    g_mem = jax.grad(loss_members, argnums=(0, 1))(params, act)
+    for x, y in zip(jax.tree_util.tree_leaves(g_pair), jax.tree_util.tree_leaves(g_mem)):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+    # vmapped over a seed axis of parameters: each seed's values
+    stacked = jax.tree_util.tree_map(lambda x: jnp.stack([x, 2 * x]), params)
+    qs = jax.jit(jax.vmap(lambda p: pair.apply(p, obs, act)))(stacked)
+    np.testing.assert_allclose(qs[0], q, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(qs[1], pair.apply(jax.tree_util.tree_map(lambda x: 2 * x, params), obs, act),
+                               rtol=1e-6, atol=1e-6)
+
+
+def test_step_draws_are_jax_randoms_numbers():
+    """The unrolled threefry gives jax.random's words exactly: split, bits and normal, for raw and
+    typed keys, under jit and vmap; other key kinds and float64 fall back to jax.random."""
+    def reference(key, shape, n):
+        k_normal, k_bits = jax.random.split(key)
+        return jax.random.normal(k_normal, shape, jnp.float32), jax.random.bits(k_bits, (n,), jnp.uint32)
+
+    for seed in (0, 7, 2**31 + 5):
+        for key in (jax.random.PRNGKey(seed), jax.random.key(seed)):
+            got = jax.jit(lambda k: bandit.step_draws(k, (257, 3), 261, jnp.float32))(key)
+            for x, y in zip(got, reference(key, (257, 3), 261)):
+                np.testing.assert_array_equal(x, y)
+            ref_keys = jax.random.split(key)
+            if jnp.issubdtype(ref_keys.dtype, jax.dtypes.prng_key):
+                ref_keys = jax.random.key_data(ref_keys)
+            np.testing.assert_array_equal(jnp.stack(bandit.random_split(key)), ref_keys)
+    keys = jax.random.split(jax.random.PRNGKey(3), 5)
+    normal, bits = jax.jit(jax.vmap(lambda k: bandit.step_draws(k, (4, 3), 9, jnp.float32)))(keys)
+    for i in range(5):
+        for x, y in zip((normal[i], bits[i]), reference(keys[i], (4, 3), 9)):
+            np.testing.assert_array_equal(x, y)
+    # the hash itself, against the primitive on random counters and keys
+    from jax.extend.random import threefry2x32_p
+
+    words = jax.random.bits(jax.random.PRNGKey(4), (4, 64), jnp.uint32)
+    for x, y in zip(bandit.threefry2x32(words[0, 0], words[1, 0], words[2], words[3]),
+                    threefry2x32_p.bind(words[0, 0], words[1, 0], words[2], words[3])):
+        np.testing.assert_array_equal(x, y)
+    # fall-backs: an rbg key, and float64 normals
+    rbg = jax.random.key(1, impl="rbg")
+    k_normal, k_bits = jax.random.split(rbg)
+    got = bandit.step_draws(rbg, (3, 2), 5, jnp.float32)
+    np.testing.assert_array_equal(got[0], jax.random.normal(k_normal, (3, 2), jnp.float32))
+    np.testing.assert_array_equal(got[1], jax.random.bits(k_bits, (5,), jnp.uint32))
+    with jax.enable_x64(True):
+        key = jax.random.PRNGKey(5)
+        got = bandit.step_draws(key, (3, 2), 5, jnp.float64)
+        k_normal, _ = jax.random.split(key)
+        assert got[0].dtype == jnp.float64
+        np.testing.assert_array_equal(got[0], jax.random.normal(k_normal, (3, 2), jnp.float64))
