@@ -87,18 +87,22 @@ def update_flops(agent: str, config, obs_dim: int, act_dim: int) -> int:
     * SAC: twin critics (obs + act -> widths -> 1) trained: 2 x 3 F_c; the actor (obs -> widths ->
       2 act: mean and log-std) trained: 3 F_a, through both critics to their action input: 2 x 2 F_c.
     * DDPG: one critic trained: 3 F_c; the actor (obs -> widths -> act): 3 F_a plus 2 F_c.
-    * With ``dedupe_obs`` (the default) on a single task (every problem here), the actor runs on
-      one row of the minibatch (every row holds the same context): SAC's actor costs 3 F_a at
-      batch 1; DDPG's whole actor loss (actor and critic) runs at batch 1. ``dedupe_obs=False`` counts every row,
-      as Stable-Baselines3 computes them (the equal-work rows).
+    * With ``dedupe_obs`` (the default) on a single task (every problem here), every row of the
+      minibatch holds the same context: the actor runs on one row (SAC's actor costs 3 F_a at batch
+      1; DDPG's whole actor loss, actor and critic, runs at batch 1), and the critics' first layer
+      meets the observation on one row (its observation columns cost one row, its action columns
+      every row). ``dedupe_obs=False`` counts every row, as Stable-Baselines3 computes them (the
+      equal-work rows).
     * PPO, per rollout: old log-probs and values of the rollout (F_a + F_v at batch ``rollout``),
       then ``epochs x rollout / minibatch`` steps of 3 (F_a + F_v) at batch ``minibatch``.
     """
     w = tuple(config.widths)
     if agent in ("sac", "ddpg"):
         b = config.batch_size
-        b_pi = 1 if config.dedupe_obs else b  # rows the actor (loss) runs on
-        fc = lambda n: dense_flops(n, (obs_dim + act_dim,) + w + (1,))  # noqa: E731
+        b_pi = 1 if config.dedupe_obs else b  # rows the actor (loss) and the observation run on
+
+        def fc(n):  # a critic's forward at n action rows, its observation columns on min(n, b_pi)
+            return dense_flops(n, (obs_dim + act_dim,) + w + (1,)) - 2 * (n - min(n, b_pi)) * obs_dim * w[0]
     if agent == "sac":
         fa = dense_flops(b_pi, (obs_dim,) + w + (2 * act_dim,))
         return 10 * fc(b) + 3 * fa

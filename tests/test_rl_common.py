@@ -703,3 +703,34 @@ def test_step_draws_are_jax_randoms_numbers():
         k_normal, _ = jax.random.split(key)
         assert got[0].dtype == jnp.float64
         np.testing.assert_array_equal(got[0], jax.random.normal(k_normal, (3, 2), jnp.float64))
+
+
+def test_parts_dense_is_dense_on_the_concatenation():
+    """PartsDense on (one observation row, many action rows) gives nn.Dense on the broadcast
+    concatenation, values and gradients, with nn.Dense's parameters; on an array it is nn.Dense."""
+    import flax.linen as flax_nn
+
+    obs = jax.random.normal(jax.random.PRNGKey(0), (1, 7))
+    act = jax.random.normal(jax.random.PRNGKey(1), (16, 3))
+    full = jnp.concatenate([jnp.broadcast_to(obs, (16, 7)), act], -1)
+    layer, dense = jm.methods.nets.PartsDense(5), flax_nn.Dense(5)
+    params = layer.init(jax.random.PRNGKey(2), (obs, act))
+    ref_params = dense.init(jax.random.PRNGKey(2), full)
+    for x, y in zip(jax.tree_util.tree_leaves(params), jax.tree_util.tree_leaves(ref_params)):
+        np.testing.assert_array_equal(x, y)
+    assert jax.tree_util.tree_structure(params) == jax.tree_util.tree_structure(ref_params)
+    np.testing.assert_allclose(layer.apply(params, (obs, act)), dense.apply(params, full), rtol=1e-6, atol=1e-6)
+    np.testing.assert_array_equal(layer.apply(params, full), dense.apply(params, full))
+
+    def loss_parts(p, o, a):
+        return jnp.sum(jnp.tanh(layer.apply(p, (o, a))) ** 2)
+
+    def loss_full(p, o, a):
+        return jnp.sum(jnp.tanh(dense.apply(p, jnp.concatenate([jnp.broadcast_to(o, (16, 7)), a], -1))) ** 2)
+
+    for x, y in zip(jax.tree_util.tree_leaves(jax.grad(loss_parts, argnums=(0, 1, 2))(params, obs, act)),
+                    jax.tree_util.tree_leaves(jax.grad(loss_full, argnums=(0, 1, 2))(params, obs, act))):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+    # a critic's MLP keeps the parameter tree of a plain stack of Dense layers
+    tree = jm.methods.nets.Critic((8, 4)).init(jax.random.PRNGKey(3), obs, act)["params"]["MLP_0"]
+    assert sorted(tree) == ["Dense_0", "Dense_1", "Dense_2"] and tree["Dense_0"]["kernel"].shape == (10, 8)

@@ -5,8 +5,9 @@ context (:meth:`~jaxmorph.tasks.Task.context`: kind one-hot, two size parameters
 is a point of ``[-1, 1]^dim`` that ``problem.design`` maps to the physical box, the reward comes back
 at once and the episode ends. This module holds what every off-policy agent needs around that:
 
-* :func:`step_draws`, :func:`replay`: all of a step's random numbers in two draws (compile time),
-  and minibatches drawn with replacement from the replay buffer;
+* :func:`step_draws`, :func:`replay`: all of a step's random numbers in two draws (compile time;
+  jax.random's numbers from an unrolled threefry, without the CPU's rolled loop), and minibatches
+  drawn with replacement from the replay buffer;
 * :func:`n_tasks`, :func:`observe`, :func:`episode_rewards`: a problem whose task has a batch shape
   ``(K,)`` is a *task pool* (:mod:`jaxmorph.contextual`): each episode draws a task index uniformly,
   observes that task's context and is rewarded by that task alone;
@@ -38,7 +39,8 @@ from jaxmorph.methods import core
 from jaxmorph.problem import Problem
 
 __all__ = [
-    "step_draws", "random_split", "random_bits", "random_normal", "threefry2x32", "uniform_from_bits", "index_from_bits", "replay", "n_tasks", "observe",
+    "step_draws", "random_split", "random_bits", "random_normal", "threefry2x32", "uniform_from_bits",
+    "index_from_bits", "replay", "n_tasks", "observe",
     "first_context", "all_contexts", "episode_rewards", "report_progress", "NumericConfig", "sweep", "mlp_shape",
     "init_mlp_params", "ACTIVATIONS", "check_real", "check_widths", "check_bool",
 ]
@@ -182,13 +184,15 @@ def observe(bits: jax.Array, problem: Problem):
 
 
 def policy_rows(problem: Problem, obs: jax.Array, dedupe: bool = True) -> jax.Array:
-    """The observations an update evaluates the policy on.
+    """The observations an update evaluates the policy (and the critics' observation columns) on.
 
     A single task's minibatch holds its one context in every row, so the policy's output is the
     same on every row: with ``dedupe`` it is computed on one row and broadcast against the
     per-row noise and actions (reverse-mode differentiation sums the rows' gradients back into
-    that one evaluation). The loss and its gradient are the per-row ones up to float rounding, at
-    ``1 / batch`` of the policy's FLOPs. A task pool keeps every row (the rows differ).
+    that one evaluation). The critics take this one row beside every row's action
+    (:class:`~jaxmorph.methods.nets.PartsDense`). The loss and its gradient are the per-row ones
+    up to float rounding, at ``1 / batch`` of the policy's FLOPs. A task pool keeps every row (the
+    rows differ).
     """
     if dedupe and n_tasks(problem) is None:
         return obs[:1]

@@ -38,7 +38,9 @@ alone; GREEDY is then the policy's action for every task of the pool (``greedy_a
 optimiser state add about 0.2 MB per seed at (64, 64)).
 
 **Randomness** is drawn once per step (:func:`~jaxmorph.methods.bandit.step_draws`): each
-``jax.random`` call is a threefry loop that costs XLA ~0.5 s of compile time on a CPU.
+random-number call costs XLA compile time. The numbers are ``jax.random``'s (threefry) exactly, from
+an unrolled hash: a CPU lowers ``jax.random``'s as a rolled loop whose trips cost about 7% of a
+(64, 64) SAC update.
 """
 
 from __future__ import annotations
@@ -90,10 +92,12 @@ class DDPGConfig(bandit.NumericConfig):
         default 1). ``episodes_per_step=k, updates_per_step=1`` makes k times fewer updates (faster,
         further from the paper's one update per episode).
       dedupe_obs: on a single task every minibatch row has the same observation, so each update
-        evaluates the actor on one row and broadcasts it (:func:`~jaxmorph.methods.bandit.policy_rows`;
-        the same loss and gradient up to float rounding, at 1/batch of the actor's FLOPs). Default
-        True; False evaluates it on every row, as Stable-Baselines3 does (the benchmark's
-        equal-work rows). A task pool always uses every row.
+        evaluates the actor on one row and broadcasts it, and the critics' first layer meets the
+        observation on one row (:func:`~jaxmorph.methods.bandit.policy_rows`,
+        :class:`~jaxmorph.methods.nets.PartsDense`; the same loss and gradient up to float
+        rounding, at 1/batch of the actor's FLOPs and of the critics' observation columns). Default
+        True; False evaluates every row, as Stable-Baselines3 does (the benchmark's equal-work
+        rows). A task pool always uses every row.
       progress_every: print a progress line every this many episodes (0: never).
     """
 
@@ -208,21 +212,21 @@ def build(config: DDPGConfig) -> core.Method:
     def update(state: DDPGState, bits, problem) -> DDPGState:
         mu = actor_for(problem)
         obs, action, reward = bandit.replay(state.buffer, bits)  # (batch,) words: the minibatch rows
+        # On a single task every row holds the same context: the critic's observation columns, mu(s)
+        # and Q(s, mu(s)) are one row's (policy_rows).
+        obs_pi = bandit.policy_rows(problem, obs, config.dedupe_obs)
 
         # -- critic: the target is r (terminal episodes: no bootstrap, so no gamma, no target nets)
         target = reward
 
         def critic_loss(p):
-            return jnp.mean((critic.apply(p, obs, action) - target) ** 2)
+            return jnp.mean((critic.apply(p, obs_pi, action) - target) ** 2)
 
         grad = jax.grad(critic_loss)(state.critic)
         upd, critic_opt = tx.update(grad, state.critic_opt, state.critic)
         critic_params = optax.apply_updates(state.critic, upd)
 
-        # -- actor: ascend the updated critic along the deterministic policy. On a single task
-        #    every row holds the same context, so mu(s) and Q(s, mu(s)) are one row's (policy_rows).
-        obs_pi = bandit.policy_rows(problem, obs, config.dedupe_obs)
-
+        # -- actor: ascend the updated critic along the deterministic policy
         def actor_loss(p):
             return -jnp.mean(critic.apply(critic_params, obs_pi, mu.apply(p, obs_pi)))
 

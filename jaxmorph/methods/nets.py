@@ -12,11 +12,43 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-__all__ = ["MLP", "GaussianActor", "DeterministicActor", "Critic", "DoubleCritic", "ValueNet"]
+__all__ = ["PartsDense", "MLP", "GaussianActor", "DeterministicActor", "Critic", "DoubleCritic", "ValueNet"]
+
+
+class PartsDense(nn.Dense):
+    """``nn.Dense`` (the same parameters and, on an array, the same computation) that also takes a
+    tuple of input parts, concatenated along the last axis.
+
+    Parts of one leading shape are concatenated first. Parts whose leading shapes differ but
+    broadcast (one observation row against 256 action rows) each meet their own rows of the
+    kernel, and the products broadcast: a one-row part costs one row of matmul instead of 256.
+    """
+
+    @nn.compact
+    def __call__(self, inputs):
+        parts = tuple(inputs) if isinstance(inputs, (tuple, list)) else (inputs,)
+        if len({jnp.shape(p)[:-1] for p in parts}) == 1:
+            parts = (jnp.concatenate(parts, -1),) if len(parts) > 1 else parts
+        sizes = [jnp.shape(p)[-1] for p in parts]
+        kernel = self.param("kernel", self.kernel_init, (sum(sizes), self.features), self.param_dtype)
+        bias = self.param("bias", self.bias_init, (self.features,), self.param_dtype) if self.use_bias else None
+        *parts, kernel, bias = self.promote_dtype(*parts, kernel, bias, dtype=self.dtype)
+        y, start = None, 0
+        for part, size in zip(parts, sizes):
+            term = jax.lax.dot_general(
+                part, kernel[start : start + size], (((part.ndim - 1,), (0,)), ((), ())), precision=self.precision
+            )
+            y, start = term if y is None else y + term, start + size
+        if bias is not None:
+            y += jnp.reshape(bias, (1,) * (y.ndim - 1) + (-1,))
+        return y
 
 
 class MLP(nn.Module):
-    """Dense layers of ``widths`` with ``activation``, then a linear layer of ``out`` units."""
+    """Dense layers of ``widths`` with ``activation``, then a linear layer of ``out`` units.
+
+    ``x`` is an array or a tuple of parts of the input (see :class:`PartsDense`, the first layer).
+    """
 
     widths: Sequence[int]
     out: int
@@ -25,10 +57,12 @@ class MLP(nn.Module):
 
     @nn.compact
     def __call__(self, x):
-        for w in self.widths:
-            x = self.activation(nn.Dense(w)(x))
+        # explicit names: the parameter tree of a plain stack of nn.Dense (Dense_0, Dense_1, ...)
+        for i, w in enumerate(self.widths):
+            x = self.activation((PartsDense if i == 0 else nn.Dense)(w, name=f"Dense_{i}")(x))
         init = nn.initializers.variance_scaling(self.final_scale, "fan_avg", "uniform")
-        return nn.Dense(self.out, kernel_init=init)(x)
+        last = PartsDense if not self.widths else nn.Dense
+        return last(self.out, kernel_init=init, name=f"Dense_{len(self.widths)}")(x)
 
 
 class GaussianActor(nn.Module):
@@ -81,7 +115,8 @@ class Critic(nn.Module):
 
     @nn.compact
     def __call__(self, obs, action):
-        return MLP(self.widths, 1, self.activation)(jnp.concatenate([obs, action], -1))[..., 0]
+        # obs may have one row against action's many (one task's context): see PartsDense
+        return MLP(self.widths, 1, self.activation)((obs, action))[..., 0]
 
 
 class DoubleCritic(nn.Module):

@@ -42,7 +42,9 @@ alone; GREEDY is then the policy's action for every task of the pool (``greedy_a
 optimiser state add about 0.2 MB per seed at (64, 64)).
 
 **Randomness** is drawn once per step (:func:`~jaxmorph.methods.bandit.step_draws`): each
-``jax.random`` call is a threefry loop that costs XLA ~0.5 s of compile time on a CPU.
+random-number call costs XLA compile time. The numbers are ``jax.random``'s (threefry) exactly, from
+an unrolled hash: a CPU lowers ``jax.random``'s as a rolled loop whose trips cost about 7% of a
+(64, 64) SAC update.
 """
 
 from __future__ import annotations
@@ -96,10 +98,12 @@ class SACConfig(bandit.NumericConfig):
         default 1). ``episodes_per_step=k, updates_per_step=1`` makes k times fewer updates (faster,
         further from the paper's one update per episode).
       dedupe_obs: on a single task every minibatch row has the same observation, so each update
-        evaluates the actor on one row and broadcasts it (:func:`~jaxmorph.methods.bandit.policy_rows`;
-        the same loss and gradient up to float rounding, at 1/batch of the actor's FLOPs). Default
-        True; False evaluates it on every row, as Stable-Baselines3 does (the benchmark's
-        equal-work rows). A task pool always uses every row.
+        evaluates the actor on one row and broadcasts it, and the critics' first layer meets the
+        observation on one row (:func:`~jaxmorph.methods.bandit.policy_rows`,
+        :class:`~jaxmorph.methods.nets.PartsDense`; the same loss and gradient up to float
+        rounding, at 1/batch of the actor's FLOPs and of the critics' observation columns). Default
+        True; False evaluates every row, as Stable-Baselines3 does (the benchmark's equal-work
+        rows). A task pool always uses every row.
       progress_every: print a progress line every this many episodes (0: never).
     """
 
@@ -235,7 +239,8 @@ def build(config: SACConfig) -> core.Method:
         target_entropy = -float(problem.dim) if config.target_entropy is None else config.target_entropy
         bits, eps = draws  # (batch,) words for the minibatch rows, (batch, dim) policy noise
         obs, action, reward = bandit.replay(state.buffer, bits)
-        # the policy's mean and std on one row when every row holds the same context (policy_rows)
+        # the policy's mean and std, and the critics' observation columns, on one row when every row
+        # holds the same context (policy_rows)
         obs_pi = bandit.policy_rows(problem, obs, config.dedupe_obs)
 
         # -- entropy coefficient
@@ -254,7 +259,7 @@ def build(config: SACConfig) -> core.Method:
         target = reward
 
         def critic_loss(p):
-            q = critic.apply(p, obs, action)  # (2, batch)
+            q = critic.apply(p, obs_pi, action)  # (2, batch)
             return 0.5 * jnp.sum(jnp.mean((q - target) ** 2, axis=-1))
 
         grad = jax.grad(critic_loss)(state.critic)
@@ -264,7 +269,7 @@ def build(config: SACConfig) -> core.Method:
         # -- actor (against the updated critics, on the same policy sample as the alpha step)
         def actor_loss(p):
             a, log_prob = sample_action(pi, p, obs_pi, eps)  # (batch, dim): eps differs per row
-            q = jnp.min(critic.apply(critic_params, obs, a), axis=0)
+            q = jnp.min(critic.apply(critic_params, obs_pi, a), axis=0)
             return jnp.mean(alpha * log_prob - q)
 
         grad = jax.grad(actor_loss)(state.actor)
