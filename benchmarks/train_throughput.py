@@ -11,15 +11,17 @@ Four parts, all in one run, on the paper's ellipse (a = 0.40, b = 0.25, r_hyb, N
 2. **Throughput.** Seed-episodes per second of a training run of ``--episodes`` episodes (the
    first ``learning_starts`` = 256 of SAC/DDPG are uniformly random, as in SB3) for 1, 5, 32, 128
    seeds with (64, 64) networks and ``--seeds-large`` seeds with (256, 256) networks; compile time
-   separate (``jit(...).lower(...).compile()``), each run timed twice with other keys, best kept.
+   separate (``jit(...).lower(...).compile()``), each run timed with other keys by
+   :func:`best_of` (the fastest of 2 to 5 runs: more while they take under 15 s in all).
    The per-seed cost relative to one seed shows how well the seed axis vectorises. Achieved
    GFLOP/s = FLOPs of all updates (counted from the layer sizes, see :func:`update_flops`, and
    cross-checked against XLA's own count of one compiled update) / run time, and its fraction of
    the matmul's. **Stable-Baselines3** (``peers`` extra; torch CPU, ``torch.set_num_threads(2)``,
-   one seed) runs the same number of episodes of the identical one-step environment (the same
-   jaxmorph reward, observation = the task context) with identical hyperparameters and network
-   sizes (:func:`sb3_same_as_ours`), and the ratio of seed-episodes per second is printed
-   (ours at 5 seeds / SB3 at 1 seed, and ours at 1 seed / SB3).
+   one seed; fresh models timed by the same :func:`best_of` as ours) runs the same number of
+   episodes of the identical one-step environment (the same jaxmorph reward, observation = the
+   task context) with identical hyperparameters and network sizes (:func:`sb3_same_as_ours`), and
+   the ratio of seed-episodes per second is printed (ours at 5 seeds / SB3 at 1 seed, and ours at
+   1 seed / SB3).
 3. **The paper protocol** (Table 5: 5 seeds x 5,000 episodes) with each agent's defaults: wall
    time (compile + run), BEST and GREEDY gaps to the dense-grid optimum, and the wall time until
    the best design sampled is within 1e-3 of the optimum (median seed; every seed).
@@ -36,6 +38,7 @@ import argparse
 import dataclasses
 import os
 import sys
+from typing import Callable
 
 
 def _early_cpu_devices(argv) -> None:
@@ -171,6 +174,16 @@ def compile_ours(method, problem, n_seeds: int, episodes: int, devices, base: in
         return compiled(problem, keys_for(r, seeds))
 
     return compile_s, run
+
+
+def best_of(run: Callable[[int], float], min_runs: int = 2, max_runs: int = 5, budget_s: float = 15.0) -> float:
+    """The fastest of ``run(1), run(2), ...`` (seconds each): at least ``min_runs``, then more
+    while the runs so far took under ``budget_s`` in all, up to ``max_runs``. Ours and SB3 are timed
+    by the same rule, so a short run gets several tries on a noisy machine and neither side more."""
+    times = []
+    while len(times) < min_runs or (len(times) < max_runs and sum(times) < budget_s):
+        times.append(run(len(times) + 1))
+    return min(times)
 
 
 def matmul_gflops(n: int = 2048, repeats: int = 10) -> float:
@@ -311,7 +324,7 @@ def throughput(args, problem, gemm: float, devices) -> dict:
                 for s in seeds_run:
                     compile_s, run = compile_ours(method, problem, s, args.episodes, devices)
                     jax.block_until_ready(run(0))
-                    run_s = min(_common.timed(run, r)[0] for r in (1, 2))
+                    run_s = best_of(lambda r: _common.timed(run, r)[0])
                     per = run_s / (s * args.episodes) * 1e3
                     one = per if one is None else one
                     gf = s * total_flops_per_seed / run_s / 1e9
@@ -338,17 +351,21 @@ def sb3_throughput(args, problem, ours: dict):
 
     torch.set_num_threads(2)
     print(f"\n== 2b. Stable-Baselines3 {_common.version('stable-baselines3')} (torch {torch.__version__}, "
-          f"2 threads), 1 seed, identical hyperparameters and networks, {args.episodes} episodes")
+          f"2 threads), 1 seed, identical hyperparameters and networks, {args.episodes} episodes, "
+          f"fresh models timed as ours (best_of)")
     print(f"{'agent':<5} {'widths':<10} {'ms/episode':>10} {'seed-ep/s':>10} {'ours 5 seeds / SB3':>19} "
           f"{'ours 1 seed / SB3':>18} {'all rows, 5 seeds / SB3':>24}")
     for agent in args.agents:
         for widths in ((64, 64), (256, 256)):
             cfg = registry.get_method(agent, widths=widths).config
-            env = make_env(problem, squash=(agent == "ppo"))
-            model = sb3_same_as_ours(agent, cfg, env, seed=1)
-            t0 = time.perf_counter()
-            model.learn(total_timesteps=args.episodes)
-            dt = time.perf_counter() - t0
+
+            def one_run(seed):  # a fresh model per run, as ours runs other keys
+                model = sb3_same_as_ours(agent, cfg, make_env(problem, squash=(agent == "ppo")), seed=seed)
+                t0 = time.perf_counter()
+                model.learn(total_timesteps=args.episodes)
+                return time.perf_counter() - t0
+
+            dt = best_of(one_run)
             rate = args.episodes / dt
             r5 = ours.get((agent, widths, 5), np.nan) / rate
             r1 = ours.get((agent, widths, 1), np.nan) / rate
