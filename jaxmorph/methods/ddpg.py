@@ -92,10 +92,10 @@ class DDPGConfig(bandit.NumericConfig):
         default 1). ``episodes_per_step=k, updates_per_step=1`` makes k times fewer updates (faster,
         further from the paper's one update per episode).
       dedupe_obs: on a single task every minibatch row has the same observation, so each update
-        evaluates the actor on one row and broadcasts it, and the critics' first layer meets the
+        evaluates the actor on one row and broadcasts it, and the critic's first layer meets the
         observation on one row (:func:`~jaxmorph.methods.bandit.policy_rows`,
         :class:`~jaxmorph.methods.nets.PartsDense`; the same loss and gradient up to float
-        rounding, at 1/batch of the actor's FLOPs and of the critics' observation columns). Default
+        rounding, at 1/batch of the actor's FLOPs and of the critic's observation columns). Default
         True; False evaluates every row, as Stable-Baselines3 does (the benchmark's equal-work
         rows). A task pool always uses every row.
       progress_every: print a progress line every this many episodes (0: never).
