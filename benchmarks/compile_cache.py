@@ -1,23 +1,25 @@
-"""The paper protocol with JAX's persistent compilation cache, cold against warm.
+"""The paper protocol from a fresh process: cold, with JAX's compilation cache, with jaxmorph's cache.
 
 Run:  python benchmarks/compile_cache.py [--agents sac ddpg ppo] [--seeds 5] [--episodes 5000] [--sb3]
+      [--cpu-threads N]
 
-Each agent's paper protocol (``jaxmorph.optimize(agent, paper ellipse, seeds=1..S)``) runs in a
-fresh Python process twice, both with ``jax_compilation_cache_dir`` set to the same new, empty
-directory: the first process compiles and writes the cache, the second reads it. Printed per agent:
-the wall time of the ``optimize`` call in each process (tracing, compile or cache load, and the
-run), the part of it that is not the run (the run itself timed by a second, cached call in the same
-process), the BEST gap to the dense-grid optimum (so the two processes are seen to compute the same
-thing), the saving, and the wall time until a sampled design is within 1e-3 of the optimum (the
-part outside the run plus the run's share up to the median seed's first hit), cold and warm. With
-``--sb3`` (the ``peers`` extra), Stable-Baselines3 with its own defaults (one seed, at most 5,000
-episodes) is trained to the same gap in the same run, and the speed-ups are printed. A user who
-re-runs experiments gets the warm numbers after the first run.
+Each agent's paper protocol (``jaxmorph.optimize(agent, paper ellipse, seeds=1..S)``) runs in four
+fresh Python processes, in two pairs that each share a new, empty directory:
 
-To use the cache in your own scripts (before the first jit call)::
+* **JAX cache**: ``jax_compilation_cache_dir`` set (every compile cached). The first process of the
+  pair is the cold start (trace, lower, compile); the second skips the compile but still traces.
+* **jaxmorph cache**: ``jaxmorph.enable_cache(dir)`` (JAX's compilation cache plus jaxmorph's
+  program cache of ``jax.export``-ed programs). The first process also exports and saves the
+  traced program; the second loads it, so it neither traces nor compiles.
 
-    jax.config.update("jax_compilation_cache_dir", "/path/to/cache")
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)  # cache every compile
+Printed per agent and process: the wall time of the ``optimize`` call outside the run (tracing,
+lowering, compile or cache loads; the run itself is timed by a second, in-memory call in the same
+process; the Python imports of the methods are done before the clock starts), the BEST gap to the
+dense-grid optimum (the four processes compute the same thing), and the wall time until a sampled
+design is within 1e-3 of the optimum (the part outside the run plus the run's share up to the median
+seed's first hit). With ``--sb3`` (the ``peers`` extra), Stable-Baselines3 with its own defaults
+(one seed, at most 5,000 episodes) is trained to the same gap in the same run, and the speed-ups
+are printed. A user who re-runs a script gets the warm numbers after the first run.
 """
 
 from __future__ import annotations
@@ -36,11 +38,18 @@ import _common
 CHILD = r"""
 import json, sys, time
 import jax
-jax.config.update("jax_compilation_cache_dir", sys.argv[1])
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+cache_dir, mode, agent, seeds, episodes, threads = sys.argv[1:7]
 import jaxmorph as jm
+if int(threads):
+    jm.configure_cpu(threads=int(threads), async_dispatch=False)
+if mode == "jax":
+    jax.config.update("jax_compilation_cache_dir", cache_dir)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+else:
+    jm.enable_cache(cache_dir)
 from jaxmorph import ground_truth
-agent, seeds, episodes = sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+seeds, episodes = int(seeds), int(episodes)
+jm.available()  # import the methods' modules (flax, optax) before the clock starts
 problem = jm.problems.paper("ellipse")
 with jax.enable_x64(True):
     optimum = float(ground_truth.optimum(problem).reward)
@@ -53,13 +62,15 @@ jax.block_until_ready(jm.optimize(agent, problem, seeds=range(1, seeds + 1), bud
 run = time.perf_counter() - t0
 gap = float(max(res.gap(optimum, "best")))
 hits = [int(h) for h in res.evals_to_gap(optimum, 1e-3)]
-print(json.dumps({"total": total, "run": run, "gap": gap, "hits": hits, "evals": int(res.n_evals)}))
+print(json.dumps({"total": total, "run": run, "gap": gap, "hits": hits, "evals": int(res.n_evals),
+                  "cache": jm.cache_info()}))
 """
 
 
-def child(cache: str, agent: str, seeds: int, episodes: int) -> dict:
+def child(cache: str, mode: str, agent: str, seeds: int, episodes: int, threads: int) -> dict:
     out = subprocess.run(
-        [sys.executable, "-c", CHILD, cache, agent, str(seeds), str(episodes)], capture_output=True, text=True
+        [sys.executable, "-c", CHILD, cache, mode, agent, str(seeds), str(episodes), str(threads)],
+        capture_output=True, text=True,
     )
     if out.returncode:
         raise RuntimeError(f"the {agent} child process failed:\n{out.stderr[-3000:]}")
@@ -95,26 +106,38 @@ def main(argv=None) -> None:
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--episodes", type=int, default=5000)
     ap.add_argument("--sb3", action="store_true", help="also train SB3 (its defaults) to the same gap")
+    ap.add_argument("--cpu-threads", type=int, default=0,
+                    help="jaxmorph.configure_cpu(threads=N, async_dispatch=False) in the children (0: JAX's defaults)")
     args = ap.parse_args(argv)
     print(_common.header(["stable-baselines3", "torch"] if args.sb3 else []))
     print(f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    print(f"\n{args.seeds} seed(s) x {args.episodes} episodes per call, each agent's defaults; seconds")
-    print(f"{'agent':<5} {'cold total':>10} {'cold not run':>12} {'warm total':>10} {'warm not run':>12} "
-          f"{'saved':>6} {'BEST gap max cold / warm':>25} {'to 1e-3 cold / warm':>20}"
-          + (f" {'SB3 to 1e-3':>11} {'speed-up cold / warm':>21}" if args.sb3 else ""))
+    layout = f"configure_cpu(threads={args.cpu_threads})" if args.cpu_threads else "JAX's CPU defaults"
+    print(f"\n{args.seeds} seed(s) x {args.episodes} episodes per call, each agent's defaults, {layout}; seconds")
+    print("(not run: the first call's time outside the run; cold = first process, warm = second; "
+          "to 1e-3: outside the run + the run's share to the median seed's first hit)")
+    print(f"{'agent':<5} {'run':>5} {'not run: cold / JAX warm':>25} {'jaxmorph cold / warm':>21} "
+          f"{'BEST gap max':>12} {'to 1e-3: cold / JAX warm / jaxmorph warm':>41}"
+          + (f" {'SB3 to 1e-3':>11} {'speed-up (same three)':>24}" if args.sb3 else ""))
     for agent in args.agents:
-        with tempfile.TemporaryDirectory(prefix="jaxmorph-xla-cache-") as cache:
-            cold = child(cache, agent, args.seeds, args.episodes)
-            n_files = sum(len(f) for _, _, f in os.walk(cache))
-            warm = child(cache, agent, args.seeds, args.episodes)
-        tc, tw = to_gap(cold), to_gap(warm)
-        line = (f"{agent:<5} {cold['total']:>10.2f} {cold['total'] - cold['run']:>12.2f} {warm['total']:>10.2f} "
-                f"{warm['total'] - warm['run']:>12.2f} {cold['total'] - warm['total']:>6.2f} "
-                f"{cold['gap']:>12.1e} / {warm['gap']:.1e} {tc:>11.2f} / {tw:.2f}")
+        runs = {}
+        for mode in ("jax", "jaxmorph"):
+            with tempfile.TemporaryDirectory(prefix=f"jaxmorph-{mode}-cache-") as cache:
+                runs[mode, "cold"] = child(cache, mode, agent, args.seeds, args.episodes, args.cpu_threads)
+                runs[mode, "warm"] = child(cache, mode, agent, args.seeds, args.episodes, args.cpu_threads)
+        nr = {k: r["total"] - r["run"] for k, r in runs.items()}
+        run = float(np.median([r["run"] for r in runs.values()]))
+        gaps = {r["gap"] for r in runs.values()}
+        assert runs["jaxmorph", "warm"]["cache"]["hits"] == 1, runs["jaxmorph", "warm"]["cache"]
+        t = [to_gap(runs["jax", "cold"]), to_gap(runs["jax", "warm"]), to_gap(runs["jaxmorph", "warm"])]
+        line = (f"{agent:<5} {run:>5.2f} {nr['jax', 'cold']:>12.2f} / {nr['jax', 'warm']:<10.2f} "
+                f"{nr['jaxmorph', 'cold']:>10.2f} / {nr['jaxmorph', 'warm']:<8.2f} "
+                f"{max(gaps):>12.1e} {' / '.join(f'{x:.2f}' for x in t):>41}")
+        if len(gaps) > 1:
+            line += f"  (gaps differ between processes: {sorted(gaps)})"
         if args.sb3:
             t_sb3 = sb3_to_gap_s(agent)
-            line += f" {t_sb3:>11.2f} {t_sb3 / tc:>12.1f}x / {t_sb3 / tw:.1f}x"
-        print(line + f"   ({n_files} cache files)", flush=True)
+            line += f" {t_sb3:>11.2f} {' / '.join(f'{t_sb3 / x:.1f}x' for x in t):>24}"
+        print(line, flush=True)
     print(f"load average at the end {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 

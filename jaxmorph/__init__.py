@@ -8,7 +8,8 @@ Public API:
 * design spaces: :class:`BoxSpace`, :class:`PhiSpace`; problems: :class:`Problem`,
   :mod:`jaxmorph.problems`;
 * n-link planar arms (kinematics, DLS IK, reward, :class:`NLinkSpace`): :mod:`jaxmorph.arms`;
-* the CPU thread layout (call before JAX starts): :func:`configure_cpu`, :func:`cpu_runtime_info`.
+* the CPU thread layout (call before JAX starts): :func:`configure_cpu`, :func:`cpu_runtime_info`;
+* a warm start across processes (traced programs and executables on disk): :func:`enable_cache`.
 """
 
 from jaxmorph import kinematics
@@ -52,3 +53,7 @@ __all__ += ["NLinkSpace", "arms"]
 from jaxmorph.runtime import configure_cpu, cpu_runtime_info  # noqa: E402
 
 __all__ += ["configure_cpu", "cpu_runtime_info"]
+
+from jaxmorph.cache import cache_info, disable_cache, enable_cache  # noqa: E402
+
+__all__ += ["cache_info", "disable_cache", "enable_cache"]

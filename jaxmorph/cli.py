@@ -27,6 +27,37 @@ def _seeds(values):
         _die(f"--seeds must be integers, got {values!r}")
 
 
+_CACHE_HELP = (
+    "keep traced programs and XLA executables in DIR (default ~/.cache/jaxmorph or $JAXMORPH_CACHE_DIR) "
+    "so that the next run skips tracing and compiling (jaxmorph.enable_cache)"
+)
+
+
+def _add_cache(p) -> None:
+    p.add_argument("--cache", nargs="?", const="", default=None, metavar="DIR", help=_CACHE_HELP)
+
+
+def _enable_cache(args) -> None:
+    if getattr(args, "cache", None) is None:
+        return
+    import jaxmorph as jm
+
+    try:
+        jm.enable_cache(args.cache or None)
+    except (TypeError, ValueError, ImportError) as exc:
+        _die(f"--cache: {exc}")
+
+
+def _cache_line() -> str | None:
+    import jaxmorph as jm
+
+    info = jm.cache_info()
+    if info["dir"] is None:
+        return None
+    return (f"program cache {info['dir']}: {info['hits']} loaded, {info['writes']} written, "
+            f"{info['skipped']} not cacheable")
+
+
 def _run(method: str, problem_name: str, seeds, budget, x64: bool) -> int:
     import jax
 
@@ -65,6 +96,8 @@ def _run(method: str, problem_name: str, seeds, budget, x64: bool) -> int:
         b, g = float(best[i]), float(greedy[i])
         print(f"{s:>6} {d[i, 0]:9.5f} {d[i, 1]:9.5f} {b:10.6f} {gt.reward - b:10.2e} {g:10.6f} {gt.reward - g:10.2e}")
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}")
+    if _cache_line():
+        print(_cache_line())
     return 0
 
 
@@ -144,6 +177,8 @@ def _reproduce(args) -> int:
           f"(jax {outcome.env['jax']} on {outcome.env['device']}; load {outcome.env['load']} at start, "
           f"{outcome.env['load_end']} at end)")
     print(f"summary: {out / report.SUMMARY}")
+    if _cache_line():
+        print(_cache_line())
     return 0
 
 
@@ -175,6 +210,7 @@ def _reproduce_parser(sub):
                    help="RL episodes per seed, also the evaluation budget of CMA-ES/PSO/gradient on the "
                         "ellipse and rectangle (default: 5000; at least 128)")
     p.add_argument("--force", action="store_true", help="write into an existing non-empty --out directory")
+    _add_cache(p)
     return p
 
 
@@ -184,6 +220,7 @@ def main(argv=None) -> int:
 
     p_demo = sub.add_parser("demo", help="CMA-ES on the paper's ellipse, 5 seeds, with the gap to the true optimum")
     p_demo.add_argument("--x64", action="store_true", help="run the optimiser in float64 (the ground truth always is)")
+    _add_cache(p_demo)
 
     p_opt = sub.add_parser("optimize", help="run one method on one paper problem over several seeds")
     p_opt.add_argument("--method", default="cmaes", help="method name (see `jaxmorph methods`)")
@@ -191,6 +228,7 @@ def main(argv=None) -> int:
     p_opt.add_argument("--seeds", nargs="+", default=["1", "2", "3", "4", "5"], help="integer seeds")
     p_opt.add_argument("--budget", type=int, default=None, help="evaluations per seed (default: paper budget)")
     p_opt.add_argument("--x64", action="store_true", help="run the optimiser in float64 (the ground truth always is)")
+    _add_cache(p_opt)
 
     sub.add_parser("methods", help="list the available methods")
 
@@ -201,6 +239,7 @@ def main(argv=None) -> int:
 
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
+    _enable_cache(args)
     if args.command == "reproduce":
         args.argv = argv[1:]
         return _reproduce(args)

@@ -47,3 +47,30 @@ def test_methods_lists_the_registry(capsys):
     assert cli.main(["methods"]) == 0
     names = capsys.readouterr().out.split()
     assert {"cmaes", "pso", "random"} <= set(names)
+
+
+def test_cache_flag_a_second_run_loads_the_program_and_prints_the_same_designs(tmp_path):
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "jaxmorph.cli", "optimize", "--method", "random", "--budget", "64",
+           "--seeds", "1", "2", "--cache", str(tmp_path)]
+    runs = [subprocess.run(cmd, capture_output=True, text=True, timeout=300) for _ in range(2)]
+    for r in runs:
+        assert r.returncode == 0, r.stderr[-2000:]
+    designs = [[ln for ln in r.stdout.splitlines() if re.match(r"^\s+[12]\s", ln)] for r in runs]
+    assert len(designs[0]) == 2 and designs[0] == designs[1]
+    assert "0 loaded, 1 written" in runs[0].stdout.splitlines()[-1]
+    assert "1 loaded, 0 written" in runs[1].stdout.splitlines()[-1]
+    assert any((tmp_path / "xla").iterdir())
+
+
+def test_cache_flag_on_a_file_exits_2_naming_it(tmp_path, capsys):
+    blocker = tmp_path / "not_a_dir"
+    blocker.write_text("x")
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["optimize", "--method", "random", "--cache", str(blocker)])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--cache" in err[0] and "not_a_dir" in err[0]
+    assert jm.cache_info()["dir"] is None

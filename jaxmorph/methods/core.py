@@ -299,7 +299,11 @@ def solve_seeds(
     n_steps = n_steps_for_budget(method, budget)
     n_evals = method.init_evals + n_steps * method.evals_per_step
     if devices is None:
-        out = _solve_seeds_jit(method, n_steps, problem, keys)
+        from jaxmorph import cache  # the program cache (off unless jaxmorph.enable_cache() was called)
+
+        out = cache.solve_cached(method, n_steps, problem, keys) if cache.enabled() else None
+        if out is None:
+            out = _solve_seeds_jit(method, n_steps, problem, keys)
     else:
         out = _solve_seeds_sharded(method, n_steps, problem, keys, devices)
     return Result(**out, n_evals=n_evals, method=method.name, problem=problem.name)

@@ -15,7 +15,7 @@ from jaxmorph import _checks
 from jaxmorph.methods.core import Method, Result, keys_from_seeds, solve_seeds
 from jaxmorph.problem import Problem
 
-__all__ = ["register", "get_method", "available", "optimize"]
+__all__ = ["register", "get_method", "available", "optimize", "is_registry_method"]
 
 _REGISTRY: dict[str, tuple[type, Callable[[Any], Method]]] = {}
 
@@ -39,6 +39,23 @@ def _load_builtin() -> None:
 @functools.lru_cache(maxsize=None)
 def _build(name: str, config: Any) -> Method:
     return _REGISTRY[name][1](config)
+
+
+def is_registry_method(method: Any) -> bool:
+    """Whether ``method`` is the object jaxmorph's own builder made for its config.
+
+    Such a method is determined by its name and config (and jaxmorph's source), which is what
+    the program cache (:mod:`jaxmorph.cache`) keys on; hand-built or user-registered methods are not.
+    """
+    if not isinstance(method, Method) or method.name not in _REGISTRY:
+        return False
+    config_cls, build = _REGISTRY[method.name]
+    if type(method.config) is not config_cls or not getattr(build, "__module__", "").startswith("jaxmorph."):
+        return False
+    try:
+        return _build(method.name, method.config) is method
+    except TypeError:  # an unhashable config (array fields)
+        return False
 
 
 def get_method(name: str, **overrides: Any) -> Method:
