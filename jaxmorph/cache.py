@@ -23,9 +23,10 @@ Results are those of the uncached call, bit for bit (tested). What is cached, an
   inputs, so one entry serves every ellipse), the keys' shape, JAX's tracing configuration
   (``jax_enable_x64`` and the rest of its trace context) and the platform. Editing jaxmorph or
   upgrading a library starts new entries; old ones are never read again (delete the directory to
-  reclaim the space: an entry is 0.2-0.5 MB, the compiled executables 1-3 MB);
+  reclaim the space: a program is 40-80 KB and its executables up to 0.25 MB);
 * files are written atomically (a temporary file, then a rename); a file that cannot be read, or
-  whose stored key differs, is treated as absent and rewritten.
+  whose stored key differs, is treated as absent and rewritten; a write that fails (a full disk, a
+  removed directory) warns and the result is returned all the same.
 
 The cache directory is trusted, as JAX's own compilation cache is: do not point it at a directory
 others can write to.
@@ -270,10 +271,15 @@ def solve_cached(method, n_steps: int, problem, keys):
                     f"({type(e).__name__}: {str(e)[:200]}); it runs uncached", RuntimeWarning, stacklevel=3,
                 )
                 return None
-            _write(path, key, payload)
+            try:
+                _write(path, key, payload)
+                written = 1
+            except OSError as e:  # a full disk or a removed directory: the result is still returned
+                written = 0
+                warnings.warn(f"jaxmorph cache: could not write {str(path)!r} ({e})", RuntimeWarning, stacklevel=3)
             with _lock:
                 _state["misses"] += 1
-                _state["writes"] += 1
+                _state["writes"] += written
         fn = jax.jit(exp.call)
         with _lock:
             _state["programs"][key] = fn

@@ -210,3 +210,14 @@ def test_two_processes_share_the_cache_as_a_rerun_script_would(tmp_path):
     # the warm process traced nothing before its reference calls
     assert warm["ppo"]["traces_before_ref"] == 0
     assert warm["cmaes"]["traces_before_ref"] == 1  # the ppo reference call traced once, cmaes's load none
+
+
+def test_an_unwritable_directory_warns_and_still_returns_the_result(program_cache):
+    import shutil
+
+    shutil.rmtree(program_cache)  # removed under a running process
+    before = _stats()
+    with pytest.warns(RuntimeWarning, match="could not write"):
+        res = jm.optimize("cmaes", ELLIPSE, seeds=(1, 2), budget=120)
+    assert _delta(before) == {"hits": 0, "misses": 1, "writes": 0, "skipped": 0}
+    _same(res, _plain("cmaes", ELLIPSE, (1, 2), 120))
