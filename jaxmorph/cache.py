@@ -155,7 +155,8 @@ def _trace_context() -> str | None:
         if " at 0x" in r:  # an object without a stable repr: only the empty axis env is accepted
             from jax._src import core as jcore
 
-            if isinstance(v, jcore.AxisEnv) and not getattr(v, "axis_sizes", None):
+            empty = not any(getattr(v, a, None) for a in ("axis_sizes", "spmd_axis_names", "explicit_mesh_axis_names"))
+            if isinstance(v, jcore.AxisEnv) and empty:
                 r = "AxisEnv()"
             else:
                 return None
