@@ -37,7 +37,6 @@ from __future__ import annotations
 import hashlib
 import importlib.metadata
 import os
-import tempfile
 import threading
 import warnings
 from pathlib import Path
@@ -218,17 +217,9 @@ def _read(path: Path, key: str):
 
 
 def _write(path: Path, key: str, payload: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(_FORMAT + key.encode() + b"\n" + payload)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    from jaxmorph.report import atomic_write  # a temporary file in the same folder, then a rename
+
+    atomic_write(path, _FORMAT + key.encode() + b"\n" + payload)
 
 
 def _export(method, n_steps: int, problem, keys):
