@@ -127,7 +127,8 @@ def main(argv=None) -> None:
         nr = {k: r["total"] - r["run"] for k, r in runs.items()}
         run = float(np.median([r["run"] for r in runs.values()]))
         gaps = {r["gap"] for r in runs.values()}
-        assert runs["jaxmorph", "warm"]["cache"]["hits"] == 1, runs["jaxmorph", "warm"]["cache"]
+        if runs["jaxmorph", "warm"]["cache"]["hits"] != 1:  # the warm process must have loaded the program
+            raise RuntimeError(f"the warm {agent} process did not load its program: {runs['jaxmorph', 'warm']['cache']}")
         t = [to_gap(runs["jax", "cold"]), to_gap(runs["jax", "warm"]), to_gap(runs["jaxmorph", "warm"])]
         line = (f"{agent:<5} {run:>5.2f} {nr['jax', 'cold']:>12.2f} / {nr['jax', 'warm']:<10.2f} "
                 f"{nr['jaxmorph', 'cold']:>10.2f} / {nr['jaxmorph', 'warm']:<8.2f} "
