@@ -38,6 +38,8 @@ __all__ = [
     "keys_from_seeds",
     "n_steps_for_budget",
     "canonicalize",
+    "keep_best",
+    "nan_to_neginf",
     "TRACE_COUNT",
     "resolve_devices",
 ]
@@ -187,6 +189,30 @@ class Result:
         return "\n".join(lines)
 
 
+def nan_to_neginf(rewards: jax.Array) -> jax.Array:
+    """``rewards`` with NaN (an invalid design) replaced by ``-inf``, so that it never wins."""
+    return jnp.where(jnp.isnan(rewards), -jnp.inf, rewards)
+
+
+def keep_best(actions: jax.Array, rewards: jax.Array, best_a: jax.Array, best_r: jax.Array):
+    """The better of ``(best_a, best_r)`` and the best of ``k`` new evaluations.
+
+    Args:
+      actions: ``(k, dim)`` evaluated actions; rewards: ``(k,)`` their rewards (NaN never wins).
+      best_a, best_r: the incumbent action ``(dim,)`` and reward ``()``.
+
+    Returns:
+      ``(best_a, best_r)``: the incumbent unless a new reward is strictly greater (ties keep the
+      incumbent; among new ones the first maximum wins).
+    """
+    if rewards.shape[0] == 0:
+        return best_a, best_r
+    r = nan_to_neginf(rewards)
+    i = jnp.argmax(r)
+    better = r[i] > best_r
+    return jnp.where(better, actions[i], best_a), jnp.where(better, r[i], best_r)
+
+
 def canonicalize(design: jax.Array) -> jax.Array:
     """Swap L1 and L2 where needed so that ``L1 >= L2``.
 
@@ -230,13 +256,7 @@ def solve(method: Method, problem: Problem, key: jax.Array, n_steps: int):
     dtype = jnp.result_type(float)
 
     def best_of(ev: Evals, best_a, best_r):
-        if ev.rewards.shape[0] == 0:
-            return best_a, best_r
-        # NaN rewards never become BEST.
-        r = jnp.where(jnp.isnan(ev.rewards), -jnp.inf, ev.rewards)
-        i = jnp.argmax(r)
-        better = r[i] > best_r
-        return jnp.where(better, ev.actions[i], best_a), jnp.where(better, r[i], best_r)
+        return keep_best(ev.actions, ev.rewards, best_a, best_r)
 
     best_a, best_r = best_of(ev0, jnp.zeros((problem.dim,), dtype), jnp.asarray(-jnp.inf, dtype))
 
@@ -249,7 +269,7 @@ def solve(method: Method, problem: Problem, key: jax.Array, n_steps: int):
     keys = jax.random.split(k_loop, n_steps)
     (state, best_a, best_r), step_rewards = jax.lax.scan(body, (state, best_a, best_r), keys)
     rewards = jnp.concatenate([ev0.rewards.astype(dtype), step_rewards.reshape(-1).astype(dtype)])
-    curve = jax.lax.cummax(jnp.where(jnp.isnan(rewards), -jnp.inf, rewards))
+    curve = jax.lax.cummax(nan_to_neginf(rewards))
     greedy_a = method.recommend(state, problem)
     return dict(
         best_action=best_a,
