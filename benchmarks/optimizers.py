@@ -65,7 +65,6 @@ import _common  # noqa: E402
 import jaxmorph as jm  # noqa: E402
 from jaxmorph.ground_truth import optimum  # noqa: E402
 from jaxmorph.methods.core import keys_from_seeds, n_steps_for_budget  # noqa: E402
-from jaxmorph.methods.pso import units_per_action  # noqa: E402
 
 TASKS = ("ellipse", "rectangle")
 RL_METHODS = ("sac", "ddpg", "ppo")
@@ -279,7 +278,7 @@ def run_evosax_pso(prob, opt, n_seeds, budget, repeats) -> Run:
     def one(problem, key):
         k_x, k_v, k_init, k_loop = jax.random.split(key, 4)
         x0 = jax.random.uniform(k_x, (n_p, dim), dtype, -1.0, 1.0)
-        v_max = cfg.init_velocity / units_per_action(problem.space, dim, dtype)
+        v_max = cfg.init_velocity / problem.space.units_per_action(dtype)
         v0 = jax.random.uniform(k_v, (n_p, dim), dtype, -1.0, 1.0) * v_max
         r0 = problem(x0)
         state = pso.init(k_init, x0, -r0, params)

@@ -41,9 +41,9 @@ __all__ = [
     "reward_terms",
 ]
 
-from jaxmorph.methods import Result, available, get_method, optimize  # noqa: E402
+from jaxmorph.methods import Result, available, get_method, optimize, sweep  # noqa: E402
 
-__all__ += ["Result", "available", "get_method", "optimize"]
+__all__ += ["Result", "available", "get_method", "optimize", "sweep"]
 
 from jaxmorph import arms  # noqa: E402
 from jaxmorph.arms import NLinkSpace  # noqa: E402

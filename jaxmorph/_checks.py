@@ -1,22 +1,29 @@
 """Eager argument validation shared by the public constructors.
 
-Values that are JAX tracers (a task built inside ``jit``) cannot be inspected, so they are passed
-through unchecked; everything concrete is checked and a bad value raises an error that names the
-argument and shows the value.
+Only host values (Python numbers and strings, NumPy arrays and scalars: what a user types) are
+inspected; a bad one raises an error that names the argument and shows the value. Everything else
+is passed through unchecked: JAX arrays and tracers (the results of a computation, such as a
+gradient, whose values need not be valid parameters) and the placeholders JAX puts into a pytree
+while it transforms one (``None``, ``object()``, abstract values). Pytree constructors run these
+checks in ``__post_init__``, which JAX also calls when it unflattens, so they must let those through.
 """
 
 from __future__ import annotations
 
+import numbers
 from typing import Any
 
 import jax
 import numpy as np
 
+_HOST = (numbers.Number, str, np.ndarray, np.generic)
+
 
 def is_concrete(x: Any) -> bool:
-    """True when ``x`` holds concrete data (not a tracer, not an abstract placeholder)."""
+    """True when ``x`` is host data to inspect: every leaf a Python number or string or a NumPy
+    value (not a JAX array, tracer or placeholder), and at least one leaf."""
     leaves = jax.tree_util.tree_leaves(x)
-    return all(not isinstance(leaf, jax.core.Tracer) for leaf in leaves)
+    return bool(leaves) and all(isinstance(leaf, _HOST) for leaf in leaves)
 
 
 def _short(value: Any) -> str:

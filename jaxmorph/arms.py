@@ -65,8 +65,9 @@ their multiplicities, exactly like the 2R reward. The terms are the 2R reward's
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
+import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -468,46 +469,54 @@ def nlink_terms(design, n, offsets, task, weights, temperature, r2, weight, conf
 # --------------------------------------------------------------------------------------------
 
 
+@flax.struct.dataclass(eq=False)
 class NLinkSpace(Space):
     """The tanh box for an n-link arm: one action per link length, ``L_i in [low, high]``, and with
     ``offsets=True`` one more per joint 2..n, its offset in ``[offset_low, offset_high]`` (the IK's
     start posture; default ``[-pi, 0]``, the elbow-up side). Designs are ``(L1..Ln[, o2..on])``.
 
+    ``low`` and ``high`` are a scalar or ``(n,)`` per link, or ``(2n - 1,)`` with the offsets'
+    bounds included (then ``offset_low`` and ``offset_high`` are not used). ``n``, ``offsets`` and
+    ``ik`` are static (part of the pytree structure).
+
     Its :meth:`terms` is the n-link reward, so ``Problem(task, NLinkSpace(3))`` is a 3-link problem
     that every method optimises unchanged.
     """
 
-    _fields = ("low", "high")
+    low: Any
+    high: Any
+    n: int = flax.struct.field(pytree_node=False)
+    offsets: bool = flax.struct.field(pytree_node=False)
+    ik: IKConfig = flax.struct.field(pytree_node=False)
 
     def __init__(self, n: int, low=0.05, high=0.60, offsets: bool = False, offset_low=-np.pi,
                  offset_high=0.0, ik: IKConfig = IKConfig()):
         n = _checks.check_int("n", n, minimum=2)
         if not isinstance(ik, IKConfig):
             raise TypeError(f"ik must be an IKConfig, got {ik!r}")
-        lo = np.broadcast_to(np.asarray(low, np.float64), (n,))
-        hi = np.broadcast_to(np.asarray(high, np.float64), (n,))
-        if offsets:
-            lo = np.concatenate([lo, np.broadcast_to(np.asarray(offset_low, np.float64), (n - 1,))])
-            hi = np.concatenate([hi, np.broadcast_to(np.asarray(offset_high, np.float64), (n - 1,))])
-        _checks.check_finite("low", lo)
-        _checks.check_finite("high", hi)
-        if not np.all(hi > lo):
-            raise ValueError(f"high must exceed low component-wise, got low={lo.tolist()}, high={hi.tolist()}")
-        if not np.all(lo[:n] > 0):
-            raise ValueError(f"link-length bounds must be > 0, got low={lo[:n].tolist()}")
-        self._set(low=lo.copy(), high=hi.copy(), n=n, offsets=bool(offsets), ik=ik)
+        offsets = bool(offsets)
+        if _checks.is_concrete((low, high)):
+            dim = 2 * n - 1 if offsets else n
 
-    def tree_flatten(self):
-        return (self.low, self.high), (self.n, self.offsets, self.ik)
+            def bounds(name, v, v_offset):
+                v = _checks.as_float_array(name, v)
+                if offsets and v.shape == (dim,):
+                    return v.copy()
+                v = np.broadcast_to(v, (n,))
+                if offsets:
+                    v = np.concatenate([v, np.broadcast_to(np.asarray(v_offset, np.float64), (n - 1,))])
+                return v.copy()
 
-    @classmethod
-    def tree_unflatten(cls, aux, children):
-        obj = object.__new__(cls)
-        obj._set(low=children[0], high=children[1], n=aux[0], offsets=aux[1], ik=aux[2])
-        return obj
-
-    def replace(self, **kw):
-        raise TypeError("NLinkSpace is immutable; build a new one")
+            lo, hi = bounds("low", low, offset_low), bounds("high", high, offset_high)
+            _checks.check_finite("low", lo)
+            _checks.check_finite("high", hi)
+            if not np.all(hi > lo):
+                raise ValueError(f"high must exceed low component-wise, got low={lo.tolist()}, high={hi.tolist()}")
+            if not np.all(lo[:n] > 0):
+                raise ValueError(f"link-length bounds must be > 0, got low={lo[:n].tolist()}")
+            low, high = lo, hi
+        for name, value in (("low", low), ("high", high), ("n", n), ("offsets", offsets), ("ik", ik)):
+            object.__setattr__(self, name, value)
 
     def __repr__(self):
         return f"NLinkSpace(n={self.n}, offsets={self.offsets})"

@@ -24,6 +24,7 @@ with the symmetry quotiented out (L1 >= L2) removes it; ``benchmarks/contextual.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Callable
 
 import jax
@@ -55,21 +56,20 @@ def task_at(task: Task, index) -> Task:
     shape = tuple(task.batch_shape)
     if len(shape) != 1:
         raise ValueError(f"task_at needs a pool of batch shape (K,), got {shape}")
-    children = []
-    for f in task._fields:
-        x = getattr(task, f)
+    picked = {}
+    for f in dataclasses.fields(task):
+        x = getattr(task, f.name)
         if x is None:
-            children.append(None)
             continue
         x = jnp.asarray(x)
         if isinstance(task, Points):
             tail = x.shape[-2:]
-        elif f == "center":
+        elif f.name == "center":
             tail = (2,)
         else:
             tail = ()
-        children.append(jnp.broadcast_to(x, shape + tail)[index])
-    return type(task).tree_unflatten(None, children)
+        picked[f.name] = jnp.broadcast_to(x, shape + tail)[index]
+    return task.replace(**picked)
 
 
 def _check_range(name, r):

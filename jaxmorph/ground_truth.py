@@ -25,9 +25,8 @@ import numpy as np
 
 from jaxmorph import _checks
 from jaxmorph.problem import Problem
-from jaxmorph.spaces import BoxSpace, PhiSpace
 
-__all__ = ["GroundTruth", "optimum", "effective_dims"]
+__all__ = ["GroundTruth", "optimum"]
 
 
 class GroundTruth(NamedTuple):
@@ -37,15 +36,6 @@ class GroundTruth(NamedTuple):
     design: np.ndarray
     reward: float
     n_evals: int
-
-
-def effective_dims(problem: Problem) -> tuple[int, ...]:
-    """Action coordinates the reward depends on (theta2 of the box is redundant)."""
-    if isinstance(problem.space, BoxSpace):
-        return (0, 1)
-    if isinstance(problem.space, PhiSpace):
-        return (0,)
-    return tuple(range(problem.dim))
 
 
 @partial(jax.jit, static_argnums=(2,))
@@ -75,7 +65,8 @@ def optimum(
     """The optimum of ``problem`` over its action box, to ``tol`` in action units.
 
     Args:
-      problem: a :class:`~jaxmorph.problem.Problem` with at most two effective action coordinates.
+      problem: a :class:`~jaxmorph.problem.Problem` with at most two effective action coordinates
+        (its space's :attr:`~jaxmorph.spaces.Space.effective_dims`).
       resolution: points per axis of the initial grid (default 4001 in 1-D, 401 in 2-D).
       n_starts: number of best distinct grid cells refined.
       zoom: cell shrink factor per refinement round.
@@ -89,7 +80,7 @@ def optimum(
     """
     if not isinstance(problem, Problem):
         raise TypeError(f"problem must be a jaxmorph.Problem, got {type(problem).__name__}")
-    dims = effective_dims(problem)
+    dims = problem.space.effective_dims
     if len(dims) > 2:
         raise ValueError(f"ground truth by dense grid supports at most 2 effective dimensions, got {len(dims)}")
     k = len(dims)

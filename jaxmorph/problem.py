@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import flax.struct
 import jax
 
 from jaxmorph import _checks
@@ -19,7 +20,7 @@ from jaxmorph.tasks import Circle, Ellipse, Rectangle, Task, default_n_points
 __all__ = ["Problem", "paper", "PAPER_PROBLEMS"]
 
 
-@jax.tree_util.register_pytree_node_class
+@flax.struct.dataclass(eq=False)
 class Problem:
     """Task + design space + reward.
 
@@ -33,47 +34,41 @@ class Problem:
       name: a label used in reports.
 
     Calling the problem on actions of shape ``(..., dim)`` returns rewards of shape ``(...)``.
+
+    A pytree (a ``flax.struct`` dataclass): task, space, weights and temperature are data; kind,
+    n_points and name are static structure. ``replace(**fields)`` returns a validated copy of the
+    same class. A subclass (one that overrides ``__call__``, say) is made a dataclass and a pytree
+    the same way when it is defined.
     """
 
-    def __init__(
-        self,
-        task: Task,
-        space: Space | None = None,
-        kind: str = "hybrid",
-        n_points: int | None = None,
-        weights: Weights | None = None,
-        temperature: float | None = None,
-        name: str | None = None,
-    ):
-        if not isinstance(task, Task):
-            raise TypeError(f"task must be a jaxmorph task, got {type(task).__name__}")
-        space = BoxSpace() if space is None else space
+    task: Task
+    space: Space | None = None
+    kind: str = flax.struct.field(pytree_node=False, default="hybrid")
+    n_points: int | None = flax.struct.field(pytree_node=False, default=None)
+    weights: Weights | None = None
+    temperature: Any = None
+    name: str | None = flax.struct.field(pytree_node=False, default=None)
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        flax.struct.dataclass(cls, eq=False)
+
+    def __post_init__(self):
+        if not isinstance(self.task, Task):
+            raise TypeError(f"task must be a jaxmorph task, got {type(self.task).__name__}")
+        space = BoxSpace() if self.space is None else self.space
         if not isinstance(space, Space):
             raise TypeError(f"space must be a jaxmorph Space (BoxSpace, PhiSpace), got {space!r}")
-        _checks.check_choice("reward kind", kind, REWARD_KINDS)
-        weights = Weights() if weights is None else weights
+        _checks.check_choice("reward kind", self.kind, REWARD_KINDS)
+        weights = Weights() if self.weights is None else self.weights
         if not isinstance(weights, Weights):
             raise TypeError(f"weights must be a jaxmorph.Weights or None, got {weights!r}")
-        if temperature is not None:
-            _checks.check_positive_finite("temperature", temperature)
-        self.task = task
-        self.space = space
-        self.weights = weights
-        self.temperature = temperature
-        self.kind = kind
-        self.n_points = default_n_points(task, n_points)
-        self.name = name or type(task).__name__.lower()
-
-    # pytree: task, space, weights and temperature are data; the rest is static structure.
-    def tree_flatten(self):
-        return (self.task, self.space, self.weights, self.temperature), (self.kind, self.n_points, self.name)
-
-    @classmethod
-    def tree_unflatten(cls, aux, children):
-        obj = object.__new__(cls)
-        obj.task, obj.space, obj.weights, obj.temperature = children
-        obj.kind, obj.n_points, obj.name = aux
-        return obj
+        if self.temperature is not None:
+            _checks.check_positive_finite("temperature", self.temperature)
+        object.__setattr__(self, "space", space)
+        object.__setattr__(self, "weights", weights)
+        object.__setattr__(self, "n_points", default_n_points(self.task, self.n_points))
+        object.__setattr__(self, "name", self.name or type(self.task).__name__.lower())
 
     def __repr__(self):
         return (
@@ -85,17 +80,6 @@ class Problem:
     def dim(self) -> int:
         """Dimension of the action space."""
         return self.space.dim
-
-    def replace(self, **kw) -> "Problem":
-        args = dict(
-            task=self.task, space=self.space, kind=self.kind, n_points=self.n_points,
-            weights=self.weights, temperature=self.temperature, name=self.name,
-        )
-        unknown = set(kw) - set(args)
-        if unknown:
-            raise TypeError(f"unknown Problem field(s) {sorted(unknown)}; fields: {sorted(args)}")
-        args.update(kw)
-        return Problem(**args)
 
     def design(self, action: jax.Array) -> jax.Array:
         """Designs for actions ``(..., dim)``: ``(..., 3)`` for the 2R spaces."""

@@ -29,13 +29,13 @@ from __future__ import annotations
 from functools import partial
 from typing import Any, NamedTuple
 
+import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.experimental import checkify
 
 from jaxmorph import _checks
-from jaxmorph._pytree import Struct
 from jaxmorph.kinematics import annulus_tolerance, safe_sqrt
 from jaxmorph.tasks import Task, default_n_points
 
@@ -56,7 +56,8 @@ __all__ = [
 REWARD_KINDS = ("raw", "norm", "band", "hybrid", "relative")
 
 
-class Weights(Struct):
+@flax.struct.dataclass(eq=False)
+class Weights:
     """Reward weights; the defaults are the paper's Table 5. A pytree, so weights can be vmapped.
 
     Args:
@@ -66,12 +67,14 @@ class Weights(Struct):
       length: ``W_len``, weight of ``L1 + L2``.
     """
 
-    _fields = ("unr", "inner", "outer", "length")
+    unr: Any = 5.0
+    inner: Any = 5.0
+    outer: Any = 5.0
+    length: Any = 0.5
 
-    def __init__(self, unr=5.0, inner=5.0, outer=5.0, length=0.5):
-        for name, v in (("unr", unr), ("inner", inner), ("outer", outer), ("length", length)):
-            _checks.check_nonnegative_finite(f"weights.{name}", v)
-        self._set(unr=unr, inner=inner, outer=outer, length=length)
+    def __post_init__(self):
+        for name in ("unr", "inner", "outer", "length"):
+            _checks.check_nonnegative_finite(f"weights.{name}", getattr(self, name))
 
 
 class Terms(NamedTuple):

@@ -11,21 +11,38 @@ Both are pytrees and pure: ``to_design`` works under jit, vmap and grad.
 
 from __future__ import annotations
 
+import math
+from typing import Any, ClassVar
+
+import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph import _checks
-from jaxmorph._pytree import Struct
 from jaxmorph.reward import design_terms
 
-__all__ = ["Space", "BoxSpace", "PhiSpace"]
+__all__ = ["Space", "BoxSpace", "PhiSpace", "PAPER_LENGTHSCALE_PHI"]
+
+#: The paper's Bayesian-optimisation length scale (Table B.1), in radians of the circle's phi.
+PAPER_LENGTHSCALE_PHI = 0.12
 
 
-class Space(Struct):
-    """Base class: ``dim`` action components, each in ``[-1, 1]``."""
+def _f64(x: Any) -> Any:
+    """Host numbers as float64 NumPy arrays; JAX arrays, tracers and placeholders as they are."""
+    return np.asarray(x, np.float64) if _checks.is_concrete(x) else x
 
-    dim: int = 0
+
+class Space:
+    """Base class: ``dim`` action components, each in ``[-1, 1]``.
+
+    Subclasses are ``flax.struct`` dataclasses (their numeric fields are pytree leaves). Besides
+    the maps between actions and designs, a space says what a method needs to know about it, with
+    defaults that suit any space: :attr:`effective_dims`, :meth:`units_per_action` and
+    :meth:`length_scale`.
+    """
+
+    dim: ClassVar[int] = 0
 
     def to_design(self, action: jax.Array) -> jax.Array:
         raise NotImplementedError
@@ -37,6 +54,24 @@ class Space(Struct):
         """Reward terms of ``design`` (the 2R kernel; :class:`~jaxmorph.arms.NLinkSpace` overrides it)."""
         return design_terms(design, task, weights, temperature, r2, weight)
 
+    @property
+    def effective_dims(self) -> tuple[int, ...]:
+        """The action coordinates the reward depends on (default: all of them). Grid search and
+        Bayesian optimisation search only these and hold the others at 0."""
+        return tuple(range(self.dim))
+
+    def units_per_action(self, dtype) -> jax.Array:
+        """Physical units of each design parameter per action unit, shape ``(dim,)`` (the
+        derivative of the design parameter with respect to its action). Default: 1 (the design
+        is in action units)."""
+        return jnp.ones((self.dim,), dtype)
+
+    def length_scale(self):
+        """A length scale in action units for a model of the reward (Bayesian optimisation's RBF
+        kernel): the paper's 0.12 rad of phi as the same fraction of each coordinate's range as on
+        the circle's phi space with ``eps = 1e-3``, ``0.12 / (pi/4 - 1e-3)`` = 0.15298."""
+        return PAPER_LENGTHSCALE_PHI / (math.pi / 4 - 1e-3)
+
     def _check_action(self, action):
         if jnp.shape(action)[-1:] != (self.dim,):
             raise ValueError(
@@ -45,13 +80,20 @@ class Space(Struct):
         return jnp.asarray(action)
 
 
+@flax.struct.dataclass(eq=False)
 class BoxSpace(Space):
-    """The tanh box: ``design = low + (action + 1) / 2 * (high - low)``, component-wise."""
+    """The tanh box: ``design = low + (action + 1) / 2 * (high - low)``, component-wise.
 
-    _fields = ("low", "high")
-    dim = 3
+    The reward of a 2R design does not depend on theta2 (see :mod:`jaxmorph.reward`), so the
+    effective coordinates are the two link lengths.
+    """
 
-    def __init__(self, low=(0.05, 0.05, 0.0), high=(0.60, 0.60, np.pi)):
+    low: Any = (0.05, 0.05, 0.0)
+    high: Any = (0.60, 0.60, np.pi)
+    dim: ClassVar[int] = 3
+
+    def __post_init__(self):
+        low, high = self.low, self.high
         if _checks.is_concrete((low, high)):
             lo = _checks.as_float_array("low", low)
             hi = _checks.as_float_array("high", high)
@@ -63,7 +105,16 @@ class BoxSpace(Space):
                 raise ValueError(f"high must exceed low component-wise, got low={lo.tolist()}, high={hi.tolist()}")
             if not np.all(lo[:2] > 0):
                 raise ValueError(f"link-length bounds must be > 0, got low={lo.tolist()}")
-        self._set(low=np.asarray(low, np.float64), high=np.asarray(high, np.float64))
+        object.__setattr__(self, "low", _f64(low))
+        object.__setattr__(self, "high", _f64(high))
+
+    @property
+    def effective_dims(self) -> tuple[int, ...]:
+        return (0, 1)
+
+    def units_per_action(self, dtype):
+        """Half the range of each component: ``(high - low) / 2``."""
+        return 0.5 * (jnp.asarray(self.high, dtype) - jnp.asarray(self.low, dtype))
 
     def to_design(self, action):
         a = self._check_action(action)
@@ -74,18 +125,30 @@ class BoxSpace(Space):
         return 2.0 * (d - self.low) / (self.high - self.low) - 1.0
 
 
+@flax.struct.dataclass(eq=False)
 class PhiSpace(Space):
     """The circle's phi space with radius ``radius`` and margin ``eps`` (radians)."""
 
-    _fields = ("radius", "eps")
-    dim = 1
+    radius: Any = 0.40
+    eps: Any = 1e-3
+    dim: ClassVar[int] = 1
 
-    def __init__(self, radius=0.40, eps=1e-3):
-        _checks.check_positive_finite("radius", radius)
-        _checks.check_positive_finite("eps", eps)
-        if _checks.is_concrete(eps) and not float(eps) < np.pi / 4:
-            raise ValueError(f"eps must be < pi/4, got {eps!r}")
-        self._set(radius=np.asarray(radius, np.float64), eps=np.asarray(eps, np.float64))
+    def __post_init__(self):
+        _checks.check_positive_finite("radius", self.radius)
+        _checks.check_positive_finite("eps", self.eps)
+        if _checks.is_concrete(self.eps) and not float(self.eps) < np.pi / 4:
+            raise ValueError(f"eps must be < pi/4, got {self.eps!r}")
+        object.__setattr__(self, "radius", _f64(self.radius))
+        object.__setattr__(self, "eps", _f64(self.eps))
+
+    def units_per_action(self, dtype):
+        """Radians of phi per action unit, ``pi/4 - eps``."""
+        return jnp.reshape(jnp.pi / 4 - jnp.asarray(self.eps, dtype), (1,))
+
+    def length_scale(self):
+        """The paper's 0.12 rad of phi in action units, ``0.12 / (pi/4 - eps)`` (0.15298 for
+        ``eps = 1e-3``)."""
+        return PAPER_LENGTHSCALE_PHI / (jnp.pi / 4 - self.eps)
 
     def phi(self, action):
         a = self._check_action(action)

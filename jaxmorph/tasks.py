@@ -21,12 +21,12 @@ from __future__ import annotations
 
 from typing import Any, ClassVar
 
+import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph import _checks
-from jaxmorph._pytree import Struct
 
 __all__ = ["Task", "Circle", "Ellipse", "Rectangle", "Points", "DEFAULT_N_POINTS"]
 
@@ -35,25 +35,30 @@ DEFAULT_N_POINTS = 720
 
 
 def _leaf(x: Any) -> Any:
-    """Keep JAX arrays and tracers as they are; store Python / NumPy numbers as float64 NumPy arrays.
+    """Store Python / NumPy numbers as float64 NumPy arrays; keep anything else (JAX arrays,
+    tracers, the placeholders of an unflatten) as it is.
 
     Keeping concrete parameters in float64 means a task computes in whatever precision is active
     (float32 by default, float64 under ``jax.enable_x64``) without having been rounded at
     construction.
     """
-    if isinstance(x, (jax.core.Tracer, jax.Array)):
-        return x
-    return np.asarray(x, dtype=np.float64)
+    return np.asarray(x, dtype=np.float64) if _checks.is_concrete(x) else x
+
+
+def _set(obj: Any, **values: Any) -> None:
+    """Set fields of a frozen dataclass from its ``__post_init__``."""
+    for name, value in values.items():
+        object.__setattr__(obj, name, value)
 
 
 def _check_n(n: Any) -> int:
     return _checks.check_int("n_points", n, minimum=1)
 
 
-class Task(Struct):
-    """Base class of every task path. Subclasses define the pytree fields and the geometry."""
+class Task:
+    """Base class of every task path. Subclasses are ``flax.struct`` dataclasses whose fields are
+    the pytree leaves, and define the geometry."""
 
-    _fields: ClassVar[tuple[str, ...]] = ()
     #: Index of the task kind in the context one-hot (see :meth:`context`).
     kind_index: ClassVar[int] = -1
     KINDS: ClassVar[tuple[str, ...]] = ("circle", "ellipse", "rectangle", "points")
@@ -133,16 +138,18 @@ def _check_center(center: Any) -> Any:
     return _leaf(center)
 
 
+@flax.struct.dataclass(eq=False)
 class Circle(Task):
     """Circle of radius ``radius`` (metres), centred at the base unless ``center`` is given."""
 
-    _fields = ("radius", "center")
-    _size_fields = ("radius",)
-    kind_index = 0
+    radius: Any
+    center: Any = None
+    _size_fields: ClassVar[tuple[str, ...]] = ("radius",)
+    kind_index: ClassVar[int] = 0
 
-    def __init__(self, radius, center=None):
-        _checks.check_positive_finite("radius", radius)
-        self._set(radius=_leaf(radius), center=_check_center(center))
+    def __post_init__(self):
+        _checks.check_positive_finite("radius", self.radius)
+        _set(self, radius=_leaf(self.radius), center=_check_center(self.center))
 
     def _centered_sample(self, n):
         t = 2 * jnp.pi * jnp.arange(n) / n
@@ -170,17 +177,20 @@ class Circle(Task):
         return r2 + jnp.sum(jnp.asarray(self.center) ** 2, axis=-1)
 
 
+@flax.struct.dataclass(eq=False)
 class Ellipse(Task):
     """Ellipse with semi-axis ``a`` along x and ``b`` along y (metres)."""
 
-    _fields = ("a", "b", "center")
-    _size_fields = ("a", "b")
-    kind_index = 1
+    a: Any
+    b: Any
+    center: Any = None
+    _size_fields: ClassVar[tuple[str, ...]] = ("a", "b")
+    kind_index: ClassVar[int] = 1
 
-    def __init__(self, a, b, center=None):
-        _checks.check_positive_finite("a", a)
-        _checks.check_positive_finite("b", b)
-        self._set(a=_leaf(a), b=_leaf(b), center=_check_center(center))
+    def __post_init__(self):
+        _checks.check_positive_finite("a", self.a)
+        _checks.check_positive_finite("b", self.b)
+        _set(self, a=_leaf(self.a), b=_leaf(self.b), center=_check_center(self.center))
 
     def _centered_sample(self, n):
         t = 2 * jnp.pi * jnp.arange(n) / n
@@ -253,17 +263,20 @@ def _ellipse_extent(a, b, center, n_dense: int = 4096, newton: int = 4):
     return jnp.sqrt(lo), jnp.sqrt(hi)
 
 
+@flax.struct.dataclass(eq=False)
 class Rectangle(Task):
     """Axis-aligned rectangle, ``width`` along x and ``height`` along y (metres)."""
 
-    _fields = ("width", "height", "center")
-    _size_fields = ("width", "height")
-    kind_index = 2
+    width: Any
+    height: Any
+    center: Any = None
+    _size_fields: ClassVar[tuple[str, ...]] = ("width", "height")
+    kind_index: ClassVar[int] = 2
 
-    def __init__(self, width, height, center=None):
-        _checks.check_positive_finite("width", width)
-        _checks.check_positive_finite("height", height)
-        self._set(width=_leaf(width), height=_leaf(height), center=_check_center(center))
+    def __post_init__(self):
+        _checks.check_positive_finite("width", self.width)
+        _checks.check_positive_finite("height", self.height)
+        _set(self, width=_leaf(self.width), height=_leaf(self.height), center=_check_center(self.center))
 
     def _perimeter_points(self, s):
         w = jnp.asarray(self.width)[..., None]
@@ -319,6 +332,7 @@ class Rectangle(Task):
         return m + jnp.sum(jnp.asarray(self.center) ** 2, axis=-1)
 
 
+@flax.struct.dataclass(eq=False)
 class Points(Task):
     """Any user-supplied path: ``xy`` of shape ``(..., n, 2)`` in metres, in the base frame.
 
@@ -327,16 +341,16 @@ class Points(Task):
     ``mean_sq_radius()`` the sample mean of ``|p|^2``.
     """
 
-    _fields = ("xy",)
-    kind_index = 3
+    xy: Any
+    kind_index: ClassVar[int] = 3
 
-    def __init__(self, xy):
-        if _checks.is_concrete(xy):
-            arr = _checks.as_float_array("xy", xy)
+    def __post_init__(self):
+        if _checks.is_concrete(self.xy):
+            arr = _checks.as_float_array("xy", self.xy)
             if arr.ndim < 2 or arr.shape[-1] != 2 or arr.shape[-2] < 1:
                 raise ValueError(f"xy must have shape (..., n, 2) with n >= 1, got shape {arr.shape}")
-            _checks.check_finite("xy", xy)
-        self._set(xy=_leaf(xy))
+            _checks.check_finite("xy", self.xy)
+        _set(self, xy=_leaf(self.xy))
 
     @property
     def n_points(self) -> int:

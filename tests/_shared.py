@@ -1,5 +1,7 @@
 """Test helpers shared by several test modules (imported as ``from _shared import ...``)."""
 
+from typing import ClassVar
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -53,12 +55,11 @@ def dense_grid_optimum(name):
 # A problem that counts its evaluations at run time.
 
 
-@jax.tree_util.register_pytree_node_class
 class CountingProblem(Problem):
     """A problem that records, at run time, every batch of actions it is called on (a host
     callback, so it also fires inside jit, scan, vmap and value_and_grad)."""
 
-    log: list = []
+    log: ClassVar[list] = []
 
     def __call__(self, action):
         jax.debug.callback(lambda a: CountingProblem.log.append(np.array(a)), action)

@@ -115,8 +115,8 @@ def test_standardize_with_and_without_a_floor(rng, x64):
 def test_paper_lengthscale_units():
     # 0.12 rad of phi; one action unit of the circle's PhiSpace is pi/4 - eps rad
     space = jm.problems.paper("circle").space
-    assert float(bo.paper_lengthscale(space)) == pytest.approx(0.12 / (math.pi / 4 - 1e-3), rel=1e-6)
-    assert float(bo.paper_lengthscale(jm.BoxSpace())) == pytest.approx(0.15298, abs=1e-5)
+    assert float(space.length_scale()) == pytest.approx(0.12 / (math.pi / 4 - 1e-3), rel=1e-6)
+    assert float(jm.BoxSpace().length_scale()) == pytest.approx(0.15298, abs=1e-5)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -110,14 +110,14 @@ def test_units_per_action_is_the_derivative_of_the_parameter():
     phi_space = jm.problems.paper("circle").space
     u = jnp.asarray([[-0.5], [0.5]])
     dphi = (phi_space.phi(u[1:]) - phi_space.phi(u[:1])) / 1.0
-    np.testing.assert_allclose(pso.units_per_action(phi_space, 1, jnp.float32), dphi, rtol=1e-6)
+    np.testing.assert_allclose(phi_space.units_per_action(jnp.float32), dphi, rtol=1e-6)
     # BoxSpace: d design / d action, by finite differences of to_design
     box = jm.problems.paper("ellipse").space
     a0, a1 = jnp.zeros(3), jnp.ones(3) * 0.5
     ddesign = (box.to_design(a1) - box.to_design(a0)) / 0.5
-    np.testing.assert_allclose(pso.units_per_action(box, 3, jnp.float32), ddesign, rtol=1e-6)
+    np.testing.assert_allclose(box.units_per_action(jnp.float32), ddesign, rtol=1e-6)
     # the paper's 0.05 rad of phi, in action units
-    np.testing.assert_allclose(0.05 / pso.units_per_action(phi_space, 1, jnp.float32), 0.05 / (np.pi / 4 - 1e-3), rtol=1e-6)
+    np.testing.assert_allclose(0.05 / phi_space.units_per_action(jnp.float32), 0.05 / (np.pi / 4 - 1e-3), rtol=1e-6)
 
 
 @pytest.mark.parametrize(

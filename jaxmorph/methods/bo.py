@@ -16,11 +16,12 @@ Units. The GP works in action units (the box ``[-1, 1]`` per coordinate). The pa
 0.12 is in units of its design variable ``phi`` (radians; Table B.1 optimises ``sin(2 phi)``). On
 the circle's :class:`~jaxmorph.spaces.PhiSpace`, ``phi = pi/4 + (pi/4 - eps) u``, so one action
 unit is ``pi/4 - eps`` radians and the paper's lengthscale is ``0.12 / (pi/4 - eps)`` = 0.15298
-action units for ``eps = 1e-3``. ``lengthscale=None`` (default) uses exactly that on a PhiSpace,
-and the same value (the same fraction, 7.6%, of each coordinate's range) on any other space.
+action units for ``eps = 1e-3``. ``lengthscale=None`` (default) takes the space's
+:meth:`~jaxmorph.spaces.Space.length_scale`: exactly that on a PhiSpace, and the same value (the
+same fraction, 7.6%, of each coordinate's range) on the box and any other space.
 
-Dimensions. On the 3-D box the reward does not depend on theta2
-(:func:`jaxmorph.ground_truth.effective_dims`); with ``dims="effective"`` (default) the GP and the
+Dimensions. On the 3-D box the reward does not depend on theta2 (the space's
+:attr:`~jaxmorph.spaces.Space.effective_dims`); with ``dims="effective"`` (default) the GP and the
 acquisition work on (L1, L2) only and theta2 is held at the centre of its range, as for the grid.
 ``dims="all"`` searches every action coordinate (an isotropic kernel then spends evaluations
 learning that theta2 does not matter).
@@ -69,20 +70,17 @@ which would need one more evaluation to score and can lie off the observed data.
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from typing import NamedTuple
 
+import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.scipy.stats import norm
 
 from jaxmorph import _checks
-from jaxmorph.ground_truth import effective_dims
-from jaxmorph.methods.core import Evals, Method
+from jaxmorph.methods.core import Evals, Method, nan_to_neginf
 from jaxmorph.methods.registry import register
-from jaxmorph.spaces import PhiSpace
 
 __all__ = [
     "BOConfig",
@@ -94,26 +92,26 @@ __all__ = [
     "rbf",
     "standardize",
     "default_jitter",
-    "paper_lengthscale",
 ]
 
-#: The paper's lengthscale, in units of phi (radians).
-PAPER_LENGTHSCALE_PHI = 0.12
 DIMS = ("effective", "all")
 #: The floor quantile ``floor_quantile="auto"`` uses with more than one search dimension.
 AUTO_FLOOR_QUANTILE = 0.75
 
 
-@dataclasses.dataclass(frozen=True)
+@flax.struct.dataclass
 class BOConfig:
-    """Settings of Bayesian optimisation; the defaults are the paper's (Appendix B).
+    """Settings of Bayesian optimisation; the defaults are the paper's (Appendix B) except ``xi``.
+    ``lengthscale``, ``noise``, ``jitter`` and ``xi`` are pytree leaves (a
+    :func:`~jaxmorph.methods.sweep` can vmap over them); the other fields are static.
 
     Args:
       n_init: initial points drawn uniformly from the box (evaluated by ``init``).
       n_iter: default number of EI iterations (one evaluation each); the default budget is
         ``n_init + n_iter`` and the observation buffer holds that many points.
-      lengthscale: RBF lengthscale in action units (``None``: the paper's 0.12 rad of phi, see the
-        module docstring; 0.15298 for the circle's PhiSpace).
+      lengthscale: RBF lengthscale in action units (``None``: the space's
+        :meth:`~jaxmorph.spaces.Space.length_scale`, the paper's 0.12 rad of phi, see the module
+        docstring; 0.15298 for the circle's PhiSpace).
       noise: observation noise variance added to the kernel diagonal (standardised units).
       jitter: extra diagonal for a numerically stable fit (``None``: 1e-5 in float32, 0 in float64).
       xi: EI exploration margin, in standardised reward units (the paper's 0.01; default 0, see the
@@ -128,16 +126,16 @@ class BOConfig:
       dims: ``"effective"`` (search only the coordinates the reward depends on) or ``"all"``.
     """
 
-    n_init: int = 5
-    n_iter: int = 40
+    n_init: int = flax.struct.field(pytree_node=False, default=5)
+    n_iter: int = flax.struct.field(pytree_node=False, default=40)
     lengthscale: float | None = None
     noise: float = 1e-10
     jitter: float | None = None
     xi: float = 0.0
-    n_candidates: int = 2000
-    n_local: int = 256
-    floor_quantile: float | str | None = "auto"
-    dims: str = "effective"
+    n_candidates: int = flax.struct.field(pytree_node=False, default=2000)
+    n_local: int = flax.struct.field(pytree_node=False, default=256)
+    floor_quantile: float | str | None = flax.struct.field(pytree_node=False, default="auto")
+    dims: str = flax.struct.field(pytree_node=False, default="effective")
 
     def __post_init__(self):
         _checks.check_int("n_init", self.n_init)
@@ -165,13 +163,6 @@ class BOConfig:
 def default_jitter(dtype) -> float:
     """Extra kernel diagonal for a numerically stable fit in ``dtype``: 1e-5 (float32), 0 (float64)."""
     return 1e-5 if jnp.finfo(dtype).bits <= 32 else 0.0
-
-
-def paper_lengthscale(space) -> jax.Array | float:
-    """The paper's lengthscale (0.12 rad of phi) in action units of ``space``."""
-    if isinstance(space, PhiSpace):
-        return PAPER_LENGTHSCALE_PHI / (jnp.pi / 4 - space.eps)
-    return PAPER_LENGTHSCALE_PHI / (math.pi / 4 - 1e-3)
 
 
 def rbf(x1: jax.Array, x2: jax.Array, lengthscale) -> jax.Array:
@@ -262,7 +253,7 @@ def floor_quantile(config: BOConfig, k: int) -> float | None:
 
 
 def _search_dims(config: BOConfig, problem) -> tuple[int, ...]:
-    return tuple(range(problem.dim)) if config.dims == "all" else effective_dims(problem)
+    return tuple(range(problem.dim)) if config.dims == "all" else problem.space.effective_dims
 
 
 def build(config: BOConfig) -> Method:
@@ -273,7 +264,7 @@ def build(config: BOConfig) -> Method:
     def setup(problem):
         dims = _search_dims(config, problem)
         dtype = jnp.result_type(float)
-        ls = paper_lengthscale(problem.space) if config.lengthscale is None else config.lengthscale
+        ls = problem.space.length_scale() if config.lengthscale is None else config.lengthscale
         jitter = default_jitter(dtype) if config.jitter is None else config.jitter
         return dims, dtype, jnp.asarray(ls, dtype), config.noise + jitter
 
@@ -292,9 +283,7 @@ def build(config: BOConfig) -> Method:
         a0 = embed(x0, problem, dims, dtype)
         r0 = problem(a0)
         x = jnp.zeros((capacity, k), dtype).at[: config.n_init].set(x0)
-        y = jnp.full((capacity,), -jnp.inf, dtype).at[: config.n_init].set(
-            jnp.where(jnp.isnan(r0), -jnp.inf, r0)
-        )
+        y = jnp.full((capacity,), -jnp.inf, dtype).at[: config.n_init].set(nan_to_neginf(r0))
         state = {"x": x, "y": y, "n": jnp.asarray(config.n_init, jnp.int32), "cand": cand}
         return state, Evals(a0, r0)
 
@@ -320,9 +309,8 @@ def build(config: BOConfig) -> Method:
         mean, std = posterior(gp, cand)
         best = jnp.max(jnp.where(mask, yn, -jnp.inf))
         ei = expected_improvement(mean, std, best, config.xi)
-        ei = jnp.where(jnp.isnan(ei), -jnp.inf, ei)
-        z = jnp.where(std > 0, (mean - best - config.xi) / jnp.where(std > 0, std, 1.0), -jnp.inf)
-        z = jnp.where(jnp.isnan(z), -jnp.inf, z)
+        ei = nan_to_neginf(ei)
+        z = nan_to_neginf(jnp.where(std > 0, (mean - best - config.xi) / jnp.where(std > 0, std, 1.0), -jnp.inf))
         i, j = jnp.argmax(ei), jnp.argmax(z)
         return cand[jnp.where(ei[i] > 0, i, j)]
 
@@ -331,7 +319,7 @@ def build(config: BOConfig) -> Method:
         x_new = propose(state, key, problem)
         a = embed(x_new[None], problem, dims, dtype)
         r = problem(a)
-        r_store = jnp.where(jnp.isnan(r[0]), -jnp.inf, r[0])
+        r_store = nan_to_neginf(r[0])
         # Append; once the buffer is full, replace the worst observation.
         slot = jnp.where(state["n"] < capacity, state["n"], jnp.argmin(state["y"]))
         state = {

@@ -58,16 +58,16 @@ All state updates are array programs: no Python loop runs inside ``ask`` or ``te
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import Callable, NamedTuple
 
+import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph import _checks
-from jaxmorph.methods.core import Method, from_ask_tell
+from jaxmorph.methods.core import Method, from_ask_tell, keep_best, nan_to_neginf
 from jaxmorph.methods.registry import register
 
 __all__ = ["CMAESConfig", "CMAESState", "AskTell", "Strategy", "ask_tell", "build", "repair", "strategy"]
@@ -78,9 +78,11 @@ BOUNDS = ("clip", "reflect")
 ACTION_RANGE = 2.0
 
 
-@dataclasses.dataclass(frozen=True)
+@flax.struct.dataclass
 class CMAESConfig:
-    """CMA-ES settings; the defaults are the paper's (Appendix B).
+    """CMA-ES settings; the defaults are the paper's (Appendix B). ``sigma_init``, ``sigma_min``,
+    ``sigma_max`` and ``max_condition`` are pytree leaves (a :func:`~jaxmorph.methods.sweep` can
+    vmap over them); the other fields are static.
 
     Args:
       popsize: ``lambda``, samples (reward evaluations) per generation.
@@ -98,15 +100,15 @@ class CMAESConfig:
         float64).
     """
 
-    popsize: int = 12
-    mu: int | None = None
-    generations: int = 60
+    popsize: int = flax.struct.field(pytree_node=False, default=12)
+    mu: int | None = flax.struct.field(pytree_node=False, default=None)
+    generations: int = flax.struct.field(pytree_node=False, default=60)
     sigma_init: float = 0.2
     sigma_min: float = 1e-4
     sigma_max: float = 0.5
-    elitist: bool = True
-    bounds: str = "clip"
-    active: bool = True
+    elitist: bool = flax.struct.field(pytree_node=False, default=True)
+    bounds: str = flax.struct.field(pytree_node=False, default="clip")
+    active: bool = flax.struct.field(pytree_node=False, default=True)
     max_condition: float | None = None
 
     def __post_init__(self):
@@ -116,24 +118,26 @@ class CMAESConfig:
             if self.mu > self.popsize:
                 raise ValueError(f"mu must be <= popsize={self.popsize}, got {self.mu!r}")
         _checks.check_int("generations", self.generations)
-        for name in ("sigma_init", "sigma_min", "sigma_max"):
-            _check_real(name, getattr(self, name))
-            _checks.check_positive_finite(name, getattr(self, name))
-        if not self.sigma_min < self.sigma_max:
-            raise ValueError(
-                f"sigma_min must be < sigma_max, got sigma_min={self.sigma_min!r}, sigma_max={self.sigma_max!r}"
-            )
-        if not self.sigma_min <= self.sigma_init <= self.sigma_max:
-            raise ValueError(
-                f"sigma_init must lie in [sigma_min, sigma_max] = [{self.sigma_min!r}, {self.sigma_max!r}], "
-                f"got {self.sigma_init!r}"
-            )
+        sigmas = (self.sigma_init, self.sigma_min, self.sigma_max)
+        if _checks.is_concrete(sigmas):  # not traced (a sweep) nor placeholders (unflatten)
+            for name in ("sigma_init", "sigma_min", "sigma_max"):
+                _check_real(name, getattr(self, name))
+                _checks.check_positive_finite(name, getattr(self, name))
+            if not self.sigma_min < self.sigma_max:
+                raise ValueError(
+                    f"sigma_min must be < sigma_max, got sigma_min={self.sigma_min!r}, sigma_max={self.sigma_max!r}"
+                )
+            if not self.sigma_min <= self.sigma_init <= self.sigma_max:
+                raise ValueError(
+                    f"sigma_init must lie in [sigma_min, sigma_max] = [{self.sigma_min!r}, {self.sigma_max!r}], "
+                    f"got {self.sigma_init!r}"
+                )
         if not isinstance(self.elitist, bool):
             raise TypeError(f"elitist must be a bool, got {self.elitist!r}")
         if not isinstance(self.active, bool):
             raise TypeError(f"active must be a bool, got {self.active!r}")
         _checks.check_choice("bounds", self.bounds, BOUNDS)
-        if self.max_condition is not None:
+        if self.max_condition is not None and _checks.is_concrete(self.max_condition):
             _check_real("max_condition", self.max_condition)
             if not (math.isfinite(self.max_condition) and self.max_condition > 1):
                 raise ValueError(f"max_condition must be finite and > 1, got {self.max_condition!r}")
@@ -278,7 +282,7 @@ def ask_tell(config: CMAESConfig) -> AskTell:
         # --- rank the candidates (NaN rewards rank last) ---------------------------------
         # `actions` are the repaired samples that were evaluated; the update uses the unrepaired
         # ones, kept in the state by `ask` (see the module docstring)
-        r = jnp.where(jnp.isnan(rewards), -jnp.inf, rewards).astype(dtype)
+        r = nan_to_neginf(rewards).astype(dtype)
         x = state.samples
         y = (x - m) / sigma
         fit = r
@@ -331,16 +335,13 @@ def ask_tell(config: CMAESConfig) -> AskTell:
         eigvals = jnp.maximum(eigvals, jnp.max(eigvals) * eps)  # positive despite round-off
         # principal standard deviations sigma * sqrt(eigval) stay in [eps x range, sigma_max x range]
         eigvals = jnp.clip(eigvals, (eps * ACTION_RANGE / sigma) ** 2, (s_hi / sigma) ** 2)
-        max_cond = config.max_condition or _default_max_condition(dtype)
+        max_cond = _default_max_condition(dtype) if config.max_condition is None else config.max_condition
         eigvals = jnp.minimum(eigvals, jnp.min(eigvals) * max_cond)  # cap the largest
         cov = (eigvecs * eigvals) @ eigvecs.T
         cov = 0.5 * (cov + cov.T)
 
         # --- the elite: best point evaluated so far ---------------------------------------
-        i = jnp.argmax(r[:lam])
-        better = r[i] > state.best_r
-        best_x = jnp.where(better, x[i], state.best_x)
-        best_r = jnp.where(better, r[i], state.best_r)
+        best_x, best_r = keep_best(x, r[:lam], state.best_x, state.best_r)
         return CMAESState(mean, sigma, cov, eigvecs, eigvals, p_sigma, p_c, g, best_x, best_r, state.samples)
 
     def recommend(state, problem):

@@ -13,19 +13,24 @@ place. Ask/tell methods are built with :func:`from_ask_tell`.
 
 :func:`solve` runs one seed for a budget of evaluations; :func:`solve_seeds` vmaps it over PRNG keys
 and is jit-compiled once per (method, problem structure, budget): all seeds in one call.
+:func:`optimize` is the front door by method name, and :func:`sweep` runs a method for several
+values of numeric config fields and every seed in one compiled call.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import sys
 from typing import Any, Callable, NamedTuple
 
+import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph import _checks
+from jaxmorph.methods import registry
 from jaxmorph.problem import Problem
 
 __all__ = [
@@ -35,14 +40,21 @@ __all__ = [
     "from_ask_tell",
     "solve",
     "solve_seeds",
+    "optimize",
+    "sweep",
+    "numeric_fields",
     "keys_from_seeds",
     "n_steps_for_budget",
     "canonicalize",
     "keep_best",
     "nan_to_neginf",
-    "TRACE_COUNT",
     "resolve_devices",
+    "PROGRESS_REPORTS",
 ]
+
+#: Progress reports per run with ``progress=True`` (one every 5% of the steps; every step of a
+#: shorter run).
+PROGRESS_REPORTS = 20
 
 
 class Evals(NamedTuple):
@@ -59,7 +71,8 @@ class Method(NamedTuple):
       name: short name ("cmaes", "pso", ...).
       init: ``(key, problem) -> (state, Evals)``; ``Evals`` may hold zero evaluations.
       step: ``(state, key, problem) -> (state, Evals)`` with exactly ``evals_per_step`` evaluations.
-      recommend: ``(state, problem) -> action (dim,)``: the final (GREEDY) recommendation.
+      recommend: ``(state, problem) -> action (dim,)``: the final (GREEDY) recommendation, or
+        ``None``: the best action evaluated (GREEDY is BEST).
       evals_per_step: evaluations made by each ``step``.
       init_evals: evaluations made by ``init``.
       default_budget: the paper's budget of evaluations for this method (``None``: no default).
@@ -72,8 +85,8 @@ class Method(NamedTuple):
     name: str
     init: Callable
     step: Callable
-    recommend: Callable
-    evals_per_step: int
+    recommend: Callable | None = None
+    evals_per_step: int = 1
     init_evals: int = 0
     default_budget: int | None = None
     config: Any = None
@@ -85,7 +98,7 @@ def from_ask_tell(
     init: Callable,
     ask: Callable,
     tell: Callable,
-    recommend: Callable,
+    recommend: Callable | None,
     evals_per_step: int,
     default_budget: int | None = None,
     config: Any = None,
@@ -94,7 +107,8 @@ def from_ask_tell(
     """Build a :class:`Method` from ask/tell functions.
 
     ``init(key, problem) -> state`` (no evaluations), ``ask(state, key, problem) -> (actions,
-    state)``, ``tell(state, actions, rewards, key, problem) -> state``.
+    state)``, ``tell(state, actions, rewards, key, problem) -> state``; ``recommend`` as in
+    :class:`Method` (``None``: GREEDY is BEST).
     """
 
     def _init(key, problem):
@@ -112,10 +126,10 @@ def from_ask_tell(
     return Method(name, _init, _step, recommend, evals_per_step, 0, default_budget, config, extras)
 
 
-@jax.tree_util.register_pytree_node_class
-@dataclasses.dataclass(frozen=True)
+@flax.struct.dataclass(eq=False)
 class Result:
-    """What a run returns, per seed (every array has a leading seed axis ``S``).
+    """What a run returns, per seed (every array has a leading seed axis ``S``; a :func:`sweep`
+    adds a leading axis ``H`` before it).
 
     Attributes:
       best_action, best_design, best_reward: BEST, the best design evaluated during the run.
@@ -126,6 +140,9 @@ class Result:
       extras: what the method's ``extras`` exported from its final state (``{}`` if nothing).
       n_evals: evaluations made per seed (a Python int).
       method, problem: names, for reports.
+
+    A pytree (a ``flax.struct`` dataclass): the arrays and ``extras`` are its leaves; ``n_evals``,
+    ``method`` and ``problem`` are static.
     """
 
     best_action: jax.Array
@@ -136,22 +153,10 @@ class Result:
     greedy_reward: jax.Array
     curve: jax.Array
     rewards: jax.Array
-    extras: Any = dataclasses.field(default_factory=dict)
-    n_evals: int = 0
-    method: str = ""
-    problem: str = ""
-
-    _leaves = (
-        "best_action", "best_design", "best_reward", "greedy_action", "greedy_design",
-        "greedy_reward", "curve", "rewards", "extras",
-    )
-
-    def tree_flatten(self):
-        return tuple(getattr(self, f) for f in self._leaves), (self.n_evals, self.method, self.problem)
-
-    @classmethod
-    def tree_unflatten(cls, aux, children):
-        return cls(*children, *aux)
+    extras: Any = flax.struct.field(default_factory=dict)
+    n_evals: int = flax.struct.field(pytree_node=False, default=0)
+    method: str = flax.struct.field(pytree_node=False, default="")
+    problem: str = flax.struct.field(pytree_node=False, default="")
 
     @property
     def n_seeds(self) -> int:
@@ -241,16 +246,15 @@ def n_steps_for_budget(method: Method, budget: int | None) -> int:
     return (budget - method.init_evals) // method.evals_per_step
 
 
-#: Number of times the solve loop has been traced (tests use it to prove it compiles once).
-TRACE_COUNT = {"solve": 0}
-
-
-def solve(method: Method, problem: Problem, key: jax.Array, n_steps: int):
+def solve(method: Method, problem: Problem, key: jax.Array, n_steps: int, report: Callable | None = None):
     """Run one seed: ``init``, then ``n_steps`` steps under ``lax.scan``.
+
+    ``report``, if given, is called inside the scan body (so it is traced) as
+    ``report(step, best_reward)`` after each step, with the step's index (0-based, not batched)
+    and the best reward so far.
 
     Returns a dict of per-seed arrays (see :class:`Result`).
     """
-    TRACE_COUNT["solve"] += 1
     k_init, k_loop = jax.random.split(key)
     state, ev0 = method.init(k_init, problem)
     dtype = jnp.result_type(float)
@@ -260,17 +264,21 @@ def solve(method: Method, problem: Problem, key: jax.Array, n_steps: int):
 
     best_a, best_r = best_of(ev0, jnp.zeros((problem.dim,), dtype), jnp.asarray(-jnp.inf, dtype))
 
-    def body(carry, k):
+    def body(carry, xs):
         state, best_a, best_r = carry
+        k, i = xs
         state, ev = method.step(state, k, problem)
         best_a, best_r = best_of(ev, best_a, best_r)
+        if report is not None:
+            report(i, best_r)
         return (state, best_a, best_r), ev.rewards
 
     keys = jax.random.split(k_loop, n_steps)
-    (state, best_a, best_r), step_rewards = jax.lax.scan(body, (state, best_a, best_r), keys)
+    xs = (keys, jnp.arange(n_steps, dtype=jnp.int32))
+    (state, best_a, best_r), step_rewards = jax.lax.scan(body, (state, best_a, best_r), xs)
     rewards = jnp.concatenate([ev0.rewards.astype(dtype), step_rewards.reshape(-1).astype(dtype)])
     curve = jax.lax.cummax(nan_to_neginf(rewards))
-    greedy_a = method.recommend(state, problem)
+    greedy_a = best_a if method.recommend is None else method.recommend(state, problem)
     return dict(
         best_action=best_a,
         best_design=problem.design(best_a),
@@ -284,11 +292,50 @@ def solve(method: Method, problem: Problem, key: jax.Array, n_steps: int):
     )
 
 
-def _solve_seeds(method, n_steps, problem, keys):
-    return jax.vmap(lambda k: solve(method, problem, k, n_steps))(keys)
+# --------------------------------------------------------------------------------------------
+# Progress: a host callback compiled into the scan body only when asked for.
+# --------------------------------------------------------------------------------------------
+
+_SEED_AXIS = "seed"  # the vmapped seed axis (its name lets the progress report reduce over seeds)
 
 
-_solve_seeds_jit = jax.jit(_solve_seeds, static_argnums=(0, 1))
+def _print_progress(label: str, total: int, done, best) -> None:
+    """One progress report: a bar redrawn in place on a terminal (stderr), a line otherwise."""
+    done, best = int(done), float(best)
+    stream = sys.stderr
+    if getattr(stream, "isatty", lambda: False)():
+        width = 30
+        filled = min(width, round(width * done / total))
+        end = "\n" if done >= total else ""
+        stream.write(f"\r{label} [{'#' * filled}{'.' * (width - filled)}] {done}/{total} evaluations, best {best:.6g}{end}")
+    else:
+        stream.write(f"{label}: {done}/{total} evaluations, best reward {best:.6g}\n")
+    stream.flush()
+
+
+def _progress_report(method: Method, n_steps: int, problem: Problem) -> Callable:
+    """``report(step, best)`` for :func:`solve`: after the steps that cross a multiple of
+    ``n_steps / PROGRESS_REPORTS`` (and the last), a host callback with the evaluations done and
+    the best reward over the vmapped seeds."""
+    n_reports = min(n_steps, PROGRESS_REPORTS)
+    total = method.init_evals + n_steps * method.evals_per_step
+    host = functools.partial(_print_progress, f"{method.name} on {problem.name}", total)
+
+    def report(i, best_r):
+        best = jax.lax.pmax(best_r, _SEED_AXIS)
+        crossed = (i + 1) * n_reports // n_steps > i * n_reports // n_steps
+        done = method.init_evals + (i + 1) * method.evals_per_step
+        jax.lax.cond(crossed, lambda: jax.debug.callback(host, done, best), lambda: None)
+
+    return report
+
+
+def _solve_seeds(method, n_steps, problem, keys, progress: bool = False):
+    report = _progress_report(method, n_steps, problem) if progress else None
+    return jax.vmap(lambda k: solve(method, problem, k, n_steps, report), axis_name=_SEED_AXIS)(keys)
+
+
+_solve_seeds_jit = jax.jit(_solve_seeds, static_argnums=(0, 1), static_argnames=("progress",))
 
 
 def keys_from_seeds(seeds) -> jax.Array:
@@ -300,7 +347,8 @@ def keys_from_seeds(seeds) -> jax.Array:
 
 
 def solve_seeds(
-    method: Method, problem: Problem, keys: jax.Array, budget: int | None = None, devices=None
+    method: Method, problem: Problem, keys: jax.Array, budget: int | None = None, devices=None,
+    progress: bool = False,
 ) -> Result:
     """All seeds (one per key) in one jit-compiled call; compiled once per method/structure/budget.
 
@@ -314,19 +362,144 @@ def solve_seeds(
         sharded over a 1-D mesh of those devices (``shard_map``); seeds that do not divide the
         device count are padded with extra keys whose runs are dropped (a run depends only on its
         own key, so the real seeds' results are those of the single-device call).
+      progress: report progress on stderr while the program runs: the evaluations done per seed
+        out of the total and the best reward over the seeds, :data:`PROGRESS_REPORTS` times per
+        run; a bar redrawn in place when stderr is a terminal, plain lines otherwise (with
+        ``devices``, each device reports on its own seeds). A host callback compiled into the
+        program only when ``True``; the results are the same either way.
     """
+    if not isinstance(progress, bool):
+        raise TypeError(f"progress must be True or False, got {progress!r}")
     devices = None if devices is None else resolve_devices(devices)
     n_steps = n_steps_for_budget(method, budget)
     n_evals = method.init_evals + n_steps * method.evals_per_step
     if devices is None:
-        from jaxmorph import cache  # the program cache (off unless jaxmorph.enable_cache() was called)
-
-        out = cache.solve_cached(method, n_steps, problem, keys) if cache.enabled() else None
-        if out is None:
-            out = _solve_seeds_jit(method, n_steps, problem, keys)
+        out = _solve_seeds_jit(method, n_steps, problem, keys, progress=progress)
     else:
-        out = _solve_seeds_sharded(method, n_steps, problem, keys, devices)
+        out = _solve_seeds_sharded(method, n_steps, problem, keys, devices, progress)
     return Result(**out, n_evals=n_evals, method=method.name, problem=problem.name)
+
+
+def optimize(
+    method: str | Method,
+    problem: Problem,
+    seeds=(0,),
+    budget: int | None = None,
+    keys=None,
+    devices=None,
+    progress: bool = False,
+    **overrides: Any,
+) -> Result:
+    """Run ``method`` on ``problem`` for every seed in one jit-compiled call.
+
+    Args:
+      method: a name from :func:`~jaxmorph.methods.available` or a :class:`Method`.
+      problem: a :class:`~jaxmorph.problem.Problem`.
+      seeds: integer seeds (one run each); ignored when ``keys`` is given.
+      budget: reward evaluations per seed (default: the method's paper budget). Never exceeded:
+        the number of steps is the largest that fits.
+      keys: PRNG keys of shape ``(S, 2)`` (or typed keys) instead of ``seeds``.
+      devices: shard the seeds over devices: ``None`` (default device), ``"all"``, an int or a
+        sequence of devices (see :func:`solve_seeds`; seed counts that do not divide the devices
+        are padded, and the padding runs dropped).
+      progress: report progress on stderr while it runs (see :func:`solve_seeds`).
+      **overrides: config fields of the method (e.g. ``popsize=16`` for CMA-ES).
+
+    Returns:
+      A :class:`Result` with one row per seed.
+    """
+    if not isinstance(problem, Problem):
+        raise TypeError(f"problem must be a jaxmorph.Problem, got {type(problem).__name__}")
+    if isinstance(method, Method):
+        if overrides:
+            raise TypeError(f"overrides {sorted(overrides)} need a method name, not a Method object")
+        m = method
+    elif isinstance(method, str):
+        m = registry.get_method(method, **overrides)
+    else:
+        raise TypeError(
+            f"method must be a name or a Method, got {method!r}; accepted names: {', '.join(registry.available())}"
+        )
+    if keys is None:
+        keys = keys_from_seeds(seeds)
+    return solve_seeds(m, problem, keys, budget, devices=devices, progress=progress)
+
+
+# --------------------------------------------------------------------------------------------
+# Sweeps: one compiled call over values of numeric config fields and over seeds.
+# --------------------------------------------------------------------------------------------
+
+
+def numeric_fields(config_cls: type) -> tuple[str, ...]:
+    """The fields of a ``flax.struct`` config class that are pytree leaves (the numeric
+    hyperparameters a :func:`sweep` can vmap over); the others are static."""
+    return tuple(f.name for f in dataclasses.fields(config_cls) if f.metadata.get("pytree_node", True))
+
+
+def _sweep_impl(build, config, n_steps, problem, keys, values):
+    def one(v):
+        return _solve_seeds(build(config.replace(**v)), n_steps, problem, keys)
+
+    return jax.vmap(one)(values)
+
+
+_sweep_jit = jax.jit(_sweep_impl, static_argnums=(0, 1, 2))
+
+
+def sweep(method: str, problem: Problem, seeds=(0,), budget: int | None = None, keys=None, **values) -> Result:
+    """Run method ``method`` for each of ``H`` values of some numeric config fields and every
+    seed, in one jit-compiled call (a ``vmap`` over the values of the vmapped driver).
+
+    Args:
+      method: a name from :func:`~jaxmorph.methods.available`; its default config gives every
+        field not swept.
+      problem: a :class:`~jaxmorph.problem.Problem`.
+      seeds: integer seeds; ignored when ``keys`` is given.
+      budget: evaluations per run (default: the method's).
+      keys: PRNG keys ``(S, 2)`` instead of ``seeds``.
+      **values: numeric config fields (:func:`numeric_fields`) -> sequences of one length ``H``;
+        value ``h`` of every field together make run ``h``. Each value is validated first, as
+        ``config.replace(field=value)``.
+
+    Returns:
+      A :class:`Result` whose arrays have leading axes ``(H, S)``: row ``h`` is the run of the
+      config with the ``h``-th values (the same numbers as :func:`optimize` with those overrides,
+      up to float32 rounding: a swept value is a float32 array, an override a Python float).
+    """
+    if not isinstance(method, str):
+        raise TypeError(f"method must be a method name, got {method!r}; accepted: {', '.join(registry.available())}")
+    if not isinstance(problem, Problem):
+        raise TypeError(f"problem must be a jaxmorph.Problem, got {type(problem).__name__}")
+    config_cls, build = registry.lookup(method)
+    numeric = numeric_fields(config_cls)
+    if not values:
+        raise TypeError(f"sweep needs a numeric field of {method!r} to sweep; numeric: {', '.join(numeric) or 'none'}")
+    fields = [f.name for f in dataclasses.fields(config_cls)]
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise TypeError(f"unknown field(s) {unknown} for method {method!r}; fields: {', '.join(fields)}")
+    static = sorted(set(values) - set(numeric))
+    if static:
+        raise TypeError(
+            f"cannot sweep {static} of {method!r}: static (non-numeric) fields change the program; "
+            f"numeric fields: {', '.join(numeric) or 'none'}"
+        )
+    dtype = jnp.result_type(float)
+    arrays = {k: np.asarray(v, dtype=float) for k, v in values.items()}
+    shapes = {k: a.shape for k, a in arrays.items()}
+    if any(len(sh) != 1 for sh in shapes.values()) or len({sh[0] for sh in shapes.values()}) != 1:
+        raise ValueError(f"swept values must be 1-D sequences of one length, got shapes {shapes}")
+    config = config_cls()
+    for k, a in arrays.items():  # every value validated eagerly; the errors name the field
+        for x in a:
+            config.replace(**{k: float(x)})
+    m = build(config)
+    n_steps = n_steps_for_budget(m, budget)
+    keys = keys_from_seeds(seeds) if keys is None else keys
+    traced = {k: jnp.asarray(a, dtype) for k, a in arrays.items()}
+    out = _sweep_jit(build, config, n_steps, problem, keys, traced)
+    n_evals = m.init_evals + n_steps * m.evals_per_step
+    return Result(**out, n_evals=n_evals, method=m.name, problem=problem.name)
 
 
 # --------------------------------------------------------------------------------------------
@@ -361,13 +534,13 @@ def resolve_devices(devices) -> tuple:
 
 
 @functools.lru_cache(maxsize=64)
-def _sharded_fn(method: Method, n_steps: int, devices: tuple):
+def _sharded_fn(method: Method, n_steps: int, devices: tuple, progress: bool):
     from jax.sharding import Mesh, PartitionSpec as P
 
     mesh = Mesh(np.asarray(devices, dtype=object), ("seeds",))
     # Each device runs the vmapped driver on its block of keys; the problem is replicated.
     fn = jax.shard_map(
-        functools.partial(_solve_seeds, method, n_steps),
+        functools.partial(_solve_seeds, method, n_steps, progress=progress),
         mesh=mesh,
         in_specs=(P(), P("seeds")),
         out_specs=P("seeds"),
@@ -376,10 +549,10 @@ def _sharded_fn(method: Method, n_steps: int, devices: tuple):
     return mesh, jax.jit(fn)
 
 
-def _solve_seeds_sharded(method, n_steps, problem, keys, devices):
+def _solve_seeds_sharded(method, n_steps, problem, keys, devices, progress=False):
     from jax.sharding import NamedSharding, PartitionSpec as P
 
-    mesh, fn = _sharded_fn(method, n_steps, devices)
+    mesh, fn = _sharded_fn(method, n_steps, devices, progress)
     keys = np.asarray(jax.random.key_data(keys) if jnp.issubdtype(keys.dtype, jax.dtypes.prng_key) else keys)
     n = keys.shape[0]
     pad = (-n) % len(devices)

@@ -51,14 +51,15 @@ Precision. In float32 the reward is resolved to about 1e-7, which bounds the gap
 float32 (the points found are better than that in float64, above); after convergence the line
 search keeps evaluating (and rejecting) points near the optimum.
 
-Recommendation (GREEDY): the best point evaluated so far (by the exact reward) over all starts.
+Recommendation (GREEDY): none of its own, so the driver's BEST, the best point evaluated (by the
+exact reward) over all starts.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any, NamedTuple
 
+import flax.struct
 import jax
 import jax.numpy as jnp
 import optax
@@ -76,9 +77,11 @@ STARTS = ("center", "random")
 _START_SHRINK = 0.95
 
 
-@dataclasses.dataclass(frozen=True)
+@flax.struct.dataclass
 class GradientConfig:
-    """Settings of gradient-based search.
+    """Settings of gradient-based search. ``learning_rate``, ``armijo`` and ``temperature`` are
+    pytree leaves (a :func:`~jaxmorph.methods.sweep` can vmap over them); the other fields are
+    static.
 
     Args:
       optimizer: ``"lbfgs"`` (L-BFGS with an Armijo backtracking line search, default) or
@@ -95,12 +98,12 @@ class GradientConfig:
         in metres used for the gradient and the line search (see the module docstring).
     """
 
-    optimizer: str = "lbfgs"
-    n_starts: int = 1
-    start: str = "center"
-    budget: int = 60
+    optimizer: str = flax.struct.field(pytree_node=False, default="lbfgs")
+    n_starts: int = flax.struct.field(pytree_node=False, default=1)
+    start: str = flax.struct.field(pytree_node=False, default="center")
+    budget: int = flax.struct.field(pytree_node=False, default=60)
     learning_rate: float = 0.05
-    memory_size: int = 10
+    memory_size: int = flax.struct.field(pytree_node=False, default=10)
     armijo: float = 1e-4
     temperature: float | None = None
 
@@ -112,7 +115,7 @@ class GradientConfig:
         _checks.check_int("memory_size", self.memory_size)
         _checks.check_positive_finite("learning_rate", self.learning_rate)
         _checks.check_positive_finite("armijo", self.armijo)
-        if not float(self.armijo) < 1.0:
+        if _checks.is_concrete(self.armijo) and not float(self.armijo) < 1.0:
             raise ValueError(f"armijo must be in (0, 1), got {self.armijo!r}")
         if self.temperature is not None:
             _checks.check_positive_finite("temperature", self.temperature)
@@ -148,13 +151,6 @@ def _starts(config: GradientConfig, key, dim: int, dtype):
     if config.start == "center":
         u = u.at[0].set(0.0)
     return jnp.arctanh(u)
-
-
-def _best(points: _Point, best_a, best_r):
-    r = jnp.where(jnp.isnan(points.reward), -jnp.inf, points.reward)
-    i = jnp.argmax(r)
-    better = r[i] > best_r
-    return jnp.where(better, points.action[i], best_a), jnp.where(better, r[i], best_r)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -250,15 +246,11 @@ def build(config: GradientConfig) -> Method:
     def init(key, problem):
         dtype = jnp.result_type(float)
         z0 = _starts(config, key, problem.dim, dtype)
-        best_a = jnp.zeros((problem.dim,), dtype)
-        best_r = jnp.asarray(-jnp.inf, dtype)
         if config.optimizer == "adam":
-            state = {"z": z0, "opt": jax.vmap(adam.init)(z0), "best_a": best_a, "best_r": best_r}
+            state = {"z": z0, "opt": jax.vmap(adam.init)(z0)}
             return state, Evals(jnp.zeros((0, problem.dim), dtype), jnp.zeros((0,), dtype))
         p = jax.vmap(_evaluator(config, problem))(z0)
-        best_a, best_r = _best(p, best_a, best_r)
-        state = {"opt": jax.vmap(lb_init)(p, z0), "best_a": best_a, "best_r": best_r}
-        return state, Evals(p.action, p.reward)
+        return jax.vmap(lb_init)(p, z0), Evals(p.action, p.reward)
 
     def step(state, key, problem):
         evaluate = _evaluator(config, problem)
@@ -270,27 +262,21 @@ def build(config: GradientConfig) -> Method:
                 return p, optax.apply_updates(z, updates), opt
 
             p, z, opt = jax.vmap(one)(state["z"], state["opt"])
-            best_a, best_r = _best(p, state["best_a"], state["best_r"])
-            return {"z": z, "opt": opt, "best_a": best_a, "best_r": best_r}, Evals(p.action, p.reward)
+            return {"z": z, "opt": opt}, Evals(p.action, p.reward)
 
         def one(s):
             zt = lb_trial(s)
             p = evaluate(zt)
             return lb_tell(s, zt, p), p
 
-        opt, p = jax.vmap(one)(state["opt"])
-        best_a, best_r = _best(p, state["best_a"], state["best_r"])
-        return {"opt": opt, "best_a": best_a, "best_r": best_r}, Evals(p.action, p.reward)
-
-    def recommend(state, problem):
-        return state["best_a"]
+        opt, p = jax.vmap(one)(state)
+        return opt, Evals(p.action, p.reward)
 
     init_evals = config.n_starts if config.optimizer == "lbfgs" else 0
     return Method(
         name="gradient",
         init=init,
         step=step,
-        recommend=recommend,
         evals_per_step=config.n_starts,
         init_evals=init_evals,
         default_budget=config.budget,

@@ -11,8 +11,8 @@
   centre of its range (action 0, theta2 = pi/2) instead of multiplying the grid by a redundant
   axis.
 
-In general the grid spans the problem's effective coordinates
-(:func:`jaxmorph.ground_truth.effective_dims`) with ``points ** (1 / k)`` points per axis for ``k``
+In general the grid spans the coordinates the reward depends on (the space's
+:attr:`~jaxmorph.spaces.Space.effective_dims`) with ``points ** (1 / k)`` points per axis for ``k``
 of them; ``points`` must be a ``k``-th power. Every other action coordinate is held at 0.
 
 Chunks. Each ``step`` evaluates the next ``chunk`` grid points (``evals_per_step = chunk``), so
@@ -27,20 +27,18 @@ Why ``points`` and not a per-axis resolution: a method's default budget is fixed
 from its config, before it sees a problem, and the default budget is the whole grid; giving the
 total number of points makes that budget the same for the 1-D sweep and the 2-D grid.
 
-Recommendation (GREEDY): the best grid point evaluated (the first one in grid order among ties).
-It is deterministic: every seed gives the same result.
+Recommendation (GREEDY): none of its own, so the driver's BEST, the best grid point evaluated
+(the first one in grid order among ties). It is deterministic: every seed gives the same result.
 """
 
 from __future__ import annotations
 
-import dataclasses
-
+import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph import _checks
-from jaxmorph.ground_truth import effective_dims
 from jaxmorph.methods.core import Evals, Method
 from jaxmorph.methods.registry import register
 
@@ -55,9 +53,9 @@ def default_chunk(points: int) -> int:
     return max(d for d in range(1, min(points, MAX_DEFAULT_CHUNK) + 1) if points % d == 0)
 
 
-@dataclasses.dataclass(frozen=True)
+@flax.struct.dataclass
 class GridConfig:
-    """Grid-search settings.
+    """Grid-search settings (all static: they fix the shapes of the program).
 
     Args:
       points: total grid points (the default budget): the 1-D sweep's size, or ``side ** k`` for a
@@ -66,8 +64,8 @@ class GridConfig:
         1024).
     """
 
-    points: int = 2025
-    chunk: int | None = None
+    points: int = flax.struct.field(pytree_node=False, default=2025)
+    chunk: int | None = flax.struct.field(pytree_node=False, default=None)
 
     def __post_init__(self):
         _checks.check_int("points", self.points)
@@ -123,41 +121,23 @@ def build(config: GridConfig) -> Method:
 
     def init(key, problem):
         dtype = jnp.result_type(float)
-        grid_side(config.points, len(effective_dims(problem)))  # validate early, with a clear error
-        state = {
-            "i": jnp.zeros((), jnp.int32),
-            "best_a": jnp.zeros((problem.dim,), dtype),
-            "best_r": jnp.asarray(-jnp.inf, dtype),
-        }
-        return state, Evals(jnp.zeros((0, problem.dim), dtype), jnp.zeros((0,), dtype))
+        grid_side(config.points, len(problem.space.effective_dims))  # validate early, with a clear error
+        return jnp.zeros((), jnp.int32), Evals(jnp.zeros((0, problem.dim), dtype), jnp.zeros((0,), dtype))
 
-    def step(state, key, problem):
+    def step(i, key, problem):
         dtype = jnp.result_type(float)
-        dims = effective_dims(problem)
+        dims = problem.space.effective_dims
         k = len(dims)
         side = grid_side(config.points, k)
-        index = (state["i"] * chunk + jnp.arange(chunk, dtype=jnp.int32)) % config.points
+        index = (i * chunk + jnp.arange(chunk, dtype=jnp.int32)) % config.points
         x = grid_points(index, side, k, dtype)
         actions = jnp.zeros((chunk, problem.dim), dtype).at[:, jnp.asarray(dims)].set(x)
-        rewards = problem(actions)
-        r = jnp.where(jnp.isnan(rewards), -jnp.inf, rewards)
-        j = jnp.argmax(r)
-        better = r[j] > state["best_r"]
-        state = {
-            "i": state["i"] + 1,
-            "best_a": jnp.where(better, actions[j], state["best_a"]),
-            "best_r": jnp.where(better, r[j], state["best_r"]),
-        }
-        return state, Evals(actions, rewards)
-
-    def recommend(state, problem):
-        return state["best_a"]
+        return i + 1, Evals(actions, problem(actions))
 
     return Method(
         name="grid",
         init=init,
         step=step,
-        recommend=recommend,
         evals_per_step=chunk,
         init_evals=0,
         default_budget=config.n_chunks * chunk,

@@ -23,7 +23,8 @@ dividing by the space's half-range per action unit:
 * :class:`~jaxmorph.spaces.BoxSpace`: component ``j`` spans ``(high_j - low_j) / 2`` per action
   unit: 0.05 m is 0.182 action units for ``L1`` and ``L2`` (range 0.55 m) and 0.05 rad is 0.0318
   action units for ``theta2`` (range pi);
-* any other space: no conversion (action units).
+* any other space: what its :meth:`~jaxmorph.spaces.Space.units_per_action` says (by default
+  no conversion: action units).
 
 ``velocity_units="action"`` takes ``init_velocity`` in action units directly.
 
@@ -32,27 +33,28 @@ The recommendation (GREEDY) is the global best ``g``, which is also BEST.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from typing import NamedTuple
 
+import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph import _checks
-from jaxmorph.methods.core import Evals, Method
+from jaxmorph.methods.core import Evals, Method, nan_to_neginf
 from jaxmorph.methods.registry import register
-from jaxmorph.spaces import BoxSpace, PhiSpace
 
-__all__ = ["PSOConfig", "PSOState", "build", "units_per_action"]
+__all__ = ["PSOConfig", "PSOState", "build"]
 
 VELOCITY_UNITS = ("physical", "action")
 
 
-@dataclasses.dataclass(frozen=True)
+@flax.struct.dataclass
 class PSOConfig:
-    """PSO settings; the defaults are the paper's (Appendix B).
+    """PSO settings; the defaults are the paper's (Appendix B). ``inertia``, ``c1``, ``c2`` and
+    ``init_velocity`` are pytree leaves (a :func:`~jaxmorph.methods.sweep` can vmap over them);
+    the other fields are static.
 
     Args:
       n_particles: swarm size; each iteration costs ``n_particles`` evaluations.
@@ -66,19 +68,21 @@ class PSOConfig:
         phi, metres of link length, radians of theta2) or ``"action"`` (action units).
     """
 
-    n_particles: int = 30
-    iterations: int = 120
+    n_particles: int = flax.struct.field(pytree_node=False, default=30)
+    iterations: int = flax.struct.field(pytree_node=False, default=120)
     inertia: float = 0.72
     c1: float = 1.49
     c2: float = 1.49
     init_velocity: float = 0.05
-    velocity_units: str = "physical"
+    velocity_units: str = flax.struct.field(pytree_node=False, default="physical")
 
     def __post_init__(self):
         _checks.check_int("n_particles", self.n_particles)
         _checks.check_int("iterations", self.iterations)
         for name in ("inertia", "c1", "c2", "init_velocity"):
             value = getattr(self, name)
+            if not _checks.is_concrete(value):  # traced (a sweep) or a placeholder (unflatten)
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
                 raise TypeError(f"{name} must be a real number, got {value!r} ({type(value).__name__})")
             if not (math.isfinite(value) and value >= 0):
@@ -97,19 +101,6 @@ class PSOState(NamedTuple):
     g_r: jax.Array  #: ``()`` global best reward
 
 
-def units_per_action(space, dim: int, dtype) -> jax.Array:
-    """Physical units of each design parameter per action unit, ``(dim,)`` (see module docs)."""
-    if isinstance(space, PhiSpace):
-        return jnp.reshape(jnp.pi / 4 - jnp.asarray(space.eps, dtype), (1,))
-    if isinstance(space, BoxSpace):
-        return 0.5 * (jnp.asarray(space.high, dtype) - jnp.asarray(space.low, dtype))
-    return jnp.ones((dim,), dtype)
-
-
-def _clean(rewards, dtype):
-    return jnp.where(jnp.isnan(rewards), -jnp.inf, rewards).astype(dtype)
-
-
 def build(config: PSOConfig) -> Method:
     """The PSO :class:`~jaxmorph.methods.core.Method` for ``config``."""
     n_p = config.n_particles
@@ -120,10 +111,10 @@ def build(config: PSOConfig) -> Method:
         x = jax.random.uniform(k_x, (n_p, n), dtype, minval=-1.0, maxval=1.0)
         v_max = jnp.full((n,), config.init_velocity, dtype)
         if config.velocity_units == "physical":
-            v_max = v_max / units_per_action(problem.space, n, dtype)
+            v_max = v_max / problem.space.units_per_action(dtype)
         v = jax.random.uniform(k_v, (n_p, n), dtype, minval=-1.0, maxval=1.0) * v_max
         rewards = problem(x)
-        r = _clean(rewards, dtype)
+        r = nan_to_neginf(rewards).astype(dtype)
         i = jnp.argmax(r)
         return PSOState(x, v, x, r, x[i], r[i]), Evals(x, rewards)
 
@@ -139,7 +130,7 @@ def build(config: PSOConfig) -> Method:
         )
         x = jnp.clip(state.x + v, -1.0, 1.0)
         rewards = problem(x)
-        r = _clean(rewards, dtype)
+        r = nan_to_neginf(rewards).astype(dtype)
         improved = r > state.p_r
         p_x = jnp.where(improved[:, None], x, state.p_x)
         p_r = jnp.where(improved, r, state.p_r)
