@@ -1,5 +1,8 @@
 """The method interface and driver, exercised with the simplest method (uniform random search)."""
 
+import subprocess
+import sys
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -54,13 +57,13 @@ def test_same_key_identical_and_different_keys_differ(ellipse):
 
 def test_loop_compiles_once(ellipse):
     jm.optimize("random", ellipse, seeds=(1, 2), budget=96)  # warm
-    before = core.TRACE_COUNT["solve"]
+    before = core._solve_seeds_jit._cache_size()
     for seeds in [(3, 4), (5, 6), (7, 8)]:
         jm.optimize("random", ellipse, seeds=seeds, budget=96)
     # a new task of the same structure reuses the compiled loop too (the task is traced data)
     jm.optimize("random", jm.problems.paper("ellipse").replace(task=jm.Ellipse(0.35, 0.2), name="ellipse"),
                 seeds=(1, 2), budget=96)
-    assert core.TRACE_COUNT["solve"] == before
+    assert core._solve_seeds_jit._cache_size() == before
 
 
 def test_budget_never_exceeded(ellipse):
@@ -96,3 +99,125 @@ def test_canonicalize_and_gap(ellipse):
     for i in range(2):
         hits = np.nonzero(opt - np.asarray(res.curve[i]) <= 2e-3)[0]
         assert e[i] == (hits[0] + 1 if hits.size else -1)
+
+
+# --------------------------------------------------------------------------------------------
+# A method without a recommendation of its own: GREEDY is BEST.
+# --------------------------------------------------------------------------------------------
+
+
+def _uniform_method(recommend):
+    def init(key, problem):
+        return jnp.zeros(()), core.Evals(jnp.zeros((0, problem.dim)), jnp.zeros((0,)))
+
+    def step(state, key, problem):
+        a = jax.random.uniform(key, (4, problem.dim), minval=-1.0, maxval=1.0)
+        return state, core.Evals(a, problem(a))
+
+    return core.Method("uniform", init, step, recommend, evals_per_step=4)
+
+
+def test_a_method_without_recommend_recommends_best(ellipse):
+    res = jm.optimize(_uniform_method(None), ellipse, seeds=(1, 2), budget=40)
+    np.testing.assert_array_equal(np.asarray(res.best_reward), np.asarray(res.rewards).max(axis=1))
+    np.testing.assert_array_equal(np.asarray(res.greedy_action), np.asarray(res.best_action))
+    # GREEDY is evaluated once more, alone (float32 may round one ulp away from the batch of 4)
+    np.testing.assert_allclose(np.asarray(res.greedy_reward), np.asarray(res.best_reward), atol=1e-6, rtol=0)
+    zero = jm.optimize(_uniform_method(lambda s, p: jnp.zeros(p.dim)), ellipse, seeds=(1, 2), budget=40)
+    np.testing.assert_array_equal(np.asarray(zero.greedy_action), np.zeros((2, 3)))
+    np.testing.assert_allclose(np.asarray(zero.greedy_reward), float(ellipse(jnp.zeros(3))), atol=1e-6)
+
+
+# --------------------------------------------------------------------------------------------
+# Progress: compiled in only when asked for, the same numbers either way.
+# --------------------------------------------------------------------------------------------
+
+
+def test_progress_off_compiles_no_callback_and_on_reports_lines(ellipse, capsys):
+    m = jm.get_method("cmaes")
+    keys = core.keys_from_seeds((1, 2))
+    for progress in (False, True):
+        jaxpr = str(jax.make_jaxpr(lambda k: core._solve_seeds(m, 10, ellipse, k, progress=progress))(keys))
+        assert ("debug_callback" in jaxpr) == progress
+    off = jm.optimize("cmaes", ellipse, seeds=(1, 2), budget=120)
+    capsys.readouterr()
+    on = jm.optimize("cmaes", ellipse, seeds=(1, 2), budget=120, progress=True)
+    jax.effects_barrier()
+    chex.assert_trees_all_equal(on, off)
+    lines = capsys.readouterr().err.strip().splitlines()
+    # 10 generations of 12: a report after every one (fewer steps than PROGRESS_REPORTS), with
+    # the evaluations done and the best reward so far over both seeds
+    assert len(lines) == 10
+    curve = np.asarray(off.curve)
+    for g, line in enumerate(sorted(lines, key=lambda l: int(l.split(": ")[1].split("/")[0]))):
+        done = 12 * (g + 1)
+        assert line.startswith(f"cmaes on ellipse: {done}/120 evaluations, best reward ")
+        assert float(line.rsplit(" ", 1)[1]) == pytest.approx(float(curve[:, done - 1].max()), abs=1e-5)
+
+
+def test_progress_reports_at_most_every_twentieth_of_the_run(ellipse, capsys):
+    capsys.readouterr()
+    jm.optimize("random", ellipse, seeds=(0,), budget=32 * 50, progress=True)  # 50 steps
+    jax.effects_barrier()
+    done = sorted(int(l.split(": ")[1].split("/")[0]) for l in capsys.readouterr().err.splitlines())
+    # steps whose index crosses a multiple of 50 / 20 = 2.5 steps, and the last
+    expected = [32 * (i + 1) for i in range(50) if (i + 1) * 20 // 50 > i * 20 // 50]
+    assert done == expected and len(done) == core.PROGRESS_REPORTS and done[-1] == 1600
+    with pytest.raises(TypeError, match=r"progress must be True or False, got 'yes'"):
+        jm.optimize("random", ellipse, budget=64, progress="yes")
+
+
+# --------------------------------------------------------------------------------------------
+# Sweeps over numeric config fields.
+# --------------------------------------------------------------------------------------------
+
+
+def _row(res, h):
+    return jax.tree_util.tree_map(lambda x: x[h], res)
+
+
+def test_sweep_rows_are_the_single_runs(ellipse, x64):
+    # In float64: the vmapped program may round float32 reductions differently from the single
+    # run, and CMA-ES and PSO amplify a one-ulp difference over their generations.
+    sigmas = [0.1, 0.2, 0.35]
+    sw = core.sweep("cmaes", ellipse, seeds=(3, 4), budget=96, sigma_init=sigmas)
+    chex.assert_shape(sw.rewards, (3, 2, 96))
+    assert (sw.method, sw.n_evals) == ("cmaes", 96)
+    for h, s in enumerate(sigmas):
+        one = jm.optimize("cmaes", ellipse, seeds=(3, 4), budget=96, sigma_init=s)
+        chex.assert_trees_all_close(_row(sw, h), one, atol=1e-9, rtol=0)
+    assert not np.allclose(np.asarray(sw.rewards[0]), np.asarray(sw.rewards[2]))
+    # two fields at once, on another method: value h of each together make row h
+    sw = jm.methods.sweep("pso", ellipse, seeds=(5,), budget=120, inertia=[0.5, 0.9], c2=[1.0, 2.0])
+    for h, (w, c2) in enumerate([(0.5, 1.0), (0.9, 2.0)]):
+        one = jm.optimize("pso", ellipse, seeds=(5,), budget=120, inertia=w, c2=c2)
+        chex.assert_trees_all_close(_row(sw, h), one, atol=1e-9, rtol=0)
+
+
+def test_sweep_refuses_what_it_cannot_vmap(ellipse):
+    with pytest.raises(TypeError, match=r"cannot sweep \['popsize'\] of 'cmaes'.*numeric fields: sigma_init"):
+        core.sweep("cmaes", ellipse, popsize=[8, 12])
+    with pytest.raises(TypeError, match=r"unknown field\(s\) \['sigma'\] for method 'cmaes'"):
+        core.sweep("cmaes", ellipse, sigma=[0.1])
+    with pytest.raises(TypeError, match=r"numeric: none"):
+        core.sweep("grid", ellipse)
+    with pytest.raises(ValueError, match=r"sigma_init must lie in \[sigma_min, sigma_max\].*got 0\.9"):
+        core.sweep("cmaes", ellipse, sigma_init=[0.2, 0.9])
+    with pytest.raises(ValueError, match=r"inertia must be finite and >= 0, got -0\.1"):
+        core.sweep("pso", ellipse, inertia=[-0.1])
+    with pytest.raises(ValueError, match=r"1-D sequences of one length"):
+        core.sweep("pso", ellipse, inertia=[0.5, 0.6], c1=[1.0])
+    with pytest.raises(TypeError, match=r"method must be a method name"):
+        core.sweep(jm.get_method("pso"), ellipse, inertia=[0.5])
+    assert core.numeric_fields(type(jm.get_method("bo").config)) == ("lengthscale", "noise", "jitter", "xi")
+
+
+def test_importing_jaxmorph_imports_no_method_module():
+    code = (
+        "import sys, jaxmorph as jm; names = jm.available(); "
+        "assert {'sac', 'cmaes', 'grid'} <= set(names), names; "
+        "mods = [m for m in sys.modules if m.startswith('jaxmorph.methods.') and m.rsplit('.', 1)[1] in "
+        "('grid', 'pso', 'cmaes', 'bo', 'gradient', 'random_search', 'ppo', 'sac', 'ddpg', 'bandit')]; "
+        "assert not mods, mods; jm.get_method('pso'); assert 'jaxmorph.methods.pso' in sys.modules"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, env={**__import__("os").environ, "JAX_PLATFORMS": "cpu"})

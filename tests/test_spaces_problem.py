@@ -251,5 +251,25 @@ def test_problem_bad_arguments(kwargs, exc, pattern):
     args.update(kwargs)
     with pytest.raises(exc, match=pattern):
         jm.Problem(**args)
-    with pytest.raises(TypeError, match=r"unknown Problem field.*'colour'"):
+    with pytest.raises(TypeError, match=r"unexpected keyword argument 'colour'"):
         jm.problems.paper("ellipse").replace(colour="red")
+
+
+def test_a_problem_subclass_is_a_pytree_and_replace_keeps_it(rng):
+    class Shifted(jm.Problem):  # a user's problem: the paper's reward plus a constant
+        def __call__(self, action):
+            return super().__call__(action) + 1.0
+
+    base = jm.problems.paper("ellipse")
+    prob = Shifted(base.task, base.space, base.kind, base.n_points, base.weights, base.temperature, "shifted")
+    a = jnp.asarray(rng.uniform(-1, 1, (16, 3)), jnp.float32)
+    other = prob.replace(task=jm.Ellipse(0.35, 0.3))
+    assert type(other) is Shifted and other.name == "shifted"
+    # through jit, as a pytree of the subclass, and against the base problem plus one
+    got = jax.jit(lambda p, x: p(x))(other, a)
+    np.testing.assert_allclose(got, base.replace(task=jm.Ellipse(0.35, 0.3))(a) + 1.0, atol=1e-6)
+    back = jax.tree_util.tree_unflatten(*reversed(jax.tree_util.tree_flatten(other)))
+    assert type(back) is Shifted
+    # a bad replacement is refused like a bad constructor argument
+    with pytest.raises(ValueError, match=r"kind.*'best'"):
+        prob.replace(kind="best")
