@@ -7,9 +7,10 @@ Public API:
 * kinematics: :mod:`jaxmorph.kinematics`;
 * design spaces: :class:`BoxSpace`, :class:`PhiSpace`; problems: :class:`Problem`,
   :mod:`jaxmorph.problems`;
+* methods: :func:`optimize`, :func:`sweep`, :func:`available`, :func:`get_method`, :class:`Result`;
 * n-link planar arms (kinematics, DLS IK, reward, :class:`NLinkSpace`): :mod:`jaxmorph.arms`;
 * the CPU thread layout (call before JAX starts): :func:`configure_cpu`, :func:`cpu_runtime_info`;
-* a warm start across processes (traced programs and executables on disk): :func:`enable_cache`.
+* JAX's persistent compilation cache: :func:`enable_cache`, :func:`disable_cache`, :func:`cache_info`.
 """
 
 from jaxmorph import kinematics

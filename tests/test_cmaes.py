@@ -5,6 +5,7 @@ import functools
 import math
 
 import chex
+import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -280,24 +281,20 @@ def test_samples_have_covariance_sigma2_C_and_are_repaired():
     assert float(jnp.max(jnp.abs(x))) <= 1.0 < float(jnp.max(jnp.abs(new.samples)))
 
 
-@jax.tree_util.register_pytree_node_class
+@flax.struct.dataclass
 class Quadratic:
     """``-(x - c)^T H (x - c)`` on the action box: a minimal problem (``dim`` and a call)."""
 
-    def __init__(self, c, H):
-        self.c, self.H = jnp.asarray(c), jnp.asarray(H)
-        self.dim = self.c.shape[0]
+    c: jax.Array
+    H: jax.Array
+
+    @property
+    def dim(self) -> int:
+        return jnp.shape(self.c)[0]
 
     def __call__(self, a):
-        d = a - self.c
-        return -jnp.einsum("...i,ij,...j->...", d, self.H, d)
-
-    def tree_flatten(self):
-        return (self.c, self.H), None
-
-    @classmethod
-    def tree_unflatten(cls, aux, children):
-        return cls(*children)
+        d = a - jnp.asarray(self.c)
+        return -jnp.einsum("...i,ij,...j->...", d, jnp.asarray(self.H), d)
 
 
 @functools.lru_cache(maxsize=None)
@@ -357,7 +354,7 @@ def test_a_flat_axis_stays_numerically_sound():
     # the third axis never enters the reward (like theta2): 300 generations must not blow up C
     H, _ = _rotated_hessian_with_a_flat_axis()
     with jax.enable_x64(True):
-        states, _ = _trajectory(_DEEP, Quadratic([0.2, -0.1, 0.0], H), range(5), _GENS)
+        states, _ = _trajectory(_DEEP, Quadratic(np.array([0.2, -0.1, 0.0]), H), range(5), _GENS)
     _check_sound(states, 1e14, sigma_min=2e-12)
 
 
@@ -400,7 +397,7 @@ def test_an_optimum_on_the_faces_of_the_box():
     target = np.array([1.0, -1.0, 0.5])
     config = _DEEP  # bounds="clip" ("reflect" at a face: the next test, and the numpy check)
     with jax.enable_x64(True):
-        prob = Quadratic([1.5, -2.0, 0.5], np.eye(3))
+        prob = Quadratic(np.array([1.5, -2.0, 0.5]), np.eye(3))
         states, best = _trajectory(config, prob, range(5), _GENS)
         f_star = float(prob(jnp.asarray(target)))
         recommend = jax.vmap(jax.vmap(lambda s: cmaes.ask_tell(config).recommend(s, prob)))
