@@ -1,5 +1,6 @@
 """The method interface and driver, exercised with the simplest method (uniform random search)."""
 
+import io
 import subprocess
 import sys
 
@@ -165,6 +166,23 @@ def test_progress_reports_at_most_every_twentieth_of_the_run(ellipse, capsys):
     assert done == expected and len(done) == core.PROGRESS_REPORTS and done[-1] == 1600
     with pytest.raises(TypeError, match=r"progress must be True or False, got 'yes'"):
         jm.optimize("random", ellipse, budget=64, progress="yes")
+
+
+def test_progress_on_a_terminal_redraws_one_bar(ellipse, monkeypatch):
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    term = Terminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    res = jm.optimize("random", ellipse, seeds=(0, 1), budget=32 * 4, progress=True)  # 4 steps
+    jax.effects_barrier()
+    out = term.getvalue()
+    best = float(np.max(res.best_reward))
+    # four redraws of one line (carriage returns, no newline until the end), a full bar at the end
+    assert out.count("\r") == 4 and out.count("\n") == 1 and out.endswith(f"128/128 evaluations, best {best:.6g}\n")
+    assert "\rrandom on ellipse [" + "#" * 30 + "] 128/128" in out
+    assert "\rrandom on ellipse [" + "#" * 8 + "." * 22 + "] 32/128" in out  # a quarter of 30, rounded
 
 
 # --------------------------------------------------------------------------------------------

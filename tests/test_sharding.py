@@ -58,6 +58,17 @@ _FOUR_DEVICES = textwrap.dedent(
             # two of the four devices, given as device objects: 5 seeds padded to 6
             two = jm.optimize(name, prob, seeds=(1, 2, 3, 4, 5), budget=budget, devices=jax.devices()[2:], **kw)
             out["two_devices"] = float(np.max(np.abs(np.asarray(two.best_reward) - np.asarray(single.best_reward))))
+    # progress with devices: each device reports on its own seeds; the numbers are the same
+    import io, sys
+    plain = jm.optimize("cmaes", prob, seeds=(1, 2, 3, 4, 5), budget=120, devices="all")
+    err, sys.stderr = sys.stderr, io.StringIO()
+    shown = jm.optimize("cmaes", prob, seeds=(1, 2, 3, 4, 5), budget=120, devices="all", progress=True)
+    jax.effects_barrier()
+    lines, sys.stderr = sys.stderr.getvalue().splitlines(), err
+    out["progress"] = {
+        "same": all(np.array_equal(np.asarray(getattr(plain, f)), np.asarray(getattr(shown, f))) for f in FIELDS),
+        "lines": lines,
+    }
     try:
         jm.optimize("cmaes", prob, seeds=(1,), budget=120, devices=5)
     except ValueError as exc:
@@ -98,6 +109,15 @@ def test_sharded_run_equals_single_device_run(four_devices, name):
         tol = 2e-5 if f.endswith("reward") else 1e-4
         assert r[f] <= tol, (name, f, r[f])
         assert r["one_per_device"][f] <= tol, (name, "one per device", f, r["one_per_device"][f])
+
+
+def test_progress_with_devices_reports_per_device_and_changes_nothing(four_devices):
+    p = four_devices["progress"]
+    assert p["same"]
+    # 10 generations of 12 evaluations, reported by each of the 4 devices
+    done = sorted(int(line.split(": ")[1].split("/")[0]) for line in p["lines"])
+    assert done == sorted(12 * g for g in range(1, 11) for _ in range(4))
+    assert all(line.startswith("cmaes on ellipse: ") for line in p["lines"])
 
 
 def test_devices_as_a_sequence_of_device_objects(four_devices):

@@ -2,7 +2,7 @@
 
 A method module calls :func:`register` when it is imported. The built-in methods are listed here
 by name and module (:data:`BUILTIN`) and their modules are imported on first use, so importing
-jaxmorph imports none of them (the RL agents bring flax and optax). Built methods are cached per
+jaxmorph imports none of them (nor optax, which the RL agents and gradient search use). Built methods are cached per
 config, so the same name and overrides give the same :class:`~jaxmorph.methods.core.Method` object
 and reuse the same compiled loop. :func:`jaxmorph.methods.optimize` and
 :func:`jaxmorph.methods.sweep` are the front doors.
