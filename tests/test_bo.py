@@ -11,7 +11,6 @@ import pytest
 import jaxmorph as jm
 from jaxmorph import ground_truth
 from jaxmorph.methods import bo, core, get_method
-from jaxmorph.problem import Problem
 
 
 from _shared import CountingProblem, _counting  # noqa: E402
