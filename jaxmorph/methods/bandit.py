@@ -1,48 +1,41 @@
-"""The single-step contextual bandit the RL agents (SAC, DDPG) train on, and their shared plumbing.
+"""The single-step contextual bandit the RL agents (SAC, DDPG, PPO) train on, and their shared plumbing.
 
 The paper (Section 4.1) trains its agents on a one-step episode: the observation is the task
 context (:meth:`~jaxmorph.tasks.Task.context`: kind one-hot, two size parameters, centre), the action
 is a point of ``[-1, 1]^dim`` that ``problem.design`` maps to the physical box, the reward comes back
-at once and the episode ends. This module holds what every off-policy agent needs around that:
+at once and the episode ends. This module holds what the agents need around that:
 
-* :func:`step_draws`, :func:`replay`: all of a step's random numbers in two draws (compile time;
-  jax.random's numbers from an unrolled threefry, without the CPU's rolled loop), and minibatches
-  drawn with replacement from the replay buffer;
+* :func:`step_draws`: all of a step's random numbers in two draws (jax.random's numbers from an
+  unrolled threefry, without the CPU's rolled loop), and integers and uniforms from random words;
 * :func:`n_tasks`, :func:`observe`, :func:`episode_rewards`: a problem whose task has a batch shape
   ``(K,)`` is a *task pool* (:mod:`jaxmorph.contextual`): each episode draws a task index uniformly,
   observes that task's context and is rewarded by that task alone;
-* :func:`report_progress`: progress lines from inside the compiled loop (``jax.debug.callback``);
-* :class:`NumericConfig` and :func:`sweep`: configs whose numeric fields are pytree leaves, and
-  the driver vmapped over stacked values of them (a learning-rate sweep is one compiled call);
-* :func:`mlp_shape`: the widths of a trained actor read back from its parameters, so that
-  ``policy_action(params, context)`` needs no config;
-* :func:`init_mlp_params`: network initialisation from one random draw (compile time);
-* config validation helpers whose errors name the field and the value.
+* :func:`init_mlp_params`: network initialisation from one random draw, and :func:`mlp_shape`: the
+  widths of a trained actor read back from its parameters (``policy_action`` needs no config);
+* :func:`static` config fields, and config validation helpers whose errors name the field and
+  the value, and which let the placeholders JAX rebuilds a config with (tracers, ``None``,
+  ``object()``) through.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import functools
 import math
 import numbers
-import sys
-from typing import Any, Callable
+from typing import Any
 
 import flax.linen as nn
+import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmorph import _checks, contextual
-from jaxmorph.methods import core
+from jaxmorph import contextual
 from jaxmorph.problem import Problem
 
 __all__ = [
     "step_draws", "random_split", "random_bits", "random_normal", "threefry2x32", "uniform_from_bits",
-    "index_from_bits", "replay", "n_tasks", "observe",
-    "first_context", "all_contexts", "episode_rewards", "report_progress", "NumericConfig", "sweep", "mlp_shape",
-    "init_mlp_params", "ACTIVATIONS", "check_real", "check_widths", "check_bool",
+    "index_from_bits", "n_tasks", "observe", "first_context", "all_contexts", "episode_rewards",
+    "mlp_shape", "init_mlp_params", "ACTIVATIONS", "static", "check_real", "check_widths", "check_bool",
 ]
 
 # --------------------------------------------------------------------------------------------
@@ -141,13 +134,6 @@ def index_from_bits(bits: jax.Array, n) -> jax.Array:
     return (bits % jnp.asarray(n, jnp.uint32)).astype(jnp.int32)
 
 
-def replay(buf, bits: jax.Array):
-    """A minibatch ``(obs, action, reward)`` of ``len(bits)`` rows drawn uniformly *with
-    replacement* from the filled rows of a :class:`~jaxmorph.methods.buffer.Buffer`."""
-    rows = index_from_bits(bits, jnp.maximum(buf.size, 1))
-    return buf.obs[rows], buf.action[rows], buf.reward[rows]
-
-
 # --------------------------------------------------------------------------------------------
 # Task pools: a task whose parameters carry a leading axis (K,) is K tasks (jaxmorph.contextual).
 # --------------------------------------------------------------------------------------------
@@ -183,145 +169,11 @@ def observe(bits: jax.Array, problem: Problem):
     return idx, ctx[idx]
 
 
-def policy_rows(problem: Problem, obs: jax.Array, dedupe: bool = True) -> jax.Array:
-    """The observations an update evaluates the policy (and the critics' observation columns) on.
-
-    A single task's minibatch holds its one context in every row, so the policy's output is the
-    same on every row: with ``dedupe`` it is computed on one row and broadcast against the
-    per-row noise and actions (reverse-mode differentiation sums the rows' gradients back into
-    that one evaluation). The critics take this one row beside every row's action
-    (:class:`~jaxmorph.methods.nets.PartsDense`). The loss and its gradient are the per-row ones
-    up to float rounding, at ``1 / batch`` of the policy's FLOPs. A task pool keeps every row (the
-    rows differ).
-    """
-    if dedupe and n_tasks(problem) is None:
-        return obs[:1]
-    return obs
-
-
 def episode_rewards(problem: Problem, idx, actions: jax.Array) -> jax.Array:
     """Rewards ``(n,)`` of ``actions (n, dim)``, each scored on its episode's task."""
     if idx is None:
         return problem(actions)
     return problem.replace(task=contextual.task_at(problem.task, idx))(actions)
-
-
-# --------------------------------------------------------------------------------------------
-# Progress from inside the compiled loop.
-# --------------------------------------------------------------------------------------------
-
-
-def _print_progress(name: str, episodes, best) -> None:
-    line = f"[{name}] episodes {int(episodes):>8d}  best reward {float(best):.6f}"
-    print(line, file=sys.stderr, flush=True)
-
-
-def report_progress(name: str, every: int, before, after, best) -> None:
-    """Print a line when the episode count crosses a multiple of ``every`` (0: never).
-
-    The counts are the same for every seed (they never depend on the key), so the test is an
-    unbatched ``lax.cond`` and costs nothing between reports. Under ``vmap`` JAX calls the callback
-    once per seed, so each report is one line per run.
-    """
-    if not every:
-        return
-    crossed = (after // every) > (before // every)
-    jax.lax.cond(
-        crossed,
-        lambda: jax.debug.callback(functools.partial(_print_progress, name), after, best),
-        lambda: None,
-    )
-
-
-# --------------------------------------------------------------------------------------------
-# Configs whose numeric fields are pytree leaves, and sweeps over them (one vmap).
-# --------------------------------------------------------------------------------------------
-
-
-class NumericConfig:
-    """Mixin for a frozen dataclass config: its ``NUMERIC`` fields are the pytree leaves, the other
-    fields are static. ``jax.vmap`` over a config whose numeric leaves are stacked arrays therefore
-    trains one agent per row; unflattening skips ``__post_init__`` (JAX rebuilds configs with
-    tracers)."""
-
-    NUMERIC: tuple[str, ...] = ()
-
-    def __init_subclass__(cls, **kwargs):
-        super().__init_subclass__(**kwargs)
-        jax.tree_util.register_pytree_node_class(cls)
-
-    def replace(self, **kw):
-        """A copy with some fields replaced (validated)."""
-        return dataclasses.replace(self, **kw)
-
-    @classmethod
-    def _static_fields(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in dataclasses.fields(cls) if f.name not in cls.NUMERIC)
-
-    def tree_flatten(self):
-        static = tuple(getattr(self, f) for f in self._static_fields())
-        return tuple(getattr(self, f) for f in self.NUMERIC), static
-
-    @classmethod
-    def tree_unflatten(cls, aux, children):
-        obj = object.__new__(cls)
-        for f, v in zip(cls._static_fields(), aux):
-            object.__setattr__(obj, f, v)
-        for f, v in zip(cls.NUMERIC, children):
-            object.__setattr__(obj, f, v)
-        return obj
-
-
-def _sweep_impl(make_method, config, n_steps, problem, keys, arrays):
-    names = type(config).NUMERIC
-    _, treedef = jax.tree_util.tree_flatten(config)
-
-    def one(values):
-        cfg = jax.tree_util.tree_unflatten(treedef, [values.get(n, getattr(config, n)) for n in names])
-        method = make_method(cfg)
-        return jax.vmap(lambda k: core.solve(method, problem, k, n_steps))(keys)
-
-    return jax.vmap(one)(arrays)
-
-
-_sweep_jit = jax.jit(_sweep_impl, static_argnums=(0, 1, 2))
-
-
-def sweep(make_method: Callable, config, problem: Problem, seeds=(0,), budget=None, keys=None, **values):
-    """Train for every value of some numeric config fields and every seed, in one jit call.
-
-    Args:
-      make_method: ``config -> Method``, traceable in the numeric fields.
-      config: the base config (its static fields, and the numeric fields not swept).
-      problem: the problem (one task or a pool).
-      seeds: integer seeds; ignored when ``keys`` is given.
-      budget: episodes per run (default: the config's).
-      keys: PRNG keys ``(S, 2)`` instead of ``seeds``.
-      **values: numeric fields (``type(config).NUMERIC``) -> 1-D arrays of one length ``H``.
-
-    Returns:
-      A :class:`~jaxmorph.methods.core.Result` whose arrays have leading axes ``(H, S)``.
-    """
-    numeric = type(config).NUMERIC
-    if not values:
-        raise TypeError(f"sweep needs at least one numeric field to sweep; numeric: {', '.join(numeric)}")
-    unknown = sorted(set(values) - set(numeric))
-    if unknown:
-        raise TypeError(f"cannot sweep {unknown}: only numeric fields are vmappable ({', '.join(numeric)})")
-    dtype = jnp.result_type(float)
-    arrays = {k: jnp.asarray(v, dtype) for k, v in values.items()}
-    shapes = {k: tuple(a.shape) for k, a in arrays.items()}
-    if any(len(s) != 1 for s in shapes.values()) or len({s[0] for s in shapes.values()}) != 1:
-        raise ValueError(f"swept values must be 1-D arrays of equal length, got shapes {shapes}")
-    for k, a in arrays.items():  # validate every value eagerly; errors name the field
-        for x in np.asarray(a):
-            config.replace(**{k: float(x)})
-    method = make_method(config)
-    n_steps = core.n_steps_for_budget(method, budget)
-    keys = core.keys_from_seeds(seeds) if keys is None else keys
-    out = _sweep_jit(make_method, config, n_steps, problem, keys, arrays)
-    n_evals = method.init_evals + n_steps * method.evals_per_step
-    return core.Result(**out, n_evals=n_evals, method=method.name, problem=problem.name)
 
 
 # --------------------------------------------------------------------------------------------
@@ -343,17 +195,29 @@ def mlp_shape(params) -> tuple[tuple[int, ...], int, int]:
 # Config validation (errors name the field and show the value).
 # --------------------------------------------------------------------------------------------
 
+def static(default):
+    """A config field that shapes the compiled program: static metadata, not a pytree leaf."""
+    return flax.struct.field(pytree_node=False, default=default)
+
+
 #: Hidden-layer activations an agent's config may name.
 ACTIVATIONS = {"relu": nn.relu, "tanh": nn.tanh, "elu": nn.elu}
 
 
 def check_real(name: str, value: Any, low: float | None = None, high: float | None = None,
-               low_open: bool = False) -> None:
-    """A plain real number (not an array: configs are hashable) in ``[low, high]`` (``(low, ...`` if
-    ``low_open``)."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+               low_open: bool = False, allow_inf: bool = False) -> None:
+    """A real number in ``[low, high]`` (``(low, ...`` if ``low_open``), finite unless ``allow_inf``.
+
+    A config's numeric fields are pytree leaves, and JAX rebuilds a config (calling its
+    constructor) with tracers, ``None`` or ``object()`` in their place: only Python and NumPy
+    scalars are checked, anything else but a bool or a string passes unchecked.
+    """
+    if isinstance(value, (bool, np.bool_, str, bytes)):
         raise TypeError(f"{name} must be a real number, got {value!r} ({type(value).__name__})")
-    _checks.check_finite(name, value)
+    if not isinstance(value, numbers.Real):
+        return
+    if math.isnan(value) or (math.isinf(value) and not allow_inf):
+        raise ValueError(f"{name} must be {'a number' if allow_inf else 'finite'}, got {value!r}")
     if low is not None and (value <= low if low_open else value < low):
         op = ">" if low_open else ">="
         raise ValueError(f"{name} must be {op} {low}, got {value!r}")

@@ -1,32 +1,35 @@
-"""A replay buffer of preallocated arrays, for the single-step bandit (no next state needed).
+"""The replay buffer of the off-policy agents: preallocated arrays of ``(obs, action, reward)`` rows.
 
-Every episode is terminal, so a transition is just ``(obs, action, reward)``: the critic's target is
-the reward itself. The buffer is a pytree of fixed-size arrays (``capacity`` rows) plus a write
-position and a size, so it lives inside ``lax.scan`` and vmaps over seeds; memory per seed is
-``capacity * (obs_dim + action_dim + 1) * 4`` bytes in float32. Minibatches are drawn with
-replacement by :func:`jaxmorph.methods.bandit.replay` (from pre-drawn random bits, which compiles
-faster than a ``randint`` per update).
+Every episode of the bandit is terminal, so a transition is the observation (the task context), the
+executed action (in ``[-1, 1]^dim``, after squashing, noise and clipping) and its reward; there is
+no next state and no done flag. The buffer is a pytree of fixed-size arrays (``capacity`` rows) with
+a write position and a fill count, so it lives inside ``lax.scan`` and vmaps over seeds; it takes
+``capacity * (obs_dim + action_dim + 1)`` floats per seed. :func:`buffer_sample` draws rows with
+replacement from given random words (cheaper to compile than a ``randint`` per update).
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
+import flax.struct
 import jax
 import jax.numpy as jnp
 
-__all__ = ["Buffer", "buffer_init", "buffer_add"]
+from jaxmorph.methods.bandit import index_from_bits
+
+__all__ = ["Buffer", "buffer_init", "buffer_add", "buffer_sample"]
 
 
-class Buffer(NamedTuple):
+@flax.struct.dataclass
+class Buffer:
     obs: jax.Array  # (capacity, obs_dim)
-    action: jax.Array  # (capacity, action_dim); the raw (pre-squash) sample where an agent needs it
+    action: jax.Array  # (capacity, action_dim)
     reward: jax.Array  # (capacity,)
     pos: jax.Array  # next row to write
     size: jax.Array  # rows filled
 
 
 def buffer_init(capacity: int, obs_dim: int, action_dim: int, dtype=None) -> Buffer:
+    """An empty buffer of ``capacity`` rows."""
     dtype = jnp.result_type(float) if dtype is None else dtype
     return Buffer(
         obs=jnp.zeros((capacity, obs_dim), dtype),
@@ -50,3 +53,10 @@ def buffer_add(buf: Buffer, obs: jax.Array, action: jax.Array, reward: jax.Array
         pos=(buf.pos + k) % capacity,
         size=jnp.minimum(buf.size + k, capacity),
     )
+
+
+def buffer_sample(buf: Buffer, bits: jax.Array):
+    """A minibatch ``(obs, action, reward)`` of ``len(bits)`` rows drawn uniformly *with
+    replacement* from the filled rows, one random 32-bit word per row."""
+    rows = index_from_bits(bits, jnp.maximum(buf.size, 1))
+    return buf.obs[rows], buf.action[rows], buf.reward[rows]

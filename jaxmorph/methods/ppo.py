@@ -21,9 +21,8 @@ then ``epochs`` passes over it in ``rollout / minibatch_size`` shuffled minibatc
 and the value baseline with one Adam optimiser on the sum of the losses (as in SB3 / purejaxrl).
 With one minibatch per rollout (the default) there is nothing to shuffle and no shuffle is done.
 
-**Every episode is terminal**, so the return is the reward and the advantage is ``r - V(s)``:
-``gamma`` and ``gae_lambda`` are kept for fidelity to Table 5 and enter the formulas, but multiply
-``1 - done = 0`` and change nothing (a test asserts bit-identical results).
+**Every episode is terminal**, so the return is the reward and the advantage is ``r - V(s)``
+(there is nothing to discount and nothing for GAE to propagate).
 
 **Task pools (contextual mode).** If ``problem.task`` is a batch of ``K`` tasks (batch shape
 ``(K,)``), each episode draws a task index uniformly, observes that task's context and is rewarded
@@ -34,75 +33,50 @@ over the pool where they vary (entries constant over the pool, e.g. the kind one
 they are, so a single-task run sees the raw context); the shift and scale travel with the exported
 parameters.
 
-**Configs** are frozen dataclasses and pytrees: shape-like fields are static (aux data) and numeric
-fields are leaves, so :func:`sweep` runs e.g. a learning-rate sweep as one ``vmap``.
-
-**Defaults** (Table 5 where it speaks: lr 3e-4, clip 0.2, minibatch 128, gamma 0.99, 5,000 episodes).
-The numbers are the median GREEDY gap relative to the dense-grid optimum on the paper's ellipse,
-5 seeds, changing one default at a time (0.023% with all of them):
-
-* ``rollout = 128`` (one minibatch per update): each update moves the policy about as far as the
-  clipped surrogate allows, so the number of updates is what buys progress: 39 updates of 128
-  episodes reach 0.023%, 19 updates of 256 (same gradient steps) 35%. 5,000 is not a multiple of
-  128; the driver never exceeds the budget, so a run uses 39 x 128 = 4,992 episodes.
-* ``log_std_init = -3`` (sigma = 0.05 in pre-tanh units): Adam moves the single free ``log_std``
-  parameter by at most ``lr`` = 3e-4 per step, i.e. by < 0.25 over a whole run, so the initial std
-  *is* the exploration scale throughout and sets how closely the Gaussian-smoothed optimum (which
-  the mean tracks) matches the true one: 125% at SB3's 0 (the mean stays at the symmetric
-  L1 = L2 saddle), 2.8% at -2, 0.21% at -2.5, 0.023% at -3.
-* ``epochs = 20``: 10 epochs give 0.059%, 50 give 2.4% (the policy overshoots the trust region).
-* ``max_grad_norm = inf`` (off): with sigma = 0.05 the log-probability gradients are ~1/sigma = 20,
-  so SB3's 0.5 clips every step and slows learning (1.6%). When set, the actor's and the critic's
-  gradients are clipped separately, so the critic's loss never throttles the actor.
-* ``widths = (64, 64)``, tanh activations, ``vf_coef = 0.5``, ``ent_coef = 0``, ``adam_eps = 1e-5``
-  and per-minibatch advantage normalisation are SB3's PPO defaults.
-
-With these, 5 seeds x 4,992 episodes take ~1.5-2 s compiled on the 2-core CPU (+ ~10 s compile);
-relative to the optimum, BEST is within 2e-5 and GREEDY within 3e-4 on the ellipse (6e-4 on the
-rectangle), and GREEDY phi is within 0.2 degree of 45 on the circle.
-
-**Float32 and batching.** Training amplifies rounding chaotically (the theta2 axis, which never
-enters the reward, random-walks), so in float32 a seed trained alone and in a batch of seeds (whose
-matmuls XLA rounds differently) can drift apart by ~1e-2 in the rewards after 20 updates, while
-reaching the same quality. In float64 (``jax.enable_x64``; parameters follow the active precision)
-they agree to ~1e-15.
+**Config.** :class:`PPOConfig` is a ``flax.struct`` dataclass: its numeric fields (``lr``,
+``clip_eps``, ``ent_coef``, ``vf_coef``, ``max_grad_norm``, ``log_std_init``, ``adam_eps``) are
+pytree leaves, which :func:`build` uses only in traceable arithmetic, so a sweep over them is one
+``vmap``; its shape-like fields are static. Table 5 gives lr 3e-4, clip 0.2, minibatch 128 and
+5,000 episodes; the paper leaves the rest open, and the defaults chosen here are: one minibatch per
+rollout of 128 (the number of updates is what buys progress, since each update moves the policy
+about as far as the clipped surrogate allows); ``log_std_init = -3`` (Adam moves the single free
+``log_std`` by at most ``lr`` per step, so the initial std stays the exploration scale of the whole
+run, and it sets how closely the Gaussian-smoothed optimum the mean tracks matches the true one);
+20 epochs; no gradient clipping (with a std of 0.05 the log-probability gradients are about 20, and
+a clip at SB3's 0.5 would act on every step; when set, the actor's and the critic's gradients are
+clipped separately); and SB3's PPO defaults for the rest ((64, 64) tanh networks, ``vf_coef`` 0.5,
+``ent_coef`` 0, ``adam_eps`` 1e-5, per-minibatch advantage normalisation).
 """
 
 from __future__ import annotations
 
-import dataclasses
-import functools
 import math
-import sys
-from typing import Any, NamedTuple
+from typing import Any
 
-import flax.linen as nn
+import flax.struct
 import jax
 import jax.numpy as jnp
-import numpy as np
 import optax
 
 from jaxmorph import _checks
 from jaxmorph.contextual import task_at
-from jaxmorph.methods import bandit, core
+from jaxmorph.methods import bandit
 from jaxmorph.methods.core import Evals, Method
 from jaxmorph.methods.nets import MLP, GaussianActor, ValueNet
+from jaxmorph.methods.bandit import static
 from jaxmorph.methods.registry import register
 from jaxmorph.problem import Problem
 
-__all__ = ["PPOConfig", "PPOState", "build", "policy_action", "value", "sweep"]
-
-ACTIVATIONS = {"tanh": nn.tanh, "relu": nn.relu}
+__all__ = ["PPOConfig", "PPOState", "build", "policy_action", "value"]
 
 
 # ----------------------------------------------------------------------------------------------
-# Config
+# Config: numeric fields are pytree leaves (traceable, sweepable), shape-like fields static
 # ----------------------------------------------------------------------------------------------
-@dataclasses.dataclass(frozen=True)
+@flax.struct.dataclass
 class PPOConfig:
-    """PPO settings. Table 5 fixes ``lr``, ``clip_eps``, ``minibatch_size``, ``gamma`` and the
-    5,000-episode budget; the rest is left open by the paper and chosen here (see the module
-    docstring for why).
+    """PPO settings. Table 5 fixes ``lr``, ``clip_eps``, ``minibatch_size`` and the 5,000-episode
+    budget; the rest is left open by the paper and chosen here.
 
     Args:
       episodes: default budget (reward evaluations per seed). The driver never exceeds it, so a
@@ -111,15 +85,11 @@ class PPOConfig:
       minibatch_size: episodes per gradient step (Table 5: batch size 128).
       epochs: passes over each rollout.
       widths: hidden widths of the actor and the value network.
-      activation: ``"tanh"`` (the PPO convention of SB3 / purejaxrl) or ``"relu"``.
+      activation: ``"tanh"`` (the PPO convention of SB3 / purejaxrl), ``"relu"`` or ``"elu"``.
       normalize_obs: standardise contexts over the task pool where they vary.
       normalize_advantages: standardise advantages per minibatch.
-      progress_every: print progress to stderr (episodes done, best reward sampled so far; one
-        line per seed) from inside the compiled loop about every this many episodes; 0 = off.
       lr: Adam learning rate (Table 5: 3e-4).
       clip_eps: surrogate clip range (Table 5: 0.2).
-      gamma: discount (Table 5: 0.99); no effect, every episode is terminal.
-      gae_lambda: GAE lambda; no effect, every episode is terminal.
       ent_coef: entropy bonus coefficient.
       vf_coef: value-loss coefficient.
       max_grad_norm: gradient-norm clip, applied to the actor and the critic separately (``inf``,
@@ -128,115 +98,50 @@ class PPOConfig:
       adam_eps: Adam's epsilon (1e-5 as in SB3 / purejaxrl).
     """
 
-    # static (shape-like) fields
-    episodes: int = 5000
-    rollout: int = 128
-    minibatch_size: int = 128
-    epochs: int = 20
-    widths: tuple = (64, 64)
-    activation: str = "tanh"
-    normalize_obs: bool = True
-    normalize_advantages: bool = True
-    progress_every: int = 0
-    # numeric fields (pytree leaves: vmappable)
+    episodes: int = static(5000)
+    rollout: int = static(128)
+    minibatch_size: int = static(128)
+    epochs: int = static(20)
+    widths: tuple = static((64, 64))
+    activation: str = static("tanh")
+    normalize_obs: bool = static(True)
+    normalize_advantages: bool = static(True)
     lr: float = 3e-4
     clip_eps: float = 0.2
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
     ent_coef: float = 0.0
     vf_coef: float = 0.5
     max_grad_norm: float = float("inf")
     log_std_init: float = -3.0
     adam_eps: float = 1e-5
 
-    STATIC = (
-        "episodes", "rollout", "minibatch_size", "epochs", "widths", "activation", "normalize_obs",
-        "normalize_advantages", "progress_every",
-    )
-    NUMERIC = (
-        "lr", "clip_eps", "gamma", "gae_lambda", "ent_coef", "vf_coef", "max_grad_norm",
-        "log_std_init", "adam_eps",
-    )
-
     def __post_init__(self):
-        _checks.check_int("episodes", self.episodes)
-        _checks.check_int("rollout", self.rollout)
-        _checks.check_int("minibatch_size", self.minibatch_size)
-        _checks.check_int("epochs", self.epochs)
-        _checks.check_int("progress_every", self.progress_every, minimum=0)
+        for name in ("episodes", "rollout", "minibatch_size", "epochs"):
+            _checks.check_int(name, getattr(self, name))
         if self.rollout % self.minibatch_size:
             raise ValueError(
                 f"rollout must be a multiple of minibatch_size={self.minibatch_size}, got {self.rollout!r}"
             )
-        if isinstance(self.widths, (str, bytes)) or not hasattr(self.widths, "__iter__"):
-            raise TypeError(f"widths must be a sequence of positive integers, got {self.widths!r}")
-        widths = tuple(self.widths)
-        for w in widths:
-            _checks.check_int("widths", w)
-        object.__setattr__(self, "widths", widths)  # lists become hashable tuples
-        _checks.check_choice("activation", self.activation, tuple(ACTIVATIONS))
+        object.__setattr__(self, "widths", bandit.check_widths("widths", self.widths))
+        _checks.check_choice("activation", self.activation, tuple(bandit.ACTIVATIONS))
         for name in ("normalize_obs", "normalize_advantages"):
-            if not isinstance(getattr(self, name), bool):
-                raise TypeError(f"{name} must be a bool, got {getattr(self, name)!r}")
-        for name in self.NUMERIC:
-            _check_real(name, getattr(self, name))
+            bandit.check_bool(name, getattr(self, name))
         for name in ("lr", "clip_eps", "adam_eps"):
-            _checks.check_positive_finite(name, getattr(self, name))
+            bandit.check_real(name, getattr(self, name), low=0.0, low_open=True)
         for name in ("ent_coef", "vf_coef"):
-            _checks.check_nonnegative_finite(name, getattr(self, name))
-        for name in ("gamma", "gae_lambda"):
-            _check_in_unit_interval(name, getattr(self, name))
-        _checks.check_finite("log_std_init", self.log_std_init)
-        if _checks.is_concrete(self.max_grad_norm):
-            g = _checks.as_float_array("max_grad_norm", self.max_grad_norm)
-            if np.any(np.isnan(g)) or not np.all(g > 0):
-                raise ValueError(f"max_grad_norm must be > 0 (inf disables clipping), got {self.max_grad_norm!r}")
-
-    def replace(self, **kw) -> "PPOConfig":
-        return dataclasses.replace(self, **kw)
-
-    # pytree: numeric fields are leaves, the rest is static. Unflattening skips validation (JAX may
-    # rebuild the config with tracers or placeholders).
-    def tree_flatten(self):
-        return tuple(getattr(self, f) for f in self.NUMERIC), tuple(getattr(self, f) for f in self.STATIC)
-
-    @classmethod
-    def tree_unflatten(cls, aux, children):
-        obj = object.__new__(cls)
-        for f, v in zip(cls.STATIC, aux):
-            object.__setattr__(obj, f, v)
-        for f, v in zip(cls.NUMERIC, children):
-            object.__setattr__(obj, f, v)
-        return obj
-
-
-jax.tree_util.register_pytree_node_class(PPOConfig)
-
-
-def _check_real(name, value):
-    if isinstance(value, (bool, str, bytes)) or value is None:
-        raise TypeError(f"{name} must be a real number, got {value!r}")
-
-
-def _check_in_unit_interval(name, value):
-    if not _checks.is_concrete(value):
-        return
-    v = _checks.as_float_array(name, value)
-    if not np.all((v >= 0) & (v <= 1)):
-        raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+            bandit.check_real(name, getattr(self, name), low=0.0)
+        bandit.check_real("log_std_init", self.log_std_init)
+        bandit.check_real("max_grad_norm", self.max_grad_norm, low=0.0, low_open=True, allow_inf=True)
 
 
 # ----------------------------------------------------------------------------------------------
 # Networks and the Gaussian policy
 # ----------------------------------------------------------------------------------------------
 def _actor(config: PPOConfig, action_dim: int) -> GaussianActor:
-    return GaussianActor(
-        tuple(config.widths), action_dim, ACTIVATIONS[config.activation], state_independent_std=True
-    )
+    return GaussianActor(config.widths, action_dim, bandit.ACTIVATIONS[config.activation], state_independent_std=True)
 
 
 def _critic(config: PPOConfig) -> ValueNet:
-    return ValueNet(tuple(config.widths), ACTIVATIONS[config.activation])
+    return ValueNet(config.widths, bandit.ACTIVATIONS[config.activation])
 
 
 def _log_prob(u, mean, log_std):
@@ -265,13 +170,12 @@ def _normalize(obs, shift, scale):
     return (obs - shift) / scale
 
 
-class PPOState(NamedTuple):
+@flax.struct.dataclass
+class PPOState:
     params: Any  # {"actor": ..., "critic": ...}
     opt_state: Any
     obs_shift: jax.Array  # (obs_dim,) context standardisation over the task pool
     obs_scale: jax.Array
-    episodes: jax.Array  # episodes done (for progress reports)
-    best_r: jax.Array  # best reward sampled so far (for progress reports)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -312,10 +216,7 @@ def build(config: PPOConfig) -> Method:
         params = {"actor": actor_params, "critic": critic_params}
         # keep parameters in the active precision (float64 under x64)
         params = jax.tree_util.tree_map(lambda x: x.astype(jnp.result_type(float)), params)
-        state = PPOState(
-            params, optimizer.init(params), shift, scale,
-            jnp.zeros((), jnp.int32), jnp.asarray(-jnp.inf, obs0.dtype),
-        )
+        state = PPOState(params, optimizer.init(params), shift, scale)
         empty = Evals(jnp.zeros((0, problem.dim), obs0.dtype), jnp.zeros((0,), obs0.dtype))
         return state, empty
 
@@ -355,13 +256,8 @@ def build(config: PPOConfig) -> Method:
         action = jnp.tanh(u)  # the environment squashes; the agent keeps u
         reward = episode_problem(action)
 
-        # returns and advantages: one-step GAE, every episode terminal (gamma, lambda multiply 0)
-        done = jnp.ones_like(reward)
-        next_value = jnp.zeros_like(reward)
-        next_adv = jnp.zeros_like(reward)
-        ret = reward + config.gamma * (1.0 - done) * next_value  # = reward
-        adv = ret - v + config.gamma * config.gae_lambda * (1.0 - done) * next_adv  # = r - V(s)
-        batch = (obs, u, logp, adv, ret)
+        # every episode is terminal: the return is the reward, the advantage r - V(s)
+        batch = (obs, u, logp, reward - v, reward)
 
         # update: `epochs` passes of shuffled minibatches
         def sgd_step(carry, mb):
@@ -383,13 +279,7 @@ def build(config: PPOConfig) -> Method:
         else:
             (params, opt_state), _ = jax.lax.scan(epoch, carry, jax.random.split(k_perm, config.epochs))
 
-        # progress (host callback; compiled in only when progress_every > 0)
-        episodes = state.episodes + n
-        best_r = jnp.maximum(state.best_r, jnp.max(jnp.where(jnp.isnan(reward), -jnp.inf, reward)))
-        if config.progress_every:
-            jax.debug.callback(functools.partial(_report, every=config.progress_every), state.episodes, episodes, best_r)
-
-        state = PPOState(params, opt_state, state.obs_shift, state.obs_scale, episodes, best_r)
+        state = PPOState(params, opt_state, state.obs_shift, state.obs_scale)
         return state, Evals(action, reward)
 
     # -- GREEDY and exported parameters ---------------------------------------------------------
@@ -409,23 +299,11 @@ def build(config: PPOConfig) -> Method:
     return Method("ppo", init, step, recommend, config.rollout, 0, config.episodes, config, extras)
 
 
-def _report(before, after, best, *, every):
-    if int(after) // every > int(before) // every:
-        print(f"[ppo] episodes {int(after):>8d}  best reward {float(best):.6f}", file=sys.stderr, flush=True)
-
-
 # ----------------------------------------------------------------------------------------------
 # Using a trained policy on new tasks
 # ----------------------------------------------------------------------------------------------
-def _shape_of(params):
-    """``(widths, action_dim, leading axes)`` read off exported parameters."""
-    mlp = params["actor"]["params"]["MLP_0"]
-    kernels = [mlp[f"Dense_{i}"]["kernel"] for i in range(len(mlp))]
-    return tuple(int(k.shape[-1]) for k in kernels[:-1]), int(kernels[-1].shape[-1]), kernels[0].ndim - 2
-
-
 def _apply_exported(params, context, config, fn):
-    widths, action_dim, lead = _shape_of(params)
+    widths, action_dim, lead = bandit.mlp_shape(params["actor"])
     config = (config or PPOConfig()).replace(widths=widths)
 
     def one(p):
@@ -461,69 +339,6 @@ def value(params, context, config: PPOConfig | None = None) -> jax.Array:
     """The learned baseline ``V(s)`` (the expected reward under the final policy) for ``context``;
     arguments as for :func:`policy_action`."""
     return _apply_exported(params, context, config, lambda cfg, _, p, obs: _critic(cfg).apply(p["critic"], obs))
-
-
-# ----------------------------------------------------------------------------------------------
-# Hyperparameter sweeps: one vmap over numeric config fields
-# ----------------------------------------------------------------------------------------------
-@functools.partial(jax.jit, static_argnums=(0, 1))
-def _sweep(base: PPOConfig, n_steps: int, problem: Problem, keys, values: dict):
-    def one(vals):
-        cfg = jax.tree_util.tree_unflatten(
-            jax.tree_util.tree_structure(base),
-            [vals.get(f, getattr(base, f)) for f in PPOConfig.NUMERIC],
-        )
-        method = build(cfg)
-        return jax.vmap(lambda k: core.solve(method, problem, k, n_steps))(keys)
-
-    return jax.vmap(one)(values)
-
-
-def sweep(
-    problem: Problem,
-    seeds=(0,),
-    budget: int | None = None,
-    config: PPOConfig = PPOConfig(),
-    keys=None,
-    **values,
-) -> core.Result:
-    """Train for every value of some numeric config fields and every seed, in one jit call.
-
-    Example: ``sweep(problem, seeds=(1, 2), lr=[1e-4, 3e-4, 1e-3])``.
-
-    Args:
-      problem: the problem (one task or a pool).
-      seeds: integer seeds; ignored when ``keys`` is given.
-      budget: episodes per run (default ``config.episodes``).
-      config: the base config (static fields and the numeric fields not swept).
-      keys: PRNG keys ``(S, 2)`` instead of ``seeds``.
-      **values: numeric fields (see ``PPOConfig.NUMERIC``) -> 1-D arrays of equal length ``H``.
-
-    Returns:
-      A :class:`~jaxmorph.methods.core.Result` whose arrays have leading axes ``(H, S)``.
-    """
-    if not values:
-        raise TypeError(f"sweep needs at least one numeric field to sweep; numeric fields: {', '.join(PPOConfig.NUMERIC)}")
-    unknown = sorted(set(values) - set(PPOConfig.NUMERIC))
-    if unknown:
-        raise TypeError(
-            f"cannot sweep {unknown}: only numeric fields are vmappable ({', '.join(PPOConfig.NUMERIC)})"
-        )
-    dtype = jnp.result_type(float)
-    arrays = {k: jnp.asarray(v, dtype) for k, v in values.items()}
-    lengths = {k: a.shape for k, a in arrays.items()}
-    if any(len(s) != 1 for s in lengths.values()) or len({s[0] for s in lengths.values()}) != 1:
-        raise ValueError(f"swept values must be 1-D arrays of equal length, got shapes {lengths}")
-    for k, a in arrays.items():  # validate every value eagerly, naming the field
-        for x in np.asarray(a):
-            config.replace(**{k: float(x)})
-    method = build(config)
-    n_steps = core.n_steps_for_budget(method, budget)
-    if keys is None:
-        keys = core.keys_from_seeds(seeds)
-    out = _sweep(config, n_steps, problem, keys, arrays)
-    n_evals = method.init_evals + n_steps * method.evals_per_step
-    return core.Result(**out, n_evals=n_evals, method="ppo", problem=problem.name)
 
 
 register("ppo", PPOConfig, build)
