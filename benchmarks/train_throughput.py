@@ -135,7 +135,7 @@ def xla_step_flops(method, problem) -> float:
     key = jax.random.PRNGKey(0)
     state, _ = method.init(key, problem)
     if hasattr(state, "episodes"):  # count the learning branch, not the warm-up one
-        state = state._replace(episodes=jnp.asarray(10**6, jnp.asarray(state.episodes).dtype))
+        state = state.replace(episodes=jnp.asarray(10**6, jnp.asarray(state.episodes).dtype))
     compiled = jax.jit(method.step).lower(state, key, problem).compile()
     ca = compiled.cost_analysis()
     if isinstance(ca, (list, tuple)):
@@ -234,7 +234,9 @@ def make_env(problem, squash: bool):
 
 
 def sb3_same_as_ours(agent: str, config, env, seed: int):
-    """An SB3 model with our config's hyperparameters and network sizes."""
+    """An SB3 model with our config's hyperparameters and network sizes. Discount, Polyak
+    coefficient and GAE lambda stay SB3's defaults (0.99, 0.005, 0.95): every episode is terminal,
+    so they change no number, though SB3 still spends time on its target networks."""
     import torch
     from stable_baselines3 import DDPG, PPO, SAC
     from stable_baselines3.common.noise import NormalActionNoise
@@ -242,22 +244,22 @@ def sb3_same_as_ours(agent: str, config, env, seed: int):
     w = list(config.widths)
     if agent == "sac":
         return SAC("MlpPolicy", env, learning_rate=config.lr, buffer_size=config.buffer_size,
-                   learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
-                   gamma=config.gamma, train_freq=1, gradient_steps=config.updates_per_step,
+                   learning_starts=config.learning_starts, batch_size=config.batch_size,
+                   train_freq=1, gradient_steps=config.updates_per_step,
                    ent_coef="auto" if config.auto_alpha else config.alpha,
                    policy_kwargs=dict(net_arch=w), seed=seed, device="cpu")
     if agent == "ddpg":
         noise = NormalActionNoise(np.zeros(3), config.noise_std * np.ones(3)) if config.noise_std > 0 else None
         return DDPG("MlpPolicy", env, learning_rate=config.lr, buffer_size=config.buffer_size,
-                    learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
-                    gamma=config.gamma, train_freq=1, gradient_steps=config.updates_per_step,
+                    learning_starts=config.learning_starts, batch_size=config.batch_size,
+                    train_freq=1, gradient_steps=config.updates_per_step,
                     action_noise=noise, policy_kwargs=dict(net_arch=w), seed=seed, device="cpu")
     if agent == "ppo":
-        act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[config.activation]
+        act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU}[config.activation]
         mgn = float(config.max_grad_norm) if np.isfinite(config.max_grad_norm) else 1e12
         return PPO("MlpPolicy", env, learning_rate=config.lr, n_steps=config.rollout,
-                   batch_size=config.minibatch_size, n_epochs=config.epochs, gamma=config.gamma,
-                   gae_lambda=config.gae_lambda, clip_range=config.clip_eps, ent_coef=config.ent_coef,
+                   batch_size=config.minibatch_size, n_epochs=config.epochs,
+                   clip_range=config.clip_eps, ent_coef=config.ent_coef,
                    vf_coef=config.vf_coef, max_grad_norm=mgn,
                    normalize_advantage=config.normalize_advantages,
                    policy_kwargs=dict(net_arch=dict(pi=w, vf=w), activation_fn=act,

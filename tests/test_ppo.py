@@ -10,9 +10,7 @@ batch of 5 and alone (XLA's batched matmuls round differently) drift apart by up
 equals separate runs" testable at tight tolerances. The circle runs in float32, the default.
 """
 
-import contextlib
 import dataclasses
-import io
 
 import chex
 import jax
@@ -21,7 +19,7 @@ import numpy as np
 import pytest
 
 import jaxmorph as jm
-from jaxmorph import ground_truth
+from jaxmorph import ground_truth, presets
 from jaxmorph.methods import core, ppo
 
 CFG = dict(widths=(32, 32))
@@ -51,8 +49,21 @@ def five(ellipse):
 
 
 @pytest.fixture(scope="module")
-def singles(ellipse):
-    return [optimize64("ppo", ellipse, seeds=(s,), budget=BUDGET, **CFG) for s in SEEDS]
+def counted():
+    """The method with its ``step`` wrapped to record each trace (one per compile of the driver),
+    and the record."""
+    method, traces = jm.get_method("ppo", **CFG), []
+
+    def step(state, key, prob):
+        traces.append(prob)
+        return method.step(state, key, prob)
+
+    return method._replace(step=step), traces
+
+
+@pytest.fixture(scope="module")
+def singles(ellipse, counted):
+    return [optimize64(counted[0], ellipse, seeds=(s,), budget=BUDGET) for s in SEEDS]
 
 
 def row(res, i):
@@ -91,21 +102,16 @@ def test_ellipse_within_2_percent_of_the_dense_grid(five, ellipse, optimum):
 def circle_runs():
     """The circle (phi space) and a constant-reward probe of the same structure (one compile):
     with eps -> pi/4 the phi space collapses onto phi = 45 deg, so every action earns
-    sin(2 phi) = 1 to float32 rounding. The circle run also reports progress every 1,280 episodes."""
+    sin(2 phi) = 1 to float32 rounding."""
     circle = jm.problems.paper("circle")
     probe = circle.replace(space=jm.PhiSpace(0.40, np.pi / 4 - 1e-6))
-    out = io.StringIO()
-    with contextlib.redirect_stderr(out):
-        res = jm.optimize("ppo", circle, seeds=(1, 2), budget=BUDGET, progress_every=1280, **CFG)
-        jax.block_until_ready(res)
-        printed = out.getvalue()
-        res_probe = jm.optimize("ppo", probe, seeds=(1, 2), budget=BUDGET, progress_every=1280, **CFG)
-        jax.block_until_ready(res_probe)
-    return res, printed, probe, res_probe
+    res = jm.optimize("ppo", circle, seeds=(1, 2), budget=BUDGET, **CFG)
+    res_probe = jm.optimize("ppo", probe, seeds=(1, 2), budget=BUDGET, **CFG)
+    return res, probe, res_probe
 
 
 def test_circle_greedy_within_1_degree_of_45(circle_runs):
-    res, _, _, _ = circle_runs
+    res, _, _ = circle_runs
     eps = 1e-3
     for actions in (res.greedy_action, res.best_action):
         phi = np.degrees(np.pi / 4 + (np.pi / 4 - eps) * np.asarray(actions)[:, 0])
@@ -113,23 +119,13 @@ def test_circle_greedy_within_1_degree_of_45(circle_runs):
 
 
 def test_value_net_learns_the_mean_reward_of_a_constant_reward(circle_runs):
-    _, _, probe, res = circle_runs
+    _, probe, res = circle_runs
     r = np.asarray(res.rewards)
     np.testing.assert_allclose(r, 1.0, rtol=0, atol=1e-6)  # the probe really is constant
     ctx = probe.task.context()
     for i in range(res.n_seeds):
         v = float(ppo.value(row(res.extras, i), ctx))  # widths read off the parameters
         assert v == pytest.approx(1.0, abs=0.02)  # from V = 0 at initialisation
-
-
-def test_progress_is_reported_from_inside_the_compiled_loop(circle_runs):
-    res, printed, _, _ = circle_runs
-    lines = printed.strip().splitlines()
-    assert len(lines) == 4, printed  # 2 seeds x (1,280 and 2,560 episodes)
-    for n in (1280, 2560):
-        assert sum(line.startswith(f"[ppo] episodes {n:>8d}  best reward ") for line in lines) == 2
-    best = sorted(float(line.rsplit(" ", 1)[1]) for line in lines if f"episodes {2560:>8d}" in line)
-    np.testing.assert_allclose(best, np.sort(np.asarray(res.best_reward)), atol=1e-6)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -141,53 +137,31 @@ def test_vmapped_seeds_equal_sequential_runs(five, singles):
         assert_same_run(row(five, i), row(one, 0))
 
 
-def test_same_key_identical_and_other_keys_differ(ellipse, singles):
-    again = optimize64("ppo", ellipse, seeds=(SEEDS[0],), budget=BUDGET, **CFG)
+def test_same_key_identical_and_other_keys_differ(ellipse, counted, singles):
+    again = optimize64(counted[0], ellipse, seeds=(SEEDS[0],), budget=BUDGET)
     chex.assert_trees_all_equal(again, singles[0])
     assert not np.array_equal(np.asarray(singles[0].rewards), np.asarray(singles[1].rewards))
 
 
-def test_training_compiles_once(ellipse, five):
-    before = core.TRACE_COUNT["solve"]
-    optimize64("ppo", ellipse, seeds=(6, 7, 8, 9, 10), budget=BUDGET, **CFG)
+def test_training_compiles_once(ellipse, counted, singles):
+    method, traces = counted
+    before = len(traces)  # after the five single-seed runs
+    optimize64(method, ellipse, seeds=(6,), budget=BUDGET)
     other_task = ellipse.replace(task=jm.Ellipse(0.35, 0.20))  # same structure: traced data
-    optimize64("ppo", other_task, seeds=SEEDS, budget=BUDGET, **CFG)
-    assert core.TRACE_COUNT["solve"] == before
+    optimize64(method, other_task, seeds=(7,), budget=BUDGET)
+    assert before >= 1 and len(traces) == before
 
 
-@pytest.fixture(scope="module")
-def sweep(ellipse):
-    """lr 3e-4, the same with gamma = 0.5 and lambda = 0, and lr 1e-4: one vmap, one compile.
-
-    (At lr 1e-3 float64 rounding grows ~10x per update for the first updates and two runs of the
-    same computation agree only to ~1e-7; at 1e-4 and 3e-4 they agree to ~1e-13.)"""
+def test_a_sweep_row_is_the_run_with_that_rows_values(ellipse):
+    """``core.sweep`` vmaps the default config over numeric fields: each row is the single run with
+    that row's values. (At lr 1e-3 float64 rounding grows ~10x per update for the first updates and
+    two runs of the same computation agree only to ~1e-7; at 1e-4 and 3e-4 they agree to ~1e-13.)"""
     with jax.enable_x64(True):
-        return ppo.sweep(
-            ellipse, seeds=(SEEDS[0],), budget=BUDGET, config=ppo.PPOConfig(**CFG),
-            lr=[3e-4, 3e-4, 1e-4], gamma=[0.99, 0.5, 0.99], gae_lambda=[0.95, 0.0, 0.95],
-        )
-
-
-def test_learning_rate_sweep_is_one_vmap_equal_to_separate_runs(ellipse, singles, sweep):
-    chex.assert_shape(sweep.best_reward, (3, 1))
-    slow = optimize64("ppo", ellipse, seeds=(SEEDS[0],), budget=BUDGET, lr=1e-4, **CFG)
-    assert_same_run(row(sweep, 0), singles[0])
-    assert_same_run(row(sweep, 2), slow)
-    assert not np.allclose(np.asarray(sweep.rewards[0]), np.asarray(sweep.rewards[2]))
-
-
-def test_gamma_and_lambda_change_nothing(sweep):
-    # every episode is terminal: gamma and GAE's lambda multiply (1 - done) = 0, bit for bit
-    chex.assert_trees_all_equal(row(sweep, 1), row(sweep, 0))
-
-
-def test_sweep_errors():
-    with pytest.raises(TypeError, match=r"cannot sweep \['epochs'\]: only numeric fields"):
-        ppo.sweep(jm.problems.paper("ellipse"), epochs=[1, 2])
-    with pytest.raises(ValueError, match=r"lr must be finite and > 0, got -0.1"):
-        ppo.sweep(jm.problems.paper("ellipse"), lr=[3e-4, -0.1])
-    with pytest.raises(ValueError, match=r"equal length"):
-        ppo.sweep(jm.problems.paper("ellipse"), lr=[3e-4, 1e-3], clip_eps=[0.2])
+        sw = core.sweep("ppo", ellipse, seeds=(SEEDS[0],), budget=BUDGET, lr=[3e-4, 1e-4], clip_eps=[0.2, 0.3])
+    chex.assert_shape(sw.best_reward, (2, 1))
+    assert_same_run(row(sw, 0), optimize64("ppo", ellipse, seeds=(SEEDS[0],), budget=BUDGET))
+    assert_same_run(row(sw, 1), optimize64("ppo", ellipse, seeds=(SEEDS[0],), budget=BUDGET, lr=1e-4, clip_eps=0.3))
+    assert not np.allclose(np.asarray(sw.rewards[0]), np.asarray(sw.rewards[1]))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -216,7 +190,7 @@ def test_extras_give_the_greedy_policy_for_any_context(five, ellipse):
 
 def test_defaults_follow_table_5():
     c = ppo.PPOConfig()
-    assert (c.episodes, c.minibatch_size, c.lr, c.gamma, c.clip_eps) == (5000, 128, 3e-4, 0.99, 0.2)
+    assert (c.episodes, c.minibatch_size, c.lr, c.clip_eps) == (5000, 128, 3e-4, 0.2)
     m = jm.get_method("ppo")
     assert m.default_budget == 5000 and m.evals_per_step == c.rollout
     assert core.n_steps_for_budget(m, None) * c.rollout <= 5000
@@ -228,28 +202,54 @@ def test_defaults_follow_table_5():
         (dict(rollout=200), ValueError, r"rollout must be a multiple of minibatch_size=128, got 200"),
         (dict(epochs=0), ValueError, r"epochs must be >= 1, got 0"),
         (dict(minibatch_size=12.5), TypeError, r"minibatch_size must be an integer, got 12.5"),
-        (dict(widths=(32, 0)), ValueError, r"widths must be >= 1, got 0"),
+        (dict(widths=(32, 0)), ValueError, r"widths must hold positive integers, got \(32, 0\)"),
         (dict(widths=64), TypeError, r"widths must be a sequence of positive integers, got 64"),
-        (dict(activation="gelu"), ValueError, r"unknown activation 'gelu'; accepted: 'tanh', 'relu'"),
-        (dict(lr=0.0), ValueError, r"lr must be finite and > 0, got 0.0"),
+        (dict(activation="gelu"), ValueError, r"unknown activation 'gelu'; accepted: 'relu', 'tanh', 'elu'"),
+        (dict(lr=0.0), ValueError, r"lr must be > 0.0, got 0.0"),
         (dict(lr="fast"), TypeError, r"lr must be a real number, got 'fast'"),
-        (dict(clip_eps=float("nan")), ValueError, r"clip_eps must be finite and > 0, got nan"),
-        (dict(gamma=1.5), ValueError, r"gamma must be in \[0, 1\], got 1.5"),
-        (dict(ent_coef=-1.0), ValueError, r"ent_coef must be finite and >= 0, got -1.0"),
-        (dict(max_grad_norm=0.0), ValueError, r"max_grad_norm must be > 0 \(inf disables clipping\), got 0.0"),
+        (dict(clip_eps=float("nan")), ValueError, r"clip_eps must be finite, got nan"),
+        (dict(ent_coef=-1.0), ValueError, r"ent_coef must be >= 0.0, got -1.0"),
+        (dict(log_std_init=float("inf")), ValueError, r"log_std_init must be finite, got inf"),
+        (dict(max_grad_norm=0.0), ValueError, r"max_grad_norm must be > 0.0, got 0.0"),
+        (dict(max_grad_norm=float("nan")), ValueError, r"max_grad_norm must be a number, got nan"),
         (dict(normalize_obs=1), TypeError, r"normalize_obs must be a bool, got 1"),
-        (dict(progress_every=-1), ValueError, r"progress_every must be >= 0, got -1"),
     ],
 )
 def test_config_errors_name_the_field_and_value(kw, exc, msg):
     with pytest.raises(exc, match=msg):
         ppo.PPOConfig(**kw)
+    with pytest.raises(exc, match=msg):  # replace validates like the constructor
+        ppo.PPOConfig().replace(**kw)
 
 
-def test_config_is_a_pytree_of_its_numeric_fields():
+@pytest.mark.parametrize("field", ["gamma", "gae_lambda", "progress_every"])
+def test_fields_without_effect_are_not_fields(field):
+    # every episode is terminal: no discount, nothing for GAE to propagate; progress is the driver's
+    with pytest.raises(TypeError, match=rf"unknown override\(s\) \['{field}'\]"):
+        jm.get_method("ppo", **{field: 0.5})
+
+
+def test_config_leaves_are_its_numeric_fields():
     c = ppo.PPOConfig(widths=[16, 16])
     assert c.widths == (16, 16) and hash(c) == hash(ppo.PPOConfig(widths=(16, 16)))
-    leaves, treedef = jax.tree_util.tree_flatten(c)
-    assert len(leaves) == len(ppo.PPOConfig.NUMERIC)
-    doubled = jax.tree_util.tree_unflatten(treedef, [2 * x for x in leaves])
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(c)
+    names = tuple(jax.tree_util.keystr(p)[1:] for p, _ in leaves)
+    assert names == ("lr", "clip_eps", "ent_coef", "vf_coef", "max_grad_norm", "log_std_init", "adam_eps")
+    doubled = jax.tree_util.tree_unflatten(treedef, [2 * x for _, x in leaves])
     assert doubled.lr == 2 * c.lr and doubled.widths == (16, 16)
+    assert jax.tree_util.tree_unflatten(treedef, [object()] * len(leaves)).widths == (16, 16)
+    # the method is traceable in every leaf (what a sweep over any of them needs)
+    ellipse = jm.problems.paper("ellipse")
+
+    def rewards(values):
+        method = ppo.build(jax.tree_util.tree_unflatten(treedef, values))
+        return core.solve(method, ellipse, jax.random.PRNGKey(0), 2)["rewards"]
+
+    assert jax.eval_shape(rewards, [jnp.float32(x) for _, x in leaves]).shape == (2 * c.rollout,)
+
+
+def test_presets():
+    assert presets.names("ppo") == ("paper", "sb3")
+    assert ppo.PPOConfig(**presets.get("ppo", "paper")) == ppo.PPOConfig()  # Table 5 + the defaults
+    sb3 = ppo.PPOConfig(**presets.get("ppo", "sb3"))
+    assert (sb3.rollout, sb3.minibatch_size, sb3.epochs, sb3.max_grad_norm, sb3.log_std_init) == (2048, 64, 10, 0.5, 0.0)

@@ -2,9 +2,7 @@
 
 CI-sized: (32, 32) networks and short budgets. Compiling is most of the cost (each distinct config /
 seed count / problem structure / budget compiles once, 5-10 s on this CPU), so every training run
-is made once per session and shared (``test_sac.py`` and ``test_ddpg.py`` read the same runs), and
-at first use all the planned runs are started on a two-thread pool: XLA compiles and executes
-without holding the GIL, so both cores work while the tests wait for the run they read.
+is made once per session (``functools.cache``) and read by every test that needs it.
 
 Float32 training amplifies rounding: a seed trained in a batch of five and alone (XLA's batched
 matmuls round differently) agree to ~1e-6 for the first couple of hundred updates and then drift
@@ -16,11 +14,7 @@ computation).
 
 from __future__ import annotations
 
-import atexit
-import concurrent.futures
-import dataclasses
-import queue
-import threading
+import functools
 
 import chex
 import jax
@@ -29,12 +23,14 @@ import numpy as np
 import pytest
 
 import jaxmorph as jm
-from jaxmorph import ground_truth
-from jaxmorph.methods import bandit, core, ddpg, sac
+from jaxmorph import ground_truth, presets
+from jaxmorph.methods import bandit, core, ddpg, nets, offpolicy, sac
 
 AGENTS = ("sac", "ddpg")
 MODULES = {"sac": sac, "ddpg": ddpg}
 CONFIGS = {"sac": sac.SACConfig, "ddpg": ddpg.DDPGConfig}
+#: The pytree leaves of each config (every other field is static).
+NUMERIC = {"sac": ("lr", "alpha", "target_entropy"), "ddpg": ("lr", "noise_std")}
 SMALL = (("widths", (32, 32)),)
 SEEDS = (1, 2, 3, 4, 5)
 #: Circle runs (the 1-degree test). DDPG's GREEDY is the argmax of its critic: a ReLU critic is
@@ -44,8 +40,8 @@ CIRCLE_KW = {"sac": SMALL, "ddpg": SMALL + (("activation", "tanh"),)}
 CIRCLE_BUDGET = {"sac": 1500, "ddpg": 2500}
 #: Ellipse runs (BEST within 2% of the dense-grid optimum), with the default activation. SAC with
 #: the paper's lr (3e-4) drives its samples to the optimum only with (64, 64) networks and most of
-#: the paper's 5,000 episodes (BEST gaps <= 3e-4 then); at (32, 32) it stays near the wide-annulus
-#: design its entropy bonus prefers and BEST is left to the luck of exploration, so CI uses lr 1e-3.
+#: the paper's 5,000 episodes; at (32, 32) it stays near the wide-annulus design its entropy bonus
+#: prefers and BEST is left to the luck of exploration, so CI uses lr 1e-3.
 ELLIPSE_KW = {"sac": SMALL + (("lr", 1e-3),), "ddpg": SMALL}
 ELLIPSE_BUDGET = {"sac": 2000, "ddpg": 1500}
 #: The task-pool runs (SAC also tunes its entropy coefficient there; with alpha starting at the
@@ -65,130 +61,18 @@ def problem(name: str):
 
 
 # ----------------------------------------------------------------------------------------------
-# The shared runs: computed once, on a two-thread pool (a test that needs a run nobody has started
-# yet computes it itself).
-
-_QUEUE: queue.Queue = queue.Queue()
-_FUTURES: dict = {}
-_LOCK = threading.Lock()
+# The shared runs: each computed once per session.
 
 
-def _claim(future) -> bool:
-    """True for the one thread that gets to compute ``future`` (a worker, or a test that needs it
-    before a worker got to it)."""
-    with _LOCK:
-        return not (future.running() or future.done()) and future.set_running_or_notify_cancel()
-
-
-def _compute(future, fn):
-    try:
-        future.set_result(fn())
-    except BaseException as exc:  # noqa: BLE001 - re-raised by the test that reads it
-        future.set_exception(exc)
-
-
-def _worker():
-    while True:
-        future, fn = _QUEUE.get()
-        if _claim(future):
-            _compute(future, fn)
-
-
-# Daemon threads, and at exit the runs not started yet are cancelled and the running ones awaited:
-# a session that stops early (-x, -k) does not wait for runs nobody will read, and no thread is
-# killed inside XLA.
-_WORKERS = [threading.Thread(target=_worker, daemon=True, name=f"rl-runs-{i}") for i in range(2)]
-
-
-@atexit.register
-def _drain():
-    while True:
-        try:
-            future, _ = _QUEUE.get_nowait()
-        except queue.Empty:
-            break
-        future.cancel()
-    concurrent.futures.wait([f for f in list(_FUTURES.values()) if not f.cancelled()])
-
-
-def _submit(key, fn):
-    """Start computing ``fn()`` on the pool for ``key`` (once)."""
-    with _LOCK:
-        if not _WORKERS[0].ident:  # not started yet
-            for t in _WORKERS:
-                t.start()
-        if key not in _FUTURES:
-            _FUTURES[key] = concurrent.futures.Future()
-            _QUEUE.put((_FUTURES[key], fn))
-        return _FUTURES[key]
-
-
-def _shared(key, fn):
-    """The result of ``fn()``, computed once for ``key`` (by whichever thread gets to it first)."""
-    future = _submit(key, fn)
-    if _claim(future):
-        _compute(future, fn)
-    return future.result()
-
-
-def _optimize(agent, name, seeds, budget, kw):
+@functools.cache
+def run(agent: str, name: str, seeds: tuple, budget: int, kw: tuple = SMALL) -> core.Result:
     return jm.optimize(agent, problem(name), seeds=seeds, budget=budget, **dict(kw))
 
 
-def _plan():
-    """Every shared run, the longest first (so that both threads stay busy to the end)."""
-    return [
-        "optimum-ellipse",
-        ("sac", "ellipse", SEEDS, ELLIPSE_BUDGET["sac"], ELLIPSE_KW["sac"]),
-        ("ddpg", "circle", SEEDS, CIRCLE_BUDGET["ddpg"], CIRCLE_KW["ddpg"]),
-        ("sac", "circle", SEEDS, CIRCLE_BUDGET["sac"], CIRCLE_KW["sac"]),
-        ("sac", "pool", (1,), POOL_BUDGET["sac"], POOL_KW["sac"]),
-        ("ddpg", "ellipse", SEEDS, ELLIPSE_BUDGET["ddpg"], ELLIPSE_KW["ddpg"]),
-        "sweep-sac", "singles-sac", "sweep-ddpg", "singles-ddpg",
-        ("ddpg", "pool", (1,), POOL_BUDGET["ddpg"], POOL_KW["ddpg"]),
-    ]
-
-
-_started = False
-
-
-def _start_all():
-    global _started
-    if _started:
-        return
-    _started = True
-    for agent, kws in [("sac", {CIRCLE_KW["sac"], ELLIPSE_KW["sac"], POOL_KW["sac"]}),
-                       ("ddpg", {CIRCLE_KW["ddpg"], ELLIPSE_KW["ddpg"], POOL_KW["ddpg"]})]:
-        for kw in kws:  # build each Method here, once (the registry caches it by config)
-            jm.get_method(agent, **dict(kw))
-    for item in _plan():
-        if isinstance(item, tuple):
-            _submit(("run",) + item, lambda item=item: _optimize(*item))
-        elif item.startswith("sweep-"):
-            _submit(item, lambda a=item[6:]: _lr_sweep(a))
-        elif item.startswith("singles-"):
-            _submit(item, lambda a=item[8:]: _singles(a))
-        else:
-            _submit(item, lambda: ground_truth.optimum(problem("ellipse")).reward)
-
-
-def wait_for_all_runs():
-    """Block until every shared run is done (no compilation going on in the background)."""
-    _start_all()
-    for f in list(_FUTURES.values()):
-        f.result()
-
-
-def run(agent: str, name: str, seeds: tuple, budget: int, kw: tuple = SMALL) -> core.Result:
-    """One compiled training run, made once per session and shared by every test that reads it."""
-    _start_all()
-    return _shared(("run", agent, name, seeds, budget, kw), lambda: _optimize(agent, name, seeds, budget, kw))
-
-
+@functools.cache
 def optimum(name: str) -> float:
     """The dense-grid + zoom optimum (independent of every method)."""
-    _start_all()
-    return _shared(f"optimum-{name}", lambda: ground_truth.optimum(problem(name)).reward)
+    return ground_truth.optimum(problem(name)).reward
 
 
 def circle(agent):
@@ -199,27 +83,23 @@ def ellipse(agent):
     return run(agent, "ellipse", SEEDS, ELLIPSE_BUDGET[agent], ELLIPSE_KW[agent])
 
 
+@functools.cache
+def counted(agent):
+    """The circle runs' method with its ``step`` wrapped to record each trace (one per compile of
+    the driver), and the record."""
+    method, traces = jm.get_method(agent, **dict(CIRCLE_KW[agent])), []
+
+    def step(state, key, prob):
+        traces.append(prob)
+        return method.step(state, key, prob)
+
+    return method._replace(step=step), traces
+
+
+@functools.cache
 def singles(agent):
-    _start_all()
-    return _shared(f"singles-{agent}", lambda: _singles(agent))
-
-
-def _singles(agent):
-    return [_optimize(agent, "circle", (s,), PREFIX, CIRCLE_KW[agent]) for s in SEEDS]
-
-
-def _lr_sweep(agent):
-    """Default lr; default lr with gamma = 0.5 and tau = 0.9; a 3x smaller lr: one vmap, one compile."""
-    lr = CONFIGS[agent]().lr
-    return lr, MODULES[agent].sweep(
-        problem("circle"), seeds=(SEEDS[0],), budget=PREFIX, config=CONFIGS[agent](**dict(CIRCLE_KW[agent])),
-        lr=[lr, lr, lr / 3], gamma=[0.99, 0.5, 0.99], tau=[0.005, 0.9, 0.005],
-    )
-
-
-def lr_sweep(agent):
-    _start_all()
-    return _shared(f"sweep-{agent}", lambda: _lr_sweep(agent))
+    """One single-seed run of ``PREFIX`` episodes per seed (one compile, reused)."""
+    return [jm.optimize(counted(agent)[0], problem("circle"), seeds=(s,), budget=PREFIX) for s in SEEDS]
 
 
 def row(tree, i):
@@ -301,6 +181,40 @@ def test_critic_matches_the_true_reward_at_the_sampled_actions(agent):
 
 
 @pytest.mark.parametrize("agent", AGENTS)
+def test_greedy_is_the_policys_deterministic_action(agent):
+    """SAC: tanh of the Gaussian's mean; DDPG: the actor's output (no noise); and policy_action
+    gives the same from the exported parameters."""
+    res = ellipse(agent)
+    ctx = problem("ellipse").task.context()
+    for i in range(res.n_seeds):
+        params = row(res.extras["actor"], i)
+        if agent == "sac":
+            expected = np.tanh(np.asarray(nets.GaussianActor((32, 32), 3).apply(params, ctx)[0]))
+        else:
+            expected = nets.DeterministicActor((32, 32), 3).apply(params, ctx)
+        np.testing.assert_allclose(res.greedy_action[i], expected, atol=1e-6)
+        np.testing.assert_allclose(MODULES[agent].policy_action(params, ctx), res.greedy_action[i], atol=1e-6)
+    assert np.all(np.abs(np.asarray(res.greedy_action)) < 1)
+
+
+@pytest.mark.parametrize("agent", AGENTS)
+def test_exported_critics(agent):
+    """SAC exports two independent critics (clipped double-Q) and its fixed alpha; DDPG one critic."""
+    res = ellipse(agent)
+    if agent == "sac":
+        k = np.asarray(res.extras["critic"]["params"]["VmapCritic_0"]["MLP_0"]["Dense_0"]["kernel"])
+        assert k.shape == (5, 2, 7 + 3, 32) and not np.allclose(k[:, 0], k[:, 1])
+        np.testing.assert_array_equal(np.asarray(res.extras["alpha"]), np.float32(0.2))
+    else:
+        k = np.asarray(res.extras["critic"]["params"]["MLP_0"]["Dense_0"]["kernel"])
+        assert k.shape == (5, 7 + 3, 32)
+
+
+# ----------------------------------------------------------------------------------------------
+# Determinism, batching, compile-once, sweeps.
+
+
+@pytest.mark.parametrize("agent", AGENTS)
 def test_vmapped_seeds_equal_sequential_runs(agent):
     five = circle(agent)
     for i, one in enumerate(singles(agent)):
@@ -313,138 +227,41 @@ def test_vmapped_seeds_equal_sequential_runs(agent):
 @pytest.mark.parametrize("agent", AGENTS)
 def test_same_key_identical_and_other_keys_differ(agent):
     first = singles(agent)[0]
-    again = jm.optimize(agent, problem("circle"), seeds=(SEEDS[0],), budget=PREFIX, **dict(CIRCLE_KW[agent]))
+    again = jm.optimize(counted(agent)[0], problem("circle"), seeds=(SEEDS[0],), budget=PREFIX)
     chex.assert_trees_all_equal(again, first)
     assert not np.array_equal(np.asarray(first.rewards), np.asarray(singles(agent)[1].rewards))
 
 
 @pytest.mark.parametrize("agent", AGENTS)
 def test_training_compiles_once(agent):
-    wait_for_all_runs()  # nothing else is tracing in the background
-    before = core.TRACE_COUNT["solve"]
-    jm.optimize(agent, problem("circle"), seeds=(11,), budget=PREFIX, **dict(CIRCLE_KW[agent]))
+    method, traces = counted(agent)
+    singles(agent)  # five calls with new keys
+    before = len(traces)
+    jm.optimize(method, problem("circle"), seeds=(11,), budget=PREFIX)
     other = problem("circle").replace(task=jm.Circle(0.35), space=jm.PhiSpace(0.35))  # traced data
-    jm.optimize(agent, other, seeds=(12,), budget=PREFIX, **dict(CIRCLE_KW[agent]))
-    assert core.TRACE_COUNT["solve"] == before
+    jm.optimize(method, other, seeds=(12,), budget=PREFIX)
+    assert before >= 1 and len(traces) == before
 
 
 @pytest.mark.parametrize("agent", AGENTS)
-def test_gamma_and_tau_change_nothing(agent):
-    # every episode is terminal: the critic's target is r, so gamma and the Polyak-averaged target
-    # networks never reach a loss -- bit for bit
-    _, sw = lr_sweep(agent)
-    chex.assert_trees_all_equal(row(sw, 1), row(sw, 0))
-
-
-@pytest.mark.parametrize("agent", AGENTS)
-def test_learning_rate_sweep_is_one_vmap_equal_to_separate_runs(agent):
-    _, sw = lr_sweep(agent)
-    chex.assert_shape(sw.best_reward, (3, 1))
-    chex.assert_shape(sw.rewards, (3, 1, PREFIX))
-    # the default-lr row is the separate default run (to float32 rounding: see the module docstring)
-    alone = singles(agent)[0]
-    np.testing.assert_allclose(np.asarray(sw.rewards[0]), np.asarray(alone.rewards), atol=1e-5, rtol=0)
-    np.testing.assert_allclose(np.asarray(sw.greedy_action[0]), np.asarray(alone.greedy_action), atol=1e-4)
-    # the smaller lr trains differently (the warm-up before learning starts is the same)
+def test_a_sweep_row_is_the_run_with_that_rows_values(agent):
+    """``core.sweep`` vmaps the default config over numeric fields: each row is the single run with
+    that row's values (to float32 rounding: see the module docstring)."""
+    lr, second = CONFIGS[agent]().lr, {"sac": ("alpha", 0.2, 0.05), "ddpg": ("noise_std", 0.1, 0.3)}[agent]
+    field, default, other = second
+    circ = problem("circle")
+    sw = core.sweep(agent, circ, seeds=(SEEDS[0],), budget=PREFIX, lr=[lr, lr / 3], **{field: [default, other]})
+    chex.assert_shape(sw.best_reward, (2, 1))
+    chex.assert_shape(sw.rewards, (2, 1, PREFIX))
+    alone = [jm.optimize(agent, circ, seeds=(SEEDS[0],), budget=PREFIX),
+             jm.optimize(agent, circ, seeds=(SEEDS[0],), budget=PREFIX, lr=lr / 3, **{field: other})]
+    for i in range(2):
+        np.testing.assert_allclose(np.asarray(sw.rewards[i]), np.asarray(alone[i].rewards), atol=1e-5, rtol=0)
+        np.testing.assert_allclose(np.asarray(sw.greedy_action[i]), np.asarray(alone[i].greedy_action), atol=1e-4)
+    # the second row trains differently (the random warm-up before learning starts is the same)
     r = np.asarray(sw.rewards)[:, 0]
-    np.testing.assert_allclose(r[2, :256], r[0, :256], atol=1e-6)
-    assert np.abs(r[2, 300:] - r[0, 300:]).max() > 1e-2
-
-
-@pytest.mark.parametrize("agent", AGENTS)
-def test_target_networks_are_polyak_averages(agent):
-    """The targets exist and follow tau, although no loss reads them (the test above)."""
-    m = jm.get_method(agent, widths=(8,), batch_size=8, buffer_size=32, learning_starts=0, tau=0.25)
-    circ = problem("circle")
-
-    @jax.jit
-    def one_step(key):
-        s0, _ = m.init(key, circ)
-        return s0, m.step(s0, jax.random.fold_in(key, 1), circ)[0]
-
-    s0, s1 = one_step(jax.random.PRNGKey(0))
-    for net in ("critic",) if agent == "sac" else ("critic", "actor"):
-        online0, online1 = getattr(s0, net), getattr(s1, net)
-        chex.assert_trees_all_equal(getattr(s0, f"{net}_target"), online0)  # targets start as copies
-        moved = jax.tree_util.tree_map(lambda x, y: bool(np.any(x != y)), online1, online0)
-        assert all(jax.tree_util.tree_leaves(moved))  # one update happened
-        polyak = jax.tree_util.tree_map(lambda new, old: 0.25 * new + 0.75 * old, online1, online0)
-        chex.assert_trees_all_close(getattr(s1, f"{net}_target"), polyak, atol=1e-7)
-
-
-@pytest.mark.parametrize("agent", AGENTS)
-def test_progress_every_puts_a_callback_in_the_loop(agent):
-    circ = problem("circle")
-    keys = core.keys_from_seeds((1, 2))
-    for every, expected in ((0, False), (100, True)):
-        m = jm.get_method(agent, widths=(8,), progress_every=every)
-        jaxpr = str(jax.make_jaxpr(lambda k: core._solve_seeds(m, 10, circ, k))(keys))  # traced only
-        assert ("debug_callback" in jaxpr) == expected
-
-
-@dataclasses.dataclass(frozen=True)
-class ToyConfig(bandit.NumericConfig):
-    """A one-line "method" for testing the sweep machinery itself (compiles in a blink)."""
-
-    scale: float = 0.5
-    shift: float = 0.0
-    NUMERIC = ("scale", "shift")
-
-    def __post_init__(self):
-        bandit.check_real("scale", self.scale, low=0.0, low_open=True)
-
-
-def toy_build(config):
-    def init(key, problem):
-        return jnp.zeros(()), core.Evals(jnp.zeros((0, problem.dim)), jnp.zeros((0,)))
-
-    def step(state, key, problem):
-        u = jax.random.uniform(key, (1, problem.dim), minval=-1, maxval=1)
-        a = jnp.clip(config.shift + config.scale * u, -1, 1)
-        return state, core.Evals(a, problem(a))
-
-    return core.Method("toy", init, step, lambda s, p: jnp.full((p.dim,), config.shift), 1, 0, 6, config)
-
-
-def test_sweep_gives_each_row_its_own_values():
-    circ = problem("circle")
-    sw = bandit.sweep(
-        toy_build, ToyConfig(), circ, seeds=(1, 2), scale=[0.1, 0.5, 0.9], shift=[0.0, 0.2, -0.3]
-    )
-    chex.assert_shape(sw.rewards, (3, 2, 6))
-    one = jm.optimize(toy_build(ToyConfig(scale=0.9, shift=-0.3)), circ, seeds=(1, 2))
-    chex.assert_trees_all_close(row(sw, 2), one, atol=1e-6)
-    assert not np.allclose(np.asarray(sw.greedy_action[0]), np.asarray(sw.greedy_action[1]))
-
-
-def test_progress_lines_from_inside_the_compiled_loop(capsys):
-    @jax.jit
-    @jax.vmap
-    def loop(best):  # 3 episodes per step, a report every 6: after 6, 12 and 18 episodes
-        def body(done, b):
-            bandit.report_progress("toy", 6, done, done + 3, b)
-            return done + 3, None
-
-        return jax.lax.scan(body, jnp.int32(0), best)[0]
-
-    loop(jnp.arange(14.0).reshape(2, 7))
-    jax.effects_barrier()
-    lines = [l.split() for l in capsys.readouterr().err.splitlines() if l.startswith("[toy]")]
-    assert sorted((int(l[2]), float(l[-1])) for l in lines) == sorted(
-        [(6, 1.0), (12, 3.0), (18, 5.0), (6, 8.0), (12, 10.0), (18, 12.0)])
-    assert CONFIGS["sac"](progress_every=100).progress_every == 100
-
-
-def test_sweep_errors():
-    circ = problem("circle")
-    with pytest.raises(TypeError, match=r"cannot sweep \['batch_size'\]: only numeric fields"):
-        sac.sweep(circ, batch_size=[32, 64])
-    with pytest.raises(ValueError, match=r"lr must be > 0.0, got -0.1"):
-        ddpg.sweep(circ, lr=[1e-3, -0.1])
-    with pytest.raises(ValueError, match=r"equal length"):
-        sac.sweep(circ, lr=[3e-4, 1e-3], tau=[0.005])
-    with pytest.raises(TypeError, match=r"needs at least one numeric field"):
-        ddpg.sweep(circ)
+    np.testing.assert_allclose(r[1, :256], r[0, :256], atol=1e-6)
+    assert np.abs(r[1, 300:] - r[0, 300:]).max() > 1e-2
 
 
 # ----------------------------------------------------------------------------------------------
@@ -505,14 +322,25 @@ def test_registered_with_the_paper_budget(agent):
 
 
 @pytest.mark.parametrize("agent", AGENTS)
-def test_config_is_a_pytree_of_its_numeric_fields(agent):
+def test_config_leaves_are_its_numeric_fields(agent):
     cls = CONFIGS[agent]
-    c = cls(widths=[16, 16])
-    assert c.widths == (16, 16) and hash(c) == hash(cls(widths=(16, 16)))
-    leaves, treedef = jax.tree_util.tree_flatten(c)
-    assert len(leaves) == len(cls.NUMERIC) and "lr" in cls.NUMERIC
-    doubled = jax.tree_util.tree_unflatten(treedef, [2 * x for x in leaves])
+    c = cls(widths=[16, 16], **({"target_entropy": -2.0} if agent == "sac" else {}))
+    assert c.widths == (16, 16) and hash(c) == hash(c.replace(widths=(16, 16)))
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(c)
+    assert tuple(jax.tree_util.keystr(p)[1:] for p, _ in leaves) == NUMERIC[agent]
+    doubled = jax.tree_util.tree_unflatten(treedef, [2 * x for _, x in leaves])
     assert doubled.lr == 2 * c.lr and doubled.widths == (16, 16) and doubled.batch_size == c.batch_size
+    # JAX rebuilds configs with placeholders: they pass the constructor's checks
+    assert jax.tree_util.tree_unflatten(treedef, [object()] * len(leaves)).widths == (16, 16)
+    # ... and the method is traceable in every leaf (what a sweep over any of them needs)
+    circ = problem("circle")
+
+    def first_rewards(values):
+        method = MODULES[agent].build(jax.tree_util.tree_unflatten(treedef, values))
+        return core.solve(method, circ, jax.random.PRNGKey(0), 2)["rewards"]
+
+    out = jax.eval_shape(first_rewards, [jnp.float32(x) for _, x in leaves])
+    assert out.shape == (2,)
 
 
 @pytest.mark.parametrize("agent", AGENTS)
@@ -526,13 +354,12 @@ def test_config_is_a_pytree_of_its_numeric_fields(agent):
         (dict(widths=64), TypeError, r"widths must be a sequence of positive integers, got 64"),
         (dict(lr=0.0), ValueError, r"lr must be > 0.0, got 0.0"),
         (dict(lr="fast"), TypeError, r"lr must be a real number, got 'fast'"),
+        (dict(lr=True), TypeError, r"lr must be a real number, got True"),
         (dict(lr=float("nan")), ValueError, r"lr must be finite, got nan"),
-        (dict(gamma=1.5), ValueError, r"gamma must be <= 1.0, got 1.5"),
-        (dict(tau=-0.1), ValueError, r"tau must be >= 0.0, got -0.1"),
         (dict(updates_per_step=0), ValueError, r"updates_per_step must be >= 1, got 0"),
-        (dict(progress_every=-5), ValueError, r"progress_every must be >= 0, got -5"),
         (dict(activation="gelu"), ValueError, r"unknown activation 'gelu'; accepted: 'relu', 'tanh', 'elu'"),
-        (dict(lr=jnp.float32(1e-3)), TypeError, r"lr must be a real number"),
+        (dict(gamma=0.99), TypeError, r"unknown override\(s\) \['gamma'\]"),  # no effect: not a field
+        (dict(tau=0.005), TypeError, r"unknown override\(s\) \['tau'\]"),
     ],
 )
 def test_config_errors_name_the_field_and_value(agent, kw, exc, msg):
@@ -541,10 +368,14 @@ def test_config_errors_name_the_field_and_value(agent, kw, exc, msg):
 
 
 @pytest.mark.parametrize("agent", AGENTS)
-def test_presets(agent):
-    from jaxmorph import presets
+def test_replace_validates_like_the_constructor(agent):
+    with pytest.raises(ValueError, match=r"lr must be > 0.0, got -0.1"):
+        CONFIGS[agent]().replace(lr=-0.1)
 
-    assert {"paper", "sb3"} <= set(presets.names(agent))
+
+@pytest.mark.parametrize("agent", AGENTS)
+def test_presets(agent):
+    assert presets.names(agent) == ("paper", "sb3")
     cls = CONFIGS[agent]
     assert cls(**presets.get(agent, "paper")) == cls()  # the defaults are the paper's Table 5
     sb3 = cls(**presets.get(agent, "sb3"))
@@ -586,42 +417,36 @@ def test_dedupe_obs_is_the_every_row_update(agent, kw):
     """On a single task every minibatch row holds the one context, so evaluating the actor on one
     row (``dedupe_obs``, the default) is the every-row update SB3 computes, to float32 rounding (a
     task pool keeps every row: ``test_policy_rows``)."""
+    prob, key = problem("ellipse"), jax.random.PRNGKey(3)
 
-    def run(dedupe):
-        """46 episodes (6 updates after 40 random ones); the result and XLA's FLOP count."""
-        m = jm.get_method(agent, widths=(16, 16), batch_size=32, buffer_size=64, learning_starts=40,
-                          dedupe_obs=dedupe, **kw)
-        prob = problem("ellipse")
+    def method(dedupe):
+        return jm.get_method(agent, widths=(16, 16), batch_size=32, buffer_size=64, learning_starts=40,
+                             dedupe_obs=dedupe, **kw)
 
-        def go(key):
-            s, _ = m.init(key, prob)
-            s, ev = jax.lax.scan(lambda c, k: m.step(c, k, prob), s, jax.random.split(key, 46))
-            return s, ev.rewards
-
-        key = jax.random.PRNGKey(3)
-        compiled = jax.jit(go).lower(key).compile()
+    def run(dedupe, n_steps=46):
+        """46 episodes (updates from the 40th on); the result and XLA's FLOP count."""
+        compiled = jax.jit(lambda k: core.solve(method(dedupe), prob, k, n_steps)).lower(key).compile()
         ca = compiled.cost_analysis()
         return compiled(key), float((ca[0] if isinstance(ca, (list, tuple)) else ca)["flops"])
 
-    ((s1, r1), flops1), ((s0, r0), flops0) = run(True), run(False)
+    (r1, flops1), (r0, flops0) = run(True), run(False)
     # the one-row path is the one taken (fewer FLOPs: the actor's work no longer scales with batch)
     assert flops1 < 0.9 * flops0
-    assert int(s1.episodes) == 46  # 6 updates after the 40 random episodes
-    np.testing.assert_allclose(np.asarray(r1), np.asarray(r0), atol=1e-5, rtol=0)
+    np.testing.assert_allclose(np.asarray(r1["rewards"]), np.asarray(r0["rewards"]), atol=1e-5, rtol=0)
     for net in ("actor", "critic"):
-        chex.assert_trees_all_close(getattr(s1, net), getattr(s0, net), atol=2e-6, rtol=1e-5)
+        chex.assert_trees_all_close(r1["extras"][net], r0["extras"][net], atol=2e-6, rtol=1e-5)
     # ... and the updates did move the actor (the comparison is not of two untouched inits)
-    init_actor = jm.get_method(agent, widths=(16, 16), **kw).init(jax.random.PRNGKey(3), problem("ellipse"))[0].actor
-    assert max(jax.tree_util.tree_leaves(jax.tree_util.tree_map(
-        lambda a, b: float(jnp.max(jnp.abs(a - b))), s1.actor, init_actor))) > 1e-4
+    untouched = run(True, n_steps=39)[0]["extras"]["actor"]  # 39 episodes: no update yet
+    moved = jax.tree_util.tree_map(lambda a, b: float(jnp.max(jnp.abs(a - b))), r1["extras"]["actor"], untouched)
+    assert max(jax.tree_util.tree_leaves(moved)) > 1e-4
 
 
 def test_policy_rows():
     """One row on a single task; every row (the same array) on a pool or with ``dedupe=False``."""
     obs = jnp.arange(12.0).reshape(4, 3)
-    assert bandit.policy_rows(problem("ellipse"), obs).shape == (1, 3)
-    assert bandit.policy_rows(problem("ellipse"), obs, dedupe=False) is obs
-    assert bandit.policy_rows(problem("pool"), obs) is obs
+    assert offpolicy.policy_rows(problem("ellipse"), obs).shape == (1, 3)
+    assert offpolicy.policy_rows(problem("ellipse"), obs, dedupe=False) is obs
+    assert offpolicy.policy_rows(problem("pool"), obs) is obs
 
 
 def test_double_critic_is_each_critic_on_the_shared_inputs():

@@ -1,19 +1,15 @@
-"""SAC-specific facts: the squashed-Gaussian policy, GREEDY = tanh(mean), the entropy coefficient.
+"""SAC-specific facts: the squashed-Gaussian policy and the entropy coefficient's config.
 
-The training runs are the ones of ``test_rl_common.py`` (shared through its cache, so nothing is
-compiled twice); the quality, determinism, sweep and contextual tests for SAC live there.
+The training runs (quality, GREEDY, determinism, sweeps, task pools) are tested for SAC and DDPG
+alike in ``test_rl_common.py``.
 """
 
 import chex
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import jaxmorph as jm
 from jaxmorph.methods import bandit, nets, sac
-
-from test_rl_common import ellipse, problem, row
 
 
 def test_log_prob_is_the_tanh_squashed_gaussian_density():
@@ -42,27 +38,6 @@ def test_log_prob_is_the_tanh_squashed_gaussian_density():
     np.testing.assert_allclose(np.asarray(log_prob)[ok], ref, atol=2e-3, rtol=0)
 
 
-def test_greedy_is_tanh_of_the_policy_mean():
-    res = ellipse("sac")
-    ctx = problem("ellipse").task.context()
-    actor = nets.GaussianActor((32, 32), 3)
-    for i in range(res.n_seeds):
-        mean, _ = actor.apply(row(res.extras["actor"], i), ctx)
-        np.testing.assert_allclose(res.greedy_action[i], np.tanh(np.asarray(mean)), atol=1e-6)
-        again = sac.policy_action(row(res.extras["actor"], i), ctx)
-        np.testing.assert_allclose(again, res.greedy_action[i], atol=1e-6)
-    assert np.all(np.abs(np.asarray(res.greedy_action)) < 1)
-    # with the paper's fixed alpha, the exported coefficient is exactly 0.2
-    np.testing.assert_array_equal(np.asarray(res.extras["alpha"]), np.float32(0.2))
-
-
-def test_two_independent_critics():
-    res = ellipse("sac")
-    k = np.asarray(res.extras["critic"]["params"]["VmapCritic_0"]["MLP_0"]["Dense_0"]["kernel"])
-    assert k.shape == (5, 2, 7 + 3, 32)
-    assert not np.allclose(k[:, 0], k[:, 1])
-
-
 def test_sac_specific_config_errors():
     with pytest.raises(ValueError, match=r"alpha must be > 0.0, got 0.0"):
         sac.SACConfig(alpha=0.0, auto_alpha=True)  # log alpha is trained: alpha must start > 0
@@ -75,6 +50,5 @@ def test_sac_specific_config_errors():
 
 def test_defaults_follow_table_5():
     c = sac.SACConfig()
-    assert (c.episodes, c.batch_size, c.lr, c.gamma, c.buffer_size, c.tau, c.alpha) == (
-        5000, 256, 3e-4, 0.99, 100_000, 0.005, 0.2)
+    assert (c.episodes, c.batch_size, c.lr, c.buffer_size, c.alpha) == (5000, 256, 3e-4, 100_000, 0.2)
     assert c.auto_alpha is False and c.widths == (64, 64)

@@ -20,8 +20,6 @@ policy for the design of any (unseen) task.
 
 from __future__ import annotations
 
-from typing import Any
-
 import flax.struct
 import jax
 import jax.numpy as jnp
@@ -30,7 +28,7 @@ import optax
 from jaxmorph.methods import bandit, core, nets, offpolicy
 from jaxmorph.methods.registry import register
 
-__all__ = ["DDPGConfig", "DDPGParams", "build", "explore", "policy_action"]
+__all__ = ["DDPGConfig", "build", "explore", "policy_action"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -56,14 +54,6 @@ class DDPGConfig(offpolicy.OffPolicyConfig):
         bandit.check_real("noise_std", self.noise_std, low=0.0)
 
 
-@flax.struct.dataclass
-class DDPGParams:
-    actor: Any  # actor parameters
-    critic: Any  # critic parameters
-    actor_opt: Any
-    critic_opt: Any
-
-
 def explore(actor: nets.DeterministicActor, params, obs: jax.Array, noise_std, eps: jax.Array) -> jax.Array:
     """The executed action ``clip(mu(s) + noise_std * eps, -1, 1)``, ``eps ~ N(0, 1)`` given (SB3's
     NormalActionNoise)."""
@@ -71,18 +61,11 @@ def explore(actor: nets.DeterministicActor, params, obs: jax.Array, noise_std, e
 
 
 def policy_action(params, context: jax.Array, config: DDPGConfig | None = None) -> jax.Array:
-    """The action ``mu(context)`` of a trained DDPG actor.
-
-    Args:
-      params: actor parameters, ``result.extras["actor"]`` (with its leading seed axis: the output
-        then has one too) or one seed's slice of it; or the whole ``extras`` dict.
-      context: task context(s) ``(..., 7)`` (``task.context()``), also of tasks never trained on.
-      config: the training config, for its ``activation`` (the widths are read off ``params``);
-        default: the default config's.
-
-    Returns:
-      Actions ``(..., dim)`` in ``(-1, 1)``; ``problem.design(action)`` is the design.
-    """
+    """The action ``mu(context)`` of a trained DDPG actor: actions ``(..., dim)`` in ``(-1, 1)``
+    (``problem.design(action)`` is the design), for task context(s) ``context`` ``(..., 7)``, also
+    of tasks never trained on. ``params`` is ``result.extras`` or its ``"actor"`` (with the seed
+    axis, which the output then keeps, or one seed's slice); ``config`` gives the ``activation``
+    (default: the default config's; the widths are read off ``params``)."""
 
     def action(widths, out, activation):
         return nets.DeterministicActor(widths, out, activation).apply
@@ -90,56 +73,42 @@ def policy_action(params, context: jax.Array, config: DDPGConfig | None = None) 
     return offpolicy.policy_action(params, context, (config or DDPGConfig()).activation, action)
 
 
-# --------------------------------------------------------------------------------------------
-# The agent: networks, acting, losses.
-# --------------------------------------------------------------------------------------------
-
-
 def build(config: DDPGConfig) -> core.Method:
     """DDPG as a :class:`~jaxmorph.methods.core.Method` (traceable in the config's leaves)."""
-    act = bandit.ACTIVATIONS[config.activation]
-    critic = nets.Critic(config.widths, act)
+    activation = bandit.ACTIVATIONS[config.activation]
+    critic = nets.Critic(config.widths, activation)
     tx = optax.adam(config.lr)
+    mu = lambda problem: nets.DeterministicActor(config.widths, problem.dim, activation)  # noqa: E731
 
-    def actor_for(problem):
-        return nets.DeterministicActor(config.widths, problem.dim, act)
+    def init(key, problem, obs) -> offpolicy.ActorCritic:
+        return offpolicy.init_actor_critic(key, mu(problem), critic, obs, problem.dim, tx)
 
-    def init(key, problem, obs):
-        actor_params, critic_params = bandit.init_mlp_params(
-            key, (actor_for(problem), (obs,)), (critic, (obs, jnp.zeros((1, problem.dim), obs.dtype)))
-        )
-        return DDPGParams(actor_params, critic_params, tx.init(actor_params), tx.init(critic_params))
+    def act(n: offpolicy.ActorCritic, problem, obs, eps):
+        return explore(mu(problem), n.actor, obs, config.noise_std, eps)
 
-    def act_noisy(p: DDPGParams, problem, obs, eps):
-        return explore(actor_for(problem), p.actor, obs, config.noise_std, eps)
-
-    def update(p: DDPGParams, problem, minibatch, eps) -> DDPGParams:
-        mu = actor_for(problem)
+    def update(n: offpolicy.ActorCritic, problem, minibatch, eps) -> offpolicy.ActorCritic:
         obs, action, reward = minibatch  # obs: one row on a single task (offpolicy.policy_rows)
 
         # -- critic: the target is r (every episode is terminal)
         def critic_loss(c):
             return jnp.mean((critic.apply(c, obs, action) - reward) ** 2)
 
-        grad = jax.grad(critic_loss)(p.critic)
-        upd, critic_opt = tx.update(grad, p.critic_opt, p.critic)
-        critic_params = optax.apply_updates(p.critic, upd)
+        critic_params, critic_opt = offpolicy.gradient_step(tx, critic_loss, n.critic, n.critic_opt)
 
         # -- actor: ascend the updated critic along the deterministic policy
         def actor_loss(a_params):
-            return -jnp.mean(critic.apply(critic_params, obs, mu.apply(a_params, obs)))
+            return -jnp.mean(critic.apply(critic_params, obs, mu(problem).apply(a_params, obs)))
 
-        grad = jax.grad(actor_loss)(p.actor)
-        upd, actor_opt = tx.update(grad, p.actor_opt, p.actor)
-        return DDPGParams(optax.apply_updates(p.actor, upd), critic_params, actor_opt, critic_opt)
+        actor_params, actor_opt = offpolicy.gradient_step(tx, actor_loss, n.actor, n.actor_opt)
+        return offpolicy.ActorCritic(actor_params, critic_params, actor_opt, critic_opt)
 
-    def greedy(p: DDPGParams, problem, obs):
-        return actor_for(problem).apply(p.actor, obs)
+    def greedy(n: offpolicy.ActorCritic, problem, obs):
+        return mu(problem).apply(n.actor, obs)
 
-    def extras(p: DDPGParams):
-        return {"actor": p.actor, "critic": p.critic}
+    def extras(n: offpolicy.ActorCritic):
+        return {"actor": n.actor, "critic": n.critic}
 
-    return offpolicy.make_method(offpolicy.Agent("ddpg", init, act_noisy, update, greedy, extras), config)
+    return offpolicy.make_method(offpolicy.Agent("ddpg", init, act, update, greedy, extras), config)
 
 
 register("ddpg", DDPGConfig, build)

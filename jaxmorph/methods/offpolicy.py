@@ -32,6 +32,7 @@ from typing import Any, Callable, NamedTuple
 import flax.struct
 import jax
 import jax.numpy as jnp
+import optax
 
 from jaxmorph import _checks
 from jaxmorph.methods import bandit, core
@@ -39,7 +40,10 @@ from jaxmorph.methods.bandit import static
 from jaxmorph.methods.buffer import Buffer, buffer_add, buffer_init, buffer_sample
 from jaxmorph.problem import Problem
 
-__all__ = ["OffPolicyConfig", "Agent", "State", "make_method", "policy_rows", "policy_action"]
+__all__ = [
+    "OffPolicyConfig", "Agent", "State", "ActorCritic", "make_method", "init_actor_critic", "gradient_step",
+    "policy_rows", "policy_action",
+]
 
 
 @flax.struct.dataclass
@@ -119,6 +123,30 @@ class State:
     params: Any  # the agent's networks and optimiser states
     buffer: Buffer
     episodes: jax.Array  # episodes done (int32; the same for every seed)
+
+
+@flax.struct.dataclass
+class ActorCritic:
+    actor: Any  # actor parameters
+    critic: Any  # critic parameters
+    actor_opt: Any  # their optimiser states
+    critic_opt: Any
+
+
+def init_actor_critic(key, actor, critic, obs: jax.Array, dim: int, tx) -> ActorCritic:
+    """Initial parameters of ``actor(obs)`` and ``critic(obs, action)`` (one random draw:
+    :func:`~jaxmorph.methods.bandit.init_mlp_params`) and their states of optimiser ``tx``;
+    ``obs`` is one row ``(1, obs_dim)``."""
+    actor_params, critic_params = bandit.init_mlp_params(
+        key, (actor, (obs,)), (critic, (obs, jnp.zeros((1, dim), obs.dtype)))
+    )
+    return ActorCritic(actor_params, critic_params, tx.init(actor_params), tx.init(critic_params))
+
+
+def gradient_step(tx, loss: Callable, params, opt_state):
+    """One step of optimiser ``tx`` on ``loss(params)``: the new ``(params, opt_state)``."""
+    updates, opt_state = tx.update(jax.grad(loss)(params), opt_state, params)
+    return optax.apply_updates(params, updates), opt_state
 
 
 def policy_rows(problem: Problem, obs: jax.Array, dedupe: bool = True) -> jax.Array:

@@ -64,12 +64,9 @@ class SACConfig(offpolicy.OffPolicyConfig):
 
 @flax.struct.dataclass
 class SACParams:
-    actor: Any  # actor parameters
-    critic: Any  # the two critics' parameters, stacked
-    log_alpha: Any  # log of the entropy coefficient (auto_alpha; else None)
-    actor_opt: Any
-    critic_opt: Any
-    alpha_opt: Any  # (auto_alpha; else None)
+    nets: offpolicy.ActorCritic  # the actor and the two critics (stacked), with their Adam states
+    log_alpha: Any  # log of the entropy coefficient and its Adam state (auto_alpha; else None)
+    alpha_opt: Any
 
 
 # --------------------------------------------------------------------------------------------
@@ -89,18 +86,11 @@ def sample_action(actor: nets.GaussianActor, params, obs: jax.Array, eps: jax.Ar
 
 
 def policy_action(params, context: jax.Array, config: SACConfig | None = None) -> jax.Array:
-    """The deterministic action ``tanh(mean(context))`` of a trained SAC actor.
-
-    Args:
-      params: actor parameters, ``result.extras["actor"]`` (with its leading seed axis: the output
-        then has one too) or one seed's slice of it; or the whole ``extras`` dict.
-      context: task context(s) ``(..., 7)`` (``task.context()``), also of tasks never trained on.
-      config: the training config, for its ``activation`` (the widths are read off ``params``);
-        default: the default config's.
-
-    Returns:
-      Actions ``(..., dim)`` in ``(-1, 1)``; ``problem.design(action)`` is the design.
-    """
+    """The deterministic action ``tanh(mean(context))`` of a trained SAC actor: actions ``(..., dim)`` in ``(-1, 1)``
+    (``problem.design(action)`` is the design), for task context(s) ``context`` ``(..., 7)``, also
+    of tasks never trained on. ``params`` is ``result.extras`` or its ``"actor"`` (with the seed
+    axis, which the output then keeps, or one seed's slice); ``config`` gives the ``activation``
+    (default: the default config's; the widths are read off ``params``)."""
 
     def action(widths, out, activation):
         actor = nets.GaussianActor(widths, out // 2, activation)
@@ -109,51 +99,36 @@ def policy_action(params, context: jax.Array, config: SACConfig | None = None) -
     return offpolicy.policy_action(params, context, (config or SACConfig()).activation, action)
 
 
-# --------------------------------------------------------------------------------------------
-# The agent: networks, acting, losses.
-# --------------------------------------------------------------------------------------------
-
-
 def build(config: SACConfig) -> core.Method:
     """SAC as a :class:`~jaxmorph.methods.core.Method` (traceable in the config's leaves)."""
-    act = bandit.ACTIVATIONS[config.activation]
-    critic = nets.DoubleCritic(config.widths, act)
+    activation = bandit.ACTIVATIONS[config.activation]
+    critic = nets.DoubleCritic(config.widths, activation)
     tx = optax.adam(config.lr)
-
-    def actor_for(problem):
-        return nets.GaussianActor(config.widths, problem.dim, act)
+    policy = lambda problem: nets.GaussianActor(config.widths, problem.dim, activation)  # noqa: E731
 
     def init(key, problem, obs):
-        actor_params, critic_params = bandit.init_mlp_params(
-            key, (actor_for(problem), (obs,)), (critic, (obs, jnp.zeros((1, problem.dim), obs.dtype)))
-        )
         log_alpha = jnp.log(jnp.asarray(config.alpha, obs.dtype)) if config.auto_alpha else None
         return SACParams(
-            actor=actor_params,
-            critic=critic_params,
+            nets=offpolicy.init_actor_critic(key, policy(problem), critic, obs, problem.dim, tx),
             log_alpha=log_alpha,
-            actor_opt=tx.init(actor_params),
-            critic_opt=tx.init(critic_params),
             alpha_opt=tx.init(log_alpha) if config.auto_alpha else None,
         )
 
-    def explore(p: SACParams, problem, obs, eps):
-        return sample_action(actor_for(problem), p.actor, obs, eps)[0]
+    def act(p: SACParams, problem, obs, eps):
+        return sample_action(policy(problem), p.nets.actor, obs, eps)[0]
 
     def update(p: SACParams, problem, minibatch, eps) -> SACParams:
-        pi = actor_for(problem)
         obs, action, reward = minibatch  # obs: one row on a single task (offpolicy.policy_rows)
+        pi, n = policy(problem), p.nets
 
         # -- entropy coefficient
         log_alpha, alpha_opt = p.log_alpha, p.alpha_opt
         if config.auto_alpha:
             target_entropy = -float(problem.dim) if config.target_entropy is None else config.target_entropy
             alpha = jnp.exp(log_alpha)
-            _, log_prob = sample_action(pi, p.actor, obs, eps)
+            _, log_prob = sample_action(pi, n.actor, obs, eps)
             excess = jax.lax.stop_gradient(log_prob + target_entropy)
-            grad = jax.grad(lambda la: -jnp.mean(la * excess))(log_alpha)
-            upd, alpha_opt = tx.update(grad, alpha_opt, log_alpha)
-            log_alpha = optax.apply_updates(log_alpha, upd)
+            log_alpha, alpha_opt = offpolicy.gradient_step(tx, lambda la: -jnp.mean(la * excess), log_alpha, alpha_opt)
         else:
             alpha = jnp.asarray(config.alpha, obs.dtype)
 
@@ -162,9 +137,7 @@ def build(config: SACConfig) -> core.Method:
             q = critic.apply(c, obs, action)  # (2, batch)
             return 0.5 * jnp.sum(jnp.mean((q - reward) ** 2, axis=-1))
 
-        grad = jax.grad(critic_loss)(p.critic)
-        upd, critic_opt = tx.update(grad, p.critic_opt, p.critic)
-        critic_params = optax.apply_updates(p.critic, upd)
+        critic_params, critic_opt = offpolicy.gradient_step(tx, critic_loss, n.critic, n.critic_opt)
 
         # -- actor (against the updated critics, on the same policy sample as the alpha step)
         def actor_loss(a_params):
@@ -172,19 +145,18 @@ def build(config: SACConfig) -> core.Method:
             q = jnp.min(critic.apply(critic_params, obs, a), axis=0)
             return jnp.mean(alpha * log_prob - q)
 
-        grad = jax.grad(actor_loss)(p.actor)
-        upd, actor_opt = tx.update(grad, p.actor_opt, p.actor)
-        actor_params = optax.apply_updates(p.actor, upd)
-        return SACParams(actor_params, critic_params, log_alpha, actor_opt, critic_opt, alpha_opt)
+        actor_params, actor_opt = offpolicy.gradient_step(tx, actor_loss, n.actor, n.actor_opt)
+        n = offpolicy.ActorCritic(actor_params, critic_params, actor_opt, critic_opt)
+        return SACParams(n, log_alpha, alpha_opt)
 
     def greedy(p: SACParams, problem, obs):
-        return jnp.tanh(actor_for(problem).apply(p.actor, obs)[0])
+        return jnp.tanh(policy(problem).apply(p.nets.actor, obs)[0])
 
     def extras(p: SACParams):
         alpha = jnp.exp(p.log_alpha) if config.auto_alpha else jnp.asarray(config.alpha, jnp.result_type(float))
-        return {"actor": p.actor, "critic": p.critic, "alpha": alpha}
+        return {"actor": p.nets.actor, "critic": p.nets.critic, "alpha": alpha}
 
-    agent = offpolicy.Agent("sac", init, explore, update, greedy, extras, update_noise=config.batch_size)
+    agent = offpolicy.Agent("sac", init, act, update, greedy, extras, update_noise=config.batch_size)
     return offpolicy.make_method(agent, config)
 
 
