@@ -40,9 +40,8 @@ __all__ = [
 
 # --------------------------------------------------------------------------------------------
 # Randomness. On a CPU, jax.random's threefry hash is lowered as a rolled loop (five trips of four
-# rounds), one XLA while loop per call: inside a training step each costs tens of microseconds of
-# loop overhead per step for a few hundred words. An agent draws all of a step's random numbers at
-# once, through an unrolled threefry written here that gives jax.random's bits exactly (tested
+# rounds), one XLA while loop per call, whose loop overhead inside a training step outweighs the
+# few hundred words it hashes. An agent draws all of a step's random numbers at once, through an unrolled threefry written here that gives jax.random's bits exactly (tested
 # against jax.random.split, bits and normal) in one fused elementwise kernel.
 # --------------------------------------------------------------------------------------------
 
@@ -263,9 +262,8 @@ def init_mlp_params(key: jax.Array, *specs, final_scale: float = 1.0) -> tuple:
     (``fan_avg``, ``final_scale``), biases are zero; kernels with a leading ensemble axis (the
     stacked critics of :class:`~jaxmorph.methods.nets.DoubleCritic`) get independent draws per
     member. ``module.init`` derives a key per parameter (one ``fold_in`` each) and draws each
-    separately: on a CPU each of those ~20 threefry loops costs XLA about 0.3 s of compile time,
-    which was half the compile time of a whole training run. Here one uniform draw is reshaped
-    into every kernel.
+    separately, one threefry loop for XLA to compile per parameter. Here one uniform draw is
+    reshaped into every kernel.
 
     Args:
       key: PRNG key.

@@ -139,8 +139,7 @@ class DoubleCritic(nn.Module):
         # Each critic gets its own copy of the (small) inputs, behind an optimisation barrier. With
         # the inputs shared, XLA merges the critics' first layers into one wider matmul whose
         # output, its input gradient and its weight gradient are then transposed between the
-        # (critic, row, unit) and (row, critic x unit) layouts: about 10% of a SAC update on a CPU,
-        # for no arithmetic. Batched per critic, every layer stays in the (critic, row, unit)
+        # (critic, row, unit) and (row, critic x unit) layouts, for no arithmetic. Batched per critic, every layer stays in the (critic, row, unit)
         # layout. The values are the shared-input ones (the copy is exact).
         copies = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (self.n,) + jnp.shape(x)), (obs, action))
         obs_n, action_n = jax.lax.optimization_barrier(copies)

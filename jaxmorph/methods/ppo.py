@@ -205,7 +205,7 @@ def build(config: PPOConfig) -> Method:
         k_actor, k_critic = jax.random.split(key)
         obs0 = _normalize(pool[0], shift, scale)
         # the distributions of the modules' own initialisers, from one random draw per network
-        # (``module.init`` draws every kernel separately, which costs seconds of compile time)
+        # (``module.init`` draws every kernel separately: one random-number loop to compile each)
         mean_net = _actor(config, problem.dim)
         (mean_params,) = bandit.init_mlp_params(
             k_actor, (MLP(mean_net.widths, problem.dim, mean_net.activation, 0.01), (obs0,)), final_scale=0.01
