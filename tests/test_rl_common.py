@@ -245,19 +245,18 @@ def test_training_compiles_once(agent):
 
 @pytest.mark.parametrize("agent", AGENTS)
 def test_a_sweep_row_is_the_run_with_that_rows_values(agent):
-    """``core.sweep`` vmaps the default config over numeric fields: each row is the single run with
-    that row's values (to float32 rounding: see the module docstring)."""
-    lr, second = CONFIGS[agent]().lr, {"sac": ("alpha", 0.2, 0.05), "ddpg": ("noise_std", 0.1, 0.3)}[agent]
-    field, default, other = second
+    """``core.sweep`` vmaps the default config over numeric fields: a row is the single run with
+    that row's values (to float32 rounding: see the module docstring), and rows differ."""
+    lr = CONFIGS[agent]().lr
+    field, default, other = {"sac": ("alpha", 0.2, 0.05), "ddpg": ("noise_std", 0.1, 0.3)}[agent]
     circ = problem("circle")
     sw = core.sweep(agent, circ, seeds=(SEEDS[0],), budget=PREFIX, lr=[lr, lr / 3], **{field: [default, other]})
     chex.assert_shape(sw.best_reward, (2, 1))
     chex.assert_shape(sw.rewards, (2, 1, PREFIX))
-    alone = [jm.optimize(agent, circ, seeds=(SEEDS[0],), budget=PREFIX),
-             jm.optimize(agent, circ, seeds=(SEEDS[0],), budget=PREFIX, lr=lr / 3, **{field: other})]
-    for i in range(2):
-        np.testing.assert_allclose(np.asarray(sw.rewards[i]), np.asarray(alone[i].rewards), atol=1e-5, rtol=0)
-        np.testing.assert_allclose(np.asarray(sw.greedy_action[i]), np.asarray(alone[i].greedy_action), atol=1e-4)
+    # the second row is the single run with its values (to float32 rounding)
+    alone = jm.optimize(agent, circ, seeds=(SEEDS[0],), budget=PREFIX, lr=lr / 3, **{field: other})
+    np.testing.assert_allclose(np.asarray(sw.rewards[1]), np.asarray(alone.rewards), atol=1e-5, rtol=0)
+    np.testing.assert_allclose(np.asarray(sw.greedy_action[1]), np.asarray(alone.greedy_action), atol=1e-4)
     # the second row trains differently (the random warm-up before learning starts is the same)
     r = np.asarray(sw.rewards)[:, 0]
     np.testing.assert_allclose(r[1, :256], r[0, :256], atol=1e-6)

@@ -41,8 +41,9 @@ __all__ = [
 # --------------------------------------------------------------------------------------------
 # Randomness. On a CPU, jax.random's threefry hash is lowered as a rolled loop (five trips of four
 # rounds), one XLA while loop per call, whose loop overhead inside a training step outweighs the
-# few hundred words it hashes. An agent draws all of a step's random numbers at once, through an unrolled threefry written here that gives jax.random's bits exactly (tested
-# against jax.random.split, bits and normal) in one fused elementwise kernel.
+# few hundred words it hashes. An agent draws all of a step's random numbers at once, through an
+# unrolled threefry written here that gives jax.random's bits exactly (tested against
+# jax.random.split, bits and normal) in one fused elementwise kernel.
 # --------------------------------------------------------------------------------------------
 
 _THREEFRY_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))

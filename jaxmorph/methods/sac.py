@@ -65,8 +65,8 @@ class SACConfig(offpolicy.OffPolicyConfig):
 @flax.struct.dataclass
 class SACParams:
     nets: offpolicy.ActorCritic  # the actor and the two critics (stacked), with their Adam states
-    log_alpha: Any  # log of the entropy coefficient and its Adam state (auto_alpha; else None)
-    alpha_opt: Any
+    log_alpha: Any  # log of the entropy coefficient (auto_alpha; else None)
+    alpha_opt: Any  # its Adam state (auto_alpha; else None)
 
 
 # --------------------------------------------------------------------------------------------
