@@ -9,7 +9,7 @@ Public API:
   :mod:`jaxmorph.problems`;
 * n-link planar arms (kinematics, DLS IK, reward, :class:`NLinkSpace`): :mod:`jaxmorph.arms`;
 * the CPU thread layout (call before JAX starts): :func:`configure_cpu`, :func:`cpu_runtime_info`;
-* a warm start across processes (traced programs and executables on disk): :func:`enable_cache`.
+* JAX's persistent compilation cache, for every compile: :func:`enable_cache`, :func:`cache_info`.
 """
 
 from jaxmorph import kinematics
