@@ -110,9 +110,10 @@ def run_brax(agent: str, problem, seeds, episodes: int, reward_scaling: float):
     for seed in seeds:
         log = []
         t0 = time.perf_counter()
-        make_policy, params, _ = train(
-            env, seed=int(seed), progress_fn=lambda step, m: log.append((step, m.get("training/walltime"))), **kw
-        )
+        with envs.brax_compat():  # brax's trainers call jax.device_put_replicated (gone in JAX 0.10)
+            make_policy, params, _ = train(
+                env, seed=int(seed), progress_fn=lambda step, m: log.append((step, m.get("training/walltime"))), **kw
+            )
         out = envs.policy_design(make_policy, params, env)
         jax.block_until_ready(out)
         walls.append(time.perf_counter() - t0)

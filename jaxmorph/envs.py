@@ -26,11 +26,13 @@ reward. An action outside ``[-1, 1]`` (Brax's trainers never send one; a hand-wr
 is **clipped** to the box before the map, and ``metrics["action_clipped"]`` counts the components
 that were clipped (0 for every Brax trainer step: ``eval/episode_action_clipped`` shows it).
 
-Brax's trainers take it unchanged::
+Brax's trainers take it unchanged (inside :func:`brax_compat` on a JAX without
+``jax.device_put_replicated``, see below)::
 
     from brax.training.agents.ppo import train as ppo
     env = MorphologyEnv(jm.problems.paper("ellipse"))
-    make_policy, params, metrics = ppo.train(env, num_timesteps=..., episode_length=1, ...)
+    with brax_compat():
+        make_policy, params, metrics = ppo.train(env, num_timesteps=..., episode_length=1, ...)
     policy_design(make_policy, params, env.problem).design      # the trained policy's design
 
 Task pools and Brax's auto-reset: Brax's default training wrapper (``brax.envs.training.wrap``)
@@ -47,15 +49,17 @@ The environment is registered with Brax as ``"jaxmorph"``:
 
 Compatibility: brax 0.14.2's trainers (``ppo.train``, ``sac.train``, ``brax.training.pmap``) call
 ``jax.device_put_replicated``, which JAX 0.10 no longer provides (google/brax issue 671), so on a
-current JAX they fail before training starts. Importing this module (never ``import jaxmorph``)
-restores that one name, *only if JAX lacks it*, as ``flax.jax_utils.replicate`` (flax's public
-in-line definition of it: a stack of copies placed with a ``NamedSharding`` over the devices) on a
-mesh axis named ``"i"``; see :func:`ensure_brax_compat`. Nothing else of JAX or brax is changed.
+current JAX they fail before training starts. Inside ``with brax_compat():`` that one name exists,
+*only if JAX lacks it*, as ``flax.jax_utils.replicate`` (flax's public in-line definition of it: a
+stack of copies placed with a ``NamedSharding`` over the devices) on a mesh axis named ``"i"``, and
+it is removed again on exit. Importing this module changes nothing in JAX.
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple, Optional
+import contextlib
+import threading
+from typing import Any, Callable, Iterator, NamedTuple, Optional
 
 import jax
 import jax.numpy as jnp
@@ -71,7 +75,7 @@ from jaxmorph.reward import reward_from_terms
 
 __all__ = [
     "MorphologyEnv", "RedrawTaskWrapper", "wrap", "policy_design", "PolicyDesign", "ENV_NAME",
-    "ensure_brax_compat",
+    "brax_compat",
 ]
 
 #: The name under which :class:`MorphologyEnv` is registered with ``brax.envs``.
@@ -292,19 +296,36 @@ def policy_design(
     return run(params, problem, key)
 
 
-def ensure_brax_compat() -> bool:
-    """Give JAX back ``jax.device_put_replicated`` if it lacks it (JAX >= 0.10), for brax's trainers.
+_compat_lock = threading.Lock()
+_compat_depth = 0  # nested or concurrent brax_compat() blocks that installed the shim
 
-    The replacement is ``flax.jax_utils.replicate(tree, devices)``: the same contract (a leading
-    axis of one copy per device, sharded over ``devices``). Returns ``True`` if it had to be set.
-    Called when this module is imported; ``import jaxmorph`` alone never touches JAX's namespace.
+
+@contextlib.contextmanager
+def brax_compat() -> Iterator[None]:
+    """Within the block, ``jax.device_put_replicated`` exists, for brax's trainers.
+
+    On a JAX that has it, nothing changes. On one that lacks it (JAX >= 0.10) it is set to
+    ``flax.jax_utils.replicate(tree, devices)`` on brax's pmap axis (the same contract: a leading
+    axis of one copy per device, sharded over ``devices``) and removed when the last open block
+    exits; blocks may nest and run in several threads.
     """
+    global _compat_depth
+    with _compat_lock:
+        if _compat_depth == 0 and hasattr(jax, "device_put_replicated"):
+            installed = False
+        else:
+            if _compat_depth == 0:
+                jax.device_put_replicated = _device_put_replicated
+            _compat_depth += 1
+            installed = True
     try:
-        jax.device_put_replicated  # noqa: B018 (attribute probe)
-        return False
-    except AttributeError:
-        jax.device_put_replicated = _device_put_replicated
-        return True
+        yield
+    finally:
+        if installed:
+            with _compat_lock:
+                _compat_depth -= 1
+                if _compat_depth == 0:
+                    del jax.device_put_replicated
 
 
 def _device_put_replicated(x: Any, devices) -> Any:
@@ -317,5 +338,4 @@ def _device_put_replicated(x: Any, devices) -> Any:
     return _flax_jax_utils.replicate(x, devices, axis_name=_BRAX_PMAP_AXIS)
 
 
-ensure_brax_compat()
 brax_envs.register_environment(ENV_NAME, MorphologyEnv)

@@ -297,11 +297,12 @@ def _check_trained(make_policy, params, metrics, env, beat_quantile):
 def ppo_run(env):
     net = functools.partial(ppo_networks.make_ppo_networks, policy_hidden_layer_sizes=(32, 32),
                             value_hidden_layer_sizes=(32, 32))
-    return ppo.train(
-        env, num_timesteps=2048, episode_length=1, num_envs=64, unroll_length=1, batch_size=64,
-        num_minibatches=2, num_updates_per_batch=8, learning_rate=1e-3, num_evals=1, num_eval_envs=8,
-        deterministic_eval=True, network_factory=net, seed=1,
-    )
+    with envs.brax_compat():
+        return ppo.train(
+            env, num_timesteps=2048, episode_length=1, num_envs=64, unroll_length=1, batch_size=64,
+            num_minibatches=2, num_updates_per_batch=8, learning_rate=1e-3, num_evals=1, num_eval_envs=8,
+            deterministic_eval=True, network_factory=net, seed=1,
+        )
 
 
 @pytest.fixture(scope="module")
@@ -309,11 +310,12 @@ def sac_run(env):
     # brax's SAC tunes alpha from alpha = 1; reward_scaling = 30 (brax's own knob) is alpha / 30 for
     # this one-step reward of ~1, so the tiny run learns
     net = functools.partial(sac_networks.make_sac_networks, hidden_layer_sizes=(32, 32))
-    return sac.train(
-        env, num_timesteps=1024, episode_length=1, num_envs=16, batch_size=64, min_replay_size=64,
-        grad_updates_per_step=4, reward_scaling=30.0, learning_rate=1e-3, num_evals=1, num_eval_envs=8, deterministic_eval=True,
-        network_factory=net, seed=1,
-    )
+    with envs.brax_compat():
+        return sac.train(
+            env, num_timesteps=1024, episode_length=1, num_envs=16, batch_size=64, min_replay_size=64,
+            grad_updates_per_step=4, reward_scaling=30.0, learning_rate=1e-3, num_evals=1, num_eval_envs=8,
+            deterministic_eval=True, network_factory=net, seed=1,
+        )
 
 
 def test_brax_ppo_train_runs_unchanged(ppo_run, env):
@@ -337,7 +339,8 @@ def test_policy_design_on_a_pool(ppo_run, pool_env):
 def test_device_put_replicated_shim_replicates():
     tree = {"w": jnp.arange(6.0).reshape(2, 3), "b": jnp.ones(2)}
     devices = jax.local_devices()
-    rep = jax.device_put_replicated(tree, devices)
+    with envs.brax_compat():
+        rep = jax.device_put_replicated(tree, devices)
     n = len(devices)
     assert rep["w"].shape == (n, 2, 3) and rep["b"].shape == (n, 2)
     for i in range(n):
@@ -347,21 +350,36 @@ def test_device_put_replicated_shim_replicates():
     assert ppo._PMAP_AXIS_NAME == sac._PMAP_AXIS_NAME == "i"
     out = jax.pmap(lambda t: jax.tree_util.tree_map(lambda x: x + 1, t), axis_name="i")(rep)
     assert out["w"].sharding == rep["w"].sharding
-    assert envs.ensure_brax_compat() is False  # idempotent: JAX has the name now (native or shim)
+
+
+def test_brax_compat_is_scoped_to_its_block():
+    native = vars(jax).get("device_put_replicated")
+    with envs.brax_compat():
+        inside = jax.device_put_replicated
+        with envs.brax_compat():  # nested: the same function, still there after the inner exit
+            assert jax.device_put_replicated is inside
+        assert jax.device_put_replicated is inside
+    assert vars(jax).get("device_put_replicated") is native  # as before the outer block
+    with pytest.raises(RuntimeError):
+        with envs.brax_compat():
+            raise RuntimeError("an error inside the block")
+    assert vars(jax).get("device_put_replicated") is native
 
 
 # ----------------------------------------------------------------------------------------------
 # Import isolation
 
 
-def test_import_jaxmorph_does_not_import_brax():
+def test_import_jaxmorph_does_not_import_brax_and_envs_leaves_jax_as_it_was():
     code = (
         "import sys, jax\n"
-        "before = vars(jax).get('device_put_replicated')\n"
+        "before = hasattr(jax, 'device_put_replicated')\n"
         "import jaxmorph, jaxmorph.contextual, jaxmorph.ground_truth\n"
         "jaxmorph.optimize\n"
         "assert 'brax' not in sys.modules, sorted(m for m in sys.modules if m.startswith('brax'))\n"
-        "assert vars(jax).get('device_put_replicated') is before\n"
+        "import jaxmorph.envs\n"
+        "assert 'brax' in sys.modules\n"
+        "assert hasattr(jax, 'device_put_replicated') == before, before\n"
         "print('ok')\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
