@@ -10,16 +10,16 @@ pieces that are not specific to one agent:
   per episode with ``task_at(pool, idx)``);
 * :func:`random_ellipses` samples such a pool;
 * :func:`evaluate_policy` scores a policy's designs on a pool of tasks, each on its own task;
-* :func:`heuristic_actions` gives the paper's closed-form baselines (equal-dex and band-match,
-  Section 5.2's settings table) for a pool, as actions of the tanh box;
+* :func:`baseline_designs` gives the paper's closed-form baselines (equal-dex and band-match,
+  Section 5.2's settings table) for a task or a pool, and :func:`heuristic_actions` the same as
+  actions of the tanh box;
 * :func:`ground_truths` runs :func:`jaxmorph.ground_truth.optimum` for each task of a pool.
 
 One thing to know when training a policy on a distribution: the reward is symmetric in L1 <-> L2,
 so every task has two mirror optima, and a Gaussian policy whose mean is a smooth function of the
 context must pick the same mirror everywhere. Where it picks L1 > L2 in one region of task space
-and L1 < L2 in another, the tasks in between get L1 ~ L2, a poor design (seen in 2 of 3 PPO seeds
-on random ellipses: gaps up to 0.1 on a few unseen tasks, against ~1e-4 elsewhere). A design space
-with the symmetry quotiented out (L1 >= L2) removes it; ``benchmarks/contextual.py`` shows both.
+and L1 < L2 in another, the tasks in between get L1 ~ L2, a poor design. A design space with the
+symmetry quotiented out (L1 >= L2) removes it; ``benchmarks/contextual.py`` measures both.
 """
 
 from __future__ import annotations
@@ -36,7 +36,8 @@ from jaxmorph.spaces import BoxSpace
 from jaxmorph.tasks import Ellipse, Points, Task
 
 __all__ = [
-    "pool_size", "task_at", "random_ellipses", "evaluate_policy", "heuristic_actions", "ground_truths",
+    "pool_size", "task_at", "random_ellipses", "evaluate_policy", "baseline_designs", "heuristic_actions",
+    "ground_truths",
 ]
 
 
@@ -117,30 +118,36 @@ def evaluate_policy(act: Callable, problem: Problem, tasks: Task | None = None):
     return actions, problem.replace(task=tasks)(actions)
 
 
-def heuristic_actions(problem: Problem, tasks: Task | None = None) -> dict[str, jax.Array]:
-    """The paper's closed-form baselines (Section 5.2) as tanh-box actions, per task.
+def baseline_designs(tasks: Task) -> dict[str, jax.Array]:
+    """The paper's closed-form baselines (Section 5.2) as designs ``(L1, L2, theta2)``, per task.
 
     * equal-dex: ``L1 = L2 = sqrt(E[r^2] / 2)``;
     * band-match: for the task's radial band ``[b, a]``, ``L1 = (a + b) / 2``, ``L2 = (a - b) / 2``;
 
-    both with ``theta2 = pi / 2`` (which never enters the reward).
+    both with ``theta2 = pi / 2`` (which never enters the reward). Computed in JAX's default float
+    type (float64 under ``jax.enable_x64``).
 
     Returns:
-      ``{"equal-dex": actions (..., 3), "band-match": actions (..., 3)}``.
+      ``{"equal-dex": designs (..., 3), "band-match": designs (..., 3)}`` for a task of batch
+      shape ``...``.
     """
-    if not isinstance(problem.space, BoxSpace):
-        raise ValueError(f"heuristic baselines need the BoxSpace, got {type(problem.space).__name__}")
-    tasks = problem.task if tasks is None else tasks
-    half_pi = jnp.pi / 2
     l_eq = jnp.sqrt(tasks.mean_sq_radius() / 2)
     lo, hi = tasks.band()
 
-    def action(l1, l2):
+    def design(l1, l2):
         l1, l2 = jnp.broadcast_arrays(jnp.asarray(l1), jnp.asarray(l2))
-        d = jnp.stack([l1, l2, jnp.full_like(l1, half_pi)], axis=-1)
-        return jnp.clip(problem.space.from_design(d), -1.0, 1.0)
+        return jnp.stack([l1, l2, jnp.full_like(l1, jnp.pi / 2)], axis=-1)
 
-    return {"equal-dex": action(l_eq, l_eq), "band-match": action((hi + lo) / 2, (hi - lo) / 2)}
+    return {"equal-dex": design(l_eq, l_eq), "band-match": design((hi + lo) / 2, (hi - lo) / 2)}
+
+
+def heuristic_actions(problem: Problem, tasks: Task | None = None) -> dict[str, jax.Array]:
+    """:func:`baseline_designs` as actions of the problem's tanh box, per task (default:
+    ``problem.task``): ``{"equal-dex": actions (..., 3), "band-match": actions (..., 3)}``."""
+    if not isinstance(problem.space, BoxSpace):
+        raise ValueError(f"heuristic baselines need the BoxSpace, got {type(problem.space).__name__}")
+    tasks = problem.task if tasks is None else tasks
+    return {k: jnp.clip(problem.space.from_design(d), -1.0, 1.0) for k, d in baseline_designs(tasks).items()}
 
 
 def ground_truths(problem: Problem, tasks: Task | None = None, **optimum_kw) -> list:

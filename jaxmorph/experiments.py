@@ -39,9 +39,9 @@ from __future__ import annotations
 import concurrent.futures
 import dataclasses
 import datetime
-import math
 import os
 import platform
+import threading
 import time
 from typing import Any, Callable, NamedTuple, Sequence
 
@@ -53,7 +53,7 @@ from jaxmorph import _checks
 
 __all__ = [
     "TASKS", "RL_METHODS", "CIRCLE_METHODS", "SHAPE_METHODS", "LABELS", "GAP_TOLS",
-    "Protocol", "QUICK_SEEDS", "QUICK_EPISODES", "quick", "Planned", "Run", "Truth", "Outcome",
+    "label", "Protocol", "QUICK_SEEDS", "QUICK_EPISODES", "quick", "Planned", "Run", "Truth", "Outcome",
     "Table", "plan", "min_episodes", "run", "run_one", "ground_truth", "baselines", "rescore",
     "rescore_actions",
     "per_seed_table", "circle_summary", "combined_table", "ground_truth_table", "gap_table",
@@ -70,6 +70,14 @@ LABELS = {
     "sac": "SAC", "ddpg": "DDPG", "ppo": "PPO", "grid": "Grid", "pso": "PSO", "bo": "BO",
     "cmaes": "CMA-ES", "gradient": "Gradient", "random": "Random",
 }
+
+
+def label(method: str) -> str:
+    """The name a table or figure shows for ``method``: :data:`LABELS`, else the name itself (a
+    user-registered method)."""
+    return LABELS.get(method, method)
+
+
 #: Gap thresholds at which "evaluations to reach the optimum" are counted.
 GAP_TOLS = (1e-4, 1e-6)
 
@@ -246,13 +254,20 @@ class Table(NamedTuple):
 # running
 
 
-def baselines(task) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's equal-dex and band-match designs ``(L1, L2, pi/2)`` for ``task``."""
-    lo, hi = (float(v) for v in task.band())
-    ls = math.sqrt(float(task.mean_sq_radius()) / 2)
-    eq = np.array([ls, ls, np.pi / 2])
-    bm = np.array([(hi + lo) / 2, (hi - lo) / 2, np.pi / 2])
-    return eq, bm
+def baselines(task_name: str, x64: bool = True) -> dict[str, tuple[np.ndarray, float]]:
+    """The paper's two baselines for paper problem ``task_name``: ``{"equal-dex": (design, reward),
+    "band-match": (design, reward)}``, designs ``(L1, L2, pi/2)`` from
+    :func:`jaxmorph.contextual.baseline_designs` and rewards from the problem's reward (its kind,
+    sample count and weights), both computed in float64 if ``x64`` (else in float32)."""
+    import jaxmorph as jm
+    from jaxmorph.contextual import baseline_designs
+
+    with jax.enable_x64(bool(x64)):
+        problem = jm.problems.paper(task_name)
+        designs = baseline_designs(problem.task)
+        d = jnp.stack(list(designs.values()))
+        r = jm.reward(d, problem.task, kind=problem.kind, n_points=problem.n_points, weights=problem.weights)
+        return {name: (np.asarray(d[i], np.float64), float(r[i])) for i, name in enumerate(designs)}
 
 
 def rescore(task_name: str, designs) -> np.ndarray:
@@ -287,12 +302,12 @@ def ground_truth(task_name: str, x64: bool = True) -> Truth:
     problem = jm.problems.paper(task_name)
     gt = optimum(problem, x64=x64)
     with jax.enable_x64(True):  # tasks keep float64 parameters until used
-        eq, bm = baselines(problem.task)
         band = tuple(float(v) for v in problem.task.band())
-    rewards = rescore(task_name, np.stack([eq, bm]))
+    base = baselines(task_name, x64)
+    (eq, eq_r), (bm, bm_r) = base["equal-dex"], base["band-match"]
     return Truth(
         task=task_name, kind=problem.kind, band=band, design=np.asarray(gt.design, np.float64), reward=float(gt.reward),
-        equal_dex=eq, equal_dex_reward=float(rewards[0]), band_match=bm, band_match_reward=float(rewards[1]),
+        equal_dex=eq, equal_dex_reward=eq_r, band_match=bm, band_match_reward=bm_r,
         n_evals=int(gt.n_evals), seconds=time.perf_counter() - t0,
     )
 
@@ -342,6 +357,7 @@ def run(
     on_truth: Callable[[Truth], None] | None = None,
     on_run: Callable[[Run, int, int], None] | None = None,
     workers: int | None = None,
+    progress: Any = None,
 ) -> Outcome:
     """Run ``protocol``: the ground truth of every task, then every planned run.
 
@@ -355,6 +371,8 @@ def run(
       workers: jobs in flight at once, each on its own thread (default :func:`default_workers`).
         Results do not depend on it (every run is its own jit call with its own keys); per-run wall
         times do, as runs share the CPU.
+      progress: a text stream (e.g. ``sys.stderr``) that gets one line as each run starts, its place
+        in the plan and what it is: ``[3/20] sac on ellipse (5 seeds)``; ``None``: no lines.
 
     Returns:
       :class:`Outcome`. A ``KeyboardInterrupt`` (or any error) propagates after the runs not yet
@@ -365,10 +383,20 @@ def run(
     env = environment()
     todo = plan(protocol)
     truth, runs = {}, {}
+    lock = threading.Lock()
+
+    def job(i: int, planned: Planned) -> Run:
+        if progress is not None:
+            with lock:  # one whole line per job, whichever worker starts it
+                progress.write(f"[{i}/{len(todo)}] {planned.method} on {planned.task} "
+                               f"({len(protocol.seeds)} seed{'s' if len(protocol.seeds) > 1 else ''})\n")
+                progress.flush()
+        return run_one(protocol, planned)
+
     pool = concurrent.futures.ThreadPoolExecutor(workers, thread_name_prefix="jaxmorph-run")
     try:
         gt = {t: pool.submit(ground_truth, t, protocol.x64_ground_truth) for t in protocol.tasks}
-        pending = {pool.submit(run_one, protocol, p): p for p in todo}
+        pending = {pool.submit(job, i, p): p for i, p in enumerate(todo, 1)}
         for t, f in gt.items():
             truth[t] = f.result()
             if on_truth is not None:
@@ -444,7 +472,7 @@ def circle_summary(outcome: Outcome, which: str = "best") -> Table:
     for m in outcome.methods("circle"):
         r = outcome.runs[("circle", m)]
         d, w = _canonical(r.designs(which)), r.rewards64(which)
-        rows.append((LABELS.get(m, m), float(np.mean(phi_deg(d))), float(np.mean(d[:, 0])),
+        rows.append((label(m), float(np.mean(phi_deg(d))), float(np.mean(d[:, 0])),
                      float(np.mean(d[:, 1])), float(np.mean(w))))
     return Table(("Method", "phi_deg", "L1_m", "L2_m", "w_norm"), rows)
 
@@ -457,7 +485,7 @@ def combined_table(outcome: Outcome, task: str, which: str = "best") -> Table:
     for m in outcome.methods(task):
         run_ = outcome.runs[(task, m)]
         d, r = _canonical(run_.designs(which)), run_.rewards64(which)
-        rows.append((LABELS.get(m, m), float(np.mean(d[:, 0])), _std(d[:, 0]), float(np.mean(d[:, 1])),
+        rows.append((label(m), float(np.mean(d[:, 0])), _std(d[:, 0]), float(np.mean(d[:, 1])),
                      _std(d[:, 1]), float(np.mean(r)), _std(r)))
     return Table(("Algo", "L1_mean", "L1_std", "L2_mean", "L2_std", "R_mean", "R_std"), rows)
 
@@ -498,7 +526,7 @@ def gap_table(outcome: Outcome) -> Table:
         for m in outcome.methods(t):
             r = outcome.runs[(t, m)]
             bg, gg = opt - r.best_reward64, opt - r.greedy_reward64
-            row = [t, LABELS.get(m, m), int(r.result.n_evals), r.seconds, float(np.median(bg)),
+            row = [t, label(m), int(r.result.n_evals), r.seconds, float(np.median(bg)),
                    float(np.max(bg)), float(np.median(gg)), float(np.max(gg))]
             for tol in GAP_TOLS:
                 row += list(_median_hits(r.result.evals_to_gap(opt, tol)))
