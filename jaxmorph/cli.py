@@ -3,13 +3,16 @@
 ``jaxmorph demo`` optimises the paper's ellipse with CMA-ES over five seeds in one compiled call
 and prints each design beside the true optimum (dense grid) and the gap.
 ``jaxmorph optimize`` runs any method on any paper problem; ``jaxmorph ground-truth`` prints the
-optimum of each paper problem and the paper's two baselines. ``jaxmorph reproduce --out DIR``
-runs the paper's whole Results protocol and writes its tables, figures and a summary to DIR.
+optimum of the paper's ellipse and rectangle and the paper's two baselines for each.
+``jaxmorph reproduce --out DIR`` runs the paper's whole Results protocol and writes its tables,
+figures and a summary to DIR. ``jaxmorph cache info`` / ``jaxmorph cache clear`` show and remove
+JAX's compilation cache, which the commands that compute use by default (``--no-cache``: not).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 from pathlib import Path
@@ -28,34 +31,78 @@ def _seeds(values):
 
 
 _CACHE_HELP = (
-    "keep traced programs and XLA executables in DIR (default ~/.cache/jaxmorph or $JAXMORPH_CACHE_DIR) "
-    "so that the next run skips tracing and compiling (jaxmorph.enable_cache)"
+    "keep JAX's compiled executables in DIR (default: $JAXMORPH_CACHE_DIR, else $XDG_CACHE_HOME/jaxmorph, "
+    "else ~/.cache/jaxmorph) so that the next run loads them instead of compiling (on by default)"
 )
 
 
 def _add_cache(p) -> None:
-    p.add_argument("--cache", nargs="?", const="", default=None, metavar="DIR", help=_CACHE_HELP)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--cache", nargs="?", const="", default=None, metavar="DIR", help=_CACHE_HELP)
+    g.add_argument("--no-cache", action="store_true", help="do not use JAX's persistent compilation cache")
 
 
-def _enable_cache(args) -> None:
-    if getattr(args, "cache", None) is None:
+_JAX_CACHE_OPTIONS = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs",
+                      "jax_persistent_cache_min_entry_size_bytes")
+
+
+@contextlib.contextmanager
+def _cache_scope(args):
+    """JAX's compilation cache as the flags ask, for this command; JAX's settings are restored
+    afterwards (``main`` may be called in process, e.g. by tests or a notebook)."""
+    if not hasattr(args, "no_cache"):  # a command that compiles nothing
+        yield
         return
-    import jaxmorph as jm
+    import jax
 
+    from jaxmorph import cache
+
+    before = {k: getattr(jax.config, k) for k in _JAX_CACHE_OPTIONS}
     try:
-        jm.enable_cache(args.cache or None)
-    except (TypeError, ValueError, ImportError) as exc:
-        _die(f"--cache: {exc}")
+        if args.no_cache:
+            cache.disable_cache()
+        else:
+            try:
+                cache.enable_cache(args.cache or None)
+            except (TypeError, ValueError) as exc:
+                _die(f"--cache: {exc}")
+        yield
+    finally:
+        if before["jax_compilation_cache_dir"]:
+            cache.enable_cache(before["jax_compilation_cache_dir"])
+        else:
+            cache.disable_cache()
+        for k in _JAX_CACHE_OPTIONS[1:]:
+            jax.config.update(k, before[k])
+
+
+def _size(n: int) -> str:
+    return f"{n} bytes ({n / 2**20:.1f} MiB)"
 
 
 def _cache_line() -> str | None:
-    import jaxmorph as jm
+    from jaxmorph import cache
 
-    info = jm.cache_info()
-    if info["dir"] is None:
+    info = cache.cache_info()
+    if not info["enabled"]:
         return None
-    return (f"program cache {info['dir']}: {info['hits']} loaded, {info['writes']} written, "
-            f"{info['skipped']} not cacheable")
+    return f"compilation cache {info['dir']}: {info['entries']} entries, {_size(info['bytes'])}"
+
+
+def _cache_command(args) -> int:
+    from jaxmorph import cache
+
+    try:
+        info = (cache.clear_cache if args.action == "clear" else cache.cache_info)(args.dir)
+    except (TypeError, ValueError) as exc:
+        _die(f"--dir: {exc}")
+    if args.action == "clear":
+        print(f"removed {info['entries']} entries ({_size(info['bytes'])}) from {info['dir']}")
+    else:
+        print(f"location: {info['dir']}")
+        print(f"entries:  {info['entries']}")
+        print(f"size:     {_size(info['bytes'])}")
+    return 0
 
 
 def _run(method: str, problem_name: str, seeds, budget, x64: bool) -> int:
@@ -96,26 +143,20 @@ def _run(method: str, problem_name: str, seeds, budget, x64: bool) -> int:
         b, g = float(best[i]), float(greedy[i])
         print(f"{s:>6} {d[i, 0]:9.5f} {d[i, 1]:9.5f} {b:10.6f} {gt.reward - b:10.2e} {g:10.6f} {gt.reward - g:10.2e}")
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}")
-    if _cache_line():
-        print(_cache_line())
+    line = _cache_line()
+    if line:
+        print(line)
     return 0
 
 
 def _ground_truth(args) -> int:
-    import jax.numpy as jnp
-
-    import jaxmorph as jm
-    from jaxmorph.ground_truth import optimum
+    from jaxmorph import experiments as ex
 
     print(f"{'task':<10} {'L1 [m]':>9} {'L2 [m]':>9} {'r_hyb':>10} {'equal-dex':>10} {'band-match':>10}")
     for name in ("ellipse", "rectangle"):
-        p = jm.problems.paper(name)
-        gt = optimum(p, x64=args.x64)
-        lo, hi = p.task.band()
-        ls = float(jnp.sqrt(p.task.mean_sq_radius() / 2))
-        eq = float(jm.reward(jnp.array([ls, ls, jnp.pi / 2]), p.task))
-        bm = float(jm.reward(jnp.array([(hi + lo) / 2, (hi - lo) / 2, jnp.pi / 2]), p.task))
-        print(f"{name:<10} {gt.design[0]:9.5f} {gt.design[1]:9.5f} {gt.reward:10.6f} {eq:10.6f} {bm:10.6f}")
+        g = ex.ground_truth(name, x64=args.x64)
+        print(f"{name:<10} {g.design[0]:9.5f} {g.design[1]:9.5f} {g.reward:10.6f} "
+              f"{g.equal_dex_reward:10.6f} {g.band_match_reward:10.6f}")
     return 0
 
 
@@ -158,13 +199,13 @@ def _reproduce(args) -> int:
         written.append(report.write_per_seed(out, run).name)
         opt = truths[run.task].reward
         gap, ggap = opt - run.best_reward64, opt - run.greedy_reward64
-        print(f"[{i:>2}/{n}] {run.task:<9} {ex.LABELS.get(run.method, run.method):<8} "
+        print(f"[{i:>2}/{n}] {run.task:<9} {ex.label(run.method):<8} "
               f"{len(run.seeds)} seeds x {run.result.n_evals:>5} evals  {run.seconds:6.1f} s  "
               f"BEST gap median {float(np.median(gap)):.1e}  GREEDY gap median {float(np.median(ggap)):.1e}  "
               f"[{time.perf_counter() - t0:.0f} s]", flush=True)
 
     try:
-        outcome = ex.run(protocol, on_truth=on_truth, on_run=on_run)
+        outcome = ex.run(protocol, on_truth=on_truth, on_run=on_run, progress=sys.stderr)
         t_fig = time.perf_counter()
         print("writing tables, figures and summary.md ...", flush=True)
         paths = report.write_all(out, outcome, command="jaxmorph reproduce " + " ".join(args.argv))
@@ -177,8 +218,9 @@ def _reproduce(args) -> int:
           f"(jax {outcome.env['jax']} on {outcome.env['device']}; load {outcome.env['load']} at start, "
           f"{outcome.env['load_end']} at end)")
     print(f"summary: {out / report.SUMMARY}")
-    if _cache_line():
-        print(_cache_line())
+    line = _cache_line()
+    if line:
+        print(line)
     return 0
 
 
@@ -233,13 +275,27 @@ def main(argv=None) -> int:
     sub.add_parser("methods", help="list the available methods")
 
     p_gt = sub.add_parser("ground-truth", help="true optima and the paper's baselines for ellipse and rectangle")
-    p_gt.add_argument("--x64", action="store_true", help="evaluate in float64")
+    p_gt.add_argument("--x64", action="store_true", help="evaluate the optimum and the baselines in float64")
+    _add_cache(p_gt)
 
     _reproduce_parser(sub)
 
+    p_cache = sub.add_parser("cache", help="show (info) or remove (clear) JAX's compilation cache of jaxmorph")
+    p_cache.add_argument("action", choices=("info", "clear"),
+                         help="info: location, entries and size; clear: remove the entries (and the directory if empty)")
+    p_cache.add_argument("--dir", default=None, metavar="DIR",
+                         help="the cache directory (default: $JAXMORPH_CACHE_DIR, else $XDG_CACHE_HOME/jaxmorph, "
+                              "else ~/.cache/jaxmorph)")
+
     argv = sys.argv[1:] if argv is None else list(argv)
     args = parser.parse_args(argv)
-    _enable_cache(args)
+    with _cache_scope(args):
+        return _command(args, argv)
+
+
+def _command(args, argv) -> int:
+    if args.command == "cache":
+        return _cache_command(args)
     if args.command == "reproduce":
         args.argv = argv[1:]
         return _reproduce(args)

@@ -1,12 +1,50 @@
-"""The `jaxmorph` command, end to end (in-process, small budgets)."""
+"""The `jaxmorph` command, end to end (in-process and in fresh processes, small budgets).
 
+Every test runs with ``XDG_CACHE_HOME`` in a temporary directory (and ``JAXMORPH_CACHE_DIR``
+unset), so the compilation cache the command turns on by default never touches the real home.
+"""
+
+import os
 import re
+import subprocess
+import sys
+from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
 import jaxmorph as jm
 from jaxmorph import cli
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(autouse=True)
+def xdg(tmp_path, monkeypatch):
+    """A temporary ``XDG_CACHE_HOME``: the CLI's default cache is ``xdg / "jaxmorph"``."""
+    home = tmp_path / "xdg"
+    monkeypatch.setenv("XDG_CACHE_HOME", str(home))
+    monkeypatch.delenv("JAXMORPH_CACHE_DIR", raising=False)
+    yield home
+    assert jax.config.jax_compilation_cache_dir is None  # main() left JAX's cache as it found it
+
+
+def listing(root: Path):
+    """``(entries, bytes, names)`` of a cache directory, from the file system alone."""
+    files = [p for p in root.iterdir() if p.is_file()] if root.is_dir() else []
+    return (sum(p.name.endswith("-cache") for p in files), sum(p.stat().st_size for p in files),
+            sorted(p.name for p in files))
+
+
+def run_cli(*args, env_home: Path):
+    """``python -m jaxmorph.cli ARGS`` in a fresh process on this worktree, with its own XDG home."""
+    env = {k: v for k, v in os.environ.items() if k != "JAXMORPH_CACHE_DIR"}
+    env.update(XDG_CACHE_HOME=str(env_home), PYTHONPATH=os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]))
+    p = subprocess.run([sys.executable, "-m", "jaxmorph.cli", *args], capture_output=True, text=True,
+                       timeout=300, env=env, cwd=REPO)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return p.stdout
 
 
 def test_optimize_prints_designs_beside_the_optimum_and_the_gap(capsys):
@@ -49,28 +87,91 @@ def test_methods_lists_the_registry(capsys):
     assert {"cmaes", "pso", "random"} <= set(names)
 
 
-def test_cache_flag_a_second_run_loads_the_program_and_prints_the_same_designs(tmp_path):
-    import subprocess
-    import sys
+def seed_rows(out: str) -> list[str]:
+    return [ln for ln in out.splitlines() if re.match(r"^\s+[12]\s", ln)]
 
-    cmd = [sys.executable, "-m", "jaxmorph.cli", "optimize", "--method", "random", "--budget", "64",
-           "--seeds", "1", "2", "--cache", str(tmp_path)]
-    runs = [subprocess.run(cmd, capture_output=True, text=True, timeout=300) for _ in range(2)]
-    for r in runs:
-        assert r.returncode == 0, r.stderr[-2000:]
-    designs = [[ln for ln in r.stdout.splitlines() if re.match(r"^\s+[12]\s", ln)] for r in runs]
-    assert len(designs[0]) == 2 and designs[0] == designs[1]
-    assert "0 loaded, 1 written" in runs[0].stdout.splitlines()[-1]
-    assert "1 loaded, 0 written" in runs[1].stdout.splitlines()[-1]
-    assert any((tmp_path / "xla").iterdir())
+
+def test_the_cache_is_on_by_default_and_a_second_process_loads_from_it(xdg):
+    cmd = ("optimize", "--method", "random", "--budget", "64", "--seeds", "1", "2")
+    first = run_cli(*cmd, env_home=xdg)
+    root = xdg / "jaxmorph"
+    n, size, names = listing(root)
+    assert n >= 1
+    assert first.splitlines()[-1] == f"compilation cache {root}: {n} entries, {size} bytes ({size / 2**20:.1f} MiB)"
+    second = run_cli(*cmd, env_home=xdg)
+    assert listing(root)[2] == names  # the same programs: loaded, nothing written
+    assert len(seed_rows(first)) == 2 and seed_rows(second) == seed_rows(first)
+
+
+def test_no_cache_turns_it_off_and_cache_dir_chooses_the_directory(xdg, tmp_path, capsys):
+    cmd = ["optimize", "--method", "random", "--budget", "64", "--seeds", "1"]
+    assert cli.main([*cmd, "--no-cache"]) == 0
+    assert not (xdg / "jaxmorph").exists()
+    assert "compilation cache" not in capsys.readouterr().out
+    mine = tmp_path / "mine"
+    assert cli.main([*cmd, "--cache", str(mine)]) == 0
+    assert mine.is_dir() and not (xdg / "jaxmorph").exists()
+    assert capsys.readouterr().out.splitlines()[-1].startswith(f"compilation cache {mine}: ")
+    with pytest.raises(SystemExit) as exc:
+        cli.main([*cmd, "--cache", str(mine), "--no-cache"])
+    assert exc.value.code == 2
+    assert "--no-cache" in capsys.readouterr().err
+
+
+def test_cache_info_and_clear(xdg, capsys):
+    root = xdg / "jaxmorph"
+    assert cli.main(["cache", "info"]) == 0
+    assert capsys.readouterr().out.splitlines() == [f"location: {root}", "entries:  0", "size:     0 bytes (0.0 MiB)"]
+    jm.enable_cache(root)  # fill it as a run would
+    try:
+        jax.jit(lambda x: x * 11 + 2)(jax.numpy.ones(4)).block_until_ready()
+    finally:
+        jm.disable_cache()
+    (root / "keep.txt").write_text("mine")  # not an entry: clear leaves it
+    n, size, _ = listing(root)
+    size -= len("mine")
+    assert n >= 1
+    assert cli.main(["cache", "info"]) == 0
+    assert capsys.readouterr().out.splitlines() == [
+        f"location: {root}", f"entries:  {n}", f"size:     {size} bytes ({size / 2**20:.1f} MiB)"]
+    assert cli.main(["cache", "clear"]) == 0
+    assert capsys.readouterr().out.strip() == f"removed {n} entries ({size} bytes ({size / 2**20:.1f} MiB)) from {root}"
+    assert listing(root)[2] == ["keep.txt"]
+    (root / "keep.txt").unlink()
+    assert cli.main(["cache", "clear", "--dir", str(root)]) == 0
+    assert not root.exists()
 
 
 def test_cache_flag_on_a_file_exits_2_naming_it(tmp_path, capsys):
     blocker = tmp_path / "not_a_dir"
     blocker.write_text("x")
-    with pytest.raises(SystemExit) as exc:
-        cli.main(["optimize", "--method", "random", "--cache", str(blocker)])
-    assert exc.value.code == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--cache" in err[0] and "not_a_dir" in err[0]
-    assert jm.cache_info()["dir"] is None
+    for argv in (["optimize", "--method", "random", "--cache", str(blocker)], ["cache", "info", "--dir", str(blocker)]):
+        with pytest.raises(SystemExit) as exc:
+            cli.main(argv)
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and ("--cache" in err[0] or "--dir" in err[0]) and "not_a_dir" in err[0]
+
+
+def band_match_reward(name: str, x64: bool) -> float:
+    """The band-match baseline's reward from its closed form: the path's radial band [b, a] by
+    hand (centred ellipse: its semi-axes; centred rectangle: half its short side and half its
+    diagonal), L1 = (a + b) / 2, L2 = (a - b) / 2, scored by jm.reward in float64 or float32."""
+    b, a = {"ellipse": (0.25, 0.40), "rectangle": (0.20, float(np.hypot(0.70, 0.40) / 2))}[name]
+    p = jm.problems.paper(name)
+    with jax.enable_x64(x64):
+        dtype = np.float64 if x64 else np.float32
+        d = jax.numpy.asarray(np.array([(a + b) / 2, (a - b) / 2, np.pi / 2]), dtype)
+        r = jm.reward(d, p.task, kind=p.kind, n_points=p.n_points, weights=p.weights)
+        assert r.dtype == dtype
+        return float(r)
+
+
+def test_ground_truth_x64_computes_the_baselines_in_float64(capsys):
+    for flags, x64 in (([], False), (["--x64"], True)):
+        assert cli.main(["ground-truth", *flags]) == 0
+        rows = {ln.split()[0]: ln.split()[1:] for ln in capsys.readouterr().out.splitlines()[1:]}
+        for name in ("ellipse", "rectangle"):
+            assert rows[name][-1] == f"{band_match_reward(name, x64):.6f}", (name, flags)
+    # the rectangle's band-match is where float32 and float64 differ in the printed digits
+    assert f"{band_match_reward('rectangle', True):.6f}" != f"{band_match_reward('rectangle', False):.6f}"
