@@ -15,6 +15,7 @@ import io
 import math
 import os
 import tempfile
+import threading
 from pathlib import Path
 from typing import Iterable
 
@@ -71,17 +72,23 @@ def atomic_write(path: str | os.PathLike, data: str | bytes) -> Path:
     return path
 
 
-def _read_umask() -> int:
-    mask = os.umask(0o022)  # the only way to read it is to set it: done once, at import
-    os.umask(mask)
-    return mask
-
-
-_UMASK = _read_umask()
+_umask_lock = threading.Lock()
 
 
 def _umask() -> int:
-    return _UMASK
+    """The process's umask, read when a file is written: from ``/proc/self/status`` where Linux
+    gives it, else by setting it and putting it back (under a lock; the only portable way)."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    with _umask_lock:
+        mask = os.umask(0o022)
+        os.umask(mask)
+    return mask
 
 
 def _cell(v) -> str:
@@ -261,7 +268,7 @@ def summary_markdown(outcome: ex.Outcome, files: Iterable[str] = (), command: st
         runs = ex.runs_of(outcome, t)
         if not runs:
             continue
-        rows = [(ex.LABELS.get(r.method, r.method),) + row for r in runs for row in ex.per_seed_table(r).rows]
+        rows = [(ex.label(r.method),) + row for r in runs for row in ex.per_seed_table(r).rows]
         tab = ex.Table(("method",) + ex.PER_SEED_COLUMNS, rows)
         out += [f"<details><summary>{t}: {len(rows)} rows (designs as returned, not canonicalised)</summary>",
                 "", markdown_table(tab, _SEED_SPECS), "", "</details>", ""]
@@ -332,7 +339,7 @@ def fig_training_curves(outcome: ex.Outcome, task: str, path) -> Path:
         mu, sd = sm.mean(0), _sd(sm, 0)
         x = keep + 1
         c = _COLORS.get(r.method)
-        a1.plot(x, mu, color=c, lw=1.2, label=ex.LABELS[r.method])
+        a1.plot(x, mu, color=c, lw=1.2, label=ex.label(r.method))
         a1.fill_between(x, mu - sd, mu + sd, color=c, alpha=0.2, lw=0)
     rl = {r.method: np.asarray(r.result.rewards) for r in ex.runs_of(outcome, task, ("sac", "ddpg"))}
     if len(rl) == 2 and rl["sac"].shape == rl["ddpg"].shape:
@@ -350,7 +357,7 @@ def fig_training_curves(outcome: ex.Outcome, task: str, path) -> Path:
     for r in ex.runs_of(outcome, task):
         gap = np.maximum(opt - np.asarray(r.result.curve, np.float64), floor)
         x = np.arange(1, gap.shape[1] + 1)
-        a2.loglog(x, np.median(gap, 0), color=_COLORS.get(r.method), lw=1.2, label=ex.LABELS[r.method])
+        a2.loglog(x, np.median(gap, 0), color=_COLORS.get(r.method), lw=1.2, label=ex.label(r.method))
     for tol in ex.GAP_TOLS:
         a2.axhline(tol, color="k", ls=":", lw=0.8)
     a2.set_xlabel("reward evaluations (episodes)")
@@ -377,7 +384,7 @@ def fig_annulus(outcome: ex.Outcome, task: str, path) -> Path:
         ax.vlines(i, rmin.mean(), rmax.mean(), color=c, lw=6, alpha=0.8)
         ax.errorbar([i, i], [rmin.mean(), rmax.mean()], yerr=[_sd(rmin), _sd(rmax)], fmt="none",
                     ecolor="k", capsize=6, lw=1)
-        labels.append(ex.LABELS[r.method])
+        labels.append(ex.label(r.method))
     k = len(runs)
     ax.vlines(k, lo, hi, color="k", lw=6, alpha=0.8)
     for y in (lo, hi):
@@ -409,7 +416,7 @@ def fig_morphology(outcome: ex.Outcome, task: str, path) -> Path:
         for a in (ax, zoom):
             a.errorbar(d[:, 0].mean(), d[:, 1].mean(), xerr=_sd(d[:, 0]), yerr=_sd(d[:, 1]),
                        fmt=_MARKERS.get(r.method, "o"), color=_COLORS.get(r.method), ms=7, capsize=3,
-                       label=ex.LABELS[r.method])
+                       label=ex.label(r.method))
     half = 0.006  # the inset: +-6 mm around the optimum
     zoom.plot(*truth.design[:2], "k*", ms=16, mfc="none")
     zoom.set_xlim(truth.design[0] - half, truth.design[0] + half)
@@ -449,7 +456,7 @@ def fig_circle_endpoints(outcome: ex.Outcome, path) -> Path:
         p = ex.phi_deg(r.designs("best"))
         w = r.rewards64("best")
         kw = dict(color=_COLORS.get(r.method), marker=_MARKERS.get(r.method, "o"), ls="none", ms=7,
-                  label=ex.LABELS[r.method], alpha=0.8)
+                  label=ex.label(r.method), alpha=0.8)
         a1.plot(p, w, **kw)
         d = np.abs(p - 45)
         a2.plot(np.maximum(d, 1e-6), np.maximum(1 - w, 1e-16), **kw)
@@ -489,7 +496,7 @@ def fig_circle_abs_error(outcome: ex.Outcome, path) -> Path:
                       f"floor {floor:g})", fontsize=9)
     axes[0].plot([], [], "k.", label="one seed")
     axes[0].legend(fontsize=8)
-    axes[1].set_xticks(range(len(runs)), [ex.LABELS[r.method] for r in runs])
+    axes[1].set_xticks(range(len(runs)), [ex.label(r.method) for r in runs])
     axes[1].set_xlabel("method")
     fig.tight_layout()
     return _save(fig, path)

@@ -14,8 +14,12 @@ import io
 import math
 import os
 import re
+import subprocess
+import sys
+import textwrap
 import time
 from pathlib import Path
+from unittest import mock
 
 import jax
 import jax.numpy as jnp
@@ -49,14 +53,25 @@ _QUICK: dict = {}
 
 
 def quick_run(tmp_path_factory) -> dict:
-    """`jaxmorph reproduce --out DIR --quick`, once per session: ``{out, rc, stdout, seconds}``."""
+    """`jaxmorph reproduce --out DIR --quick`, once per session: ``{out, rc, stdout, stderr, seconds}``
+    (its default compilation cache in a temporary ``XDG_CACHE_HOME``, not the real home)."""
     if not _QUICK:
         out = tmp_path_factory.mktemp("reproduce") / "quick"
-        buf, t0 = io.StringIO(), time.perf_counter()
-        with contextlib.redirect_stdout(buf):
+        env = {k: v for k, v in os.environ.items() if k != "JAXMORPH_CACHE_DIR"}
+        env["XDG_CACHE_HOME"] = str(tmp_path_factory.mktemp("xdg"))
+        buf, err, t0 = io.StringIO(), io.StringIO(), time.perf_counter()
+        with mock.patch.dict(os.environ, env, clear=True), contextlib.redirect_stdout(buf), \
+                contextlib.redirect_stderr(err):
             rc = cli.main(["reproduce", "--out", str(out), "--quick"])
-        _QUICK.update(out=out, rc=rc, stdout=buf.getvalue(), seconds=time.perf_counter() - t0)
+        _QUICK.update(out=out, rc=rc, stdout=buf.getvalue(), stderr=err.getvalue(), seconds=time.perf_counter() - t0)
     return _QUICK
+
+
+@pytest.fixture(autouse=True)
+def _temporary_cache_home(tmp_path, monkeypatch):
+    """The CLI's default compilation cache in a temporary directory for every test here."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    monkeypatch.delenv("JAXMORPH_CACHE_DIR", raising=False)
 
 
 @pytest.fixture(scope="session")
@@ -92,6 +107,13 @@ def test_quick_run_exits_0_with_progress_and_its_wall_time(quick):
     wall = float(re.search(r"wall time ([0-9.]+) s for the quick protocol", quick["stdout"]).group(1))
     # the printed wall time is the run's own (tests assert no timing targets: README measures them)
     assert 0 < wall <= quick["seconds"]
+
+
+def test_quick_run_says_on_stderr_which_job_starts_and_how_many_there_are(quick):
+    started = [ln for ln in quick["stderr"].splitlines() if re.match(r"^\[\d+/\d+\] ", ln)]
+    todo = ex.plan(ex.quick())
+    assert len(todo) == 20
+    assert started == [f"[{i}/20] {p.method} on {p.task} (2 seeds)" for i, p in enumerate(todo, 1)]
 
 
 def test_every_file_is_written_and_nothing_half_written(quick):
@@ -374,3 +396,43 @@ def test_floats_round_trip_exactly(tmp_path):
     _, rows = read_csv(tmp_path / "f.csv")
     back = [float(r["x"]) for r in rows]
     assert back[:4] == x[:4] and math.isnan(back[4])
+
+
+def test_importing_report_leaves_the_umask_alone_and_files_get_the_usual_mode(tmp_path):
+    code = textwrap.dedent(
+        """
+        import os, sys
+        real = os.umask
+        def forbidden(mask):
+            raise AssertionError("os.umask called at import")
+        os.umask = forbidden
+        import jaxmorph.report as report
+        os.umask = real
+        for mask in (0o027, 0o002):
+            os.umask(mask)
+            path = report.atomic_write(os.path.join(sys.argv[1], f"f{mask:o}.csv"), "a\\n")
+            mode = os.stat(path).st_mode & 0o777
+            assert mode == 0o666 & ~mask, (oct(mask), oct(mode))
+            assert os.umask(mask) == mask  # the write did not change it
+        print("ok")
+        """
+    )
+    p = subprocess.run([sys.executable, "-c", code, str(tmp_path)], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.strip() == "ok"
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["f2.csv", "f27.csv"]
+
+
+def test_a_user_registered_method_gets_its_own_name_in_tables_and_figures(tmp_path, monkeypatch):
+    from jaxmorph.methods import registry
+
+    monkeypatch.setitem(registry._REGISTRY, "my-search", registry._REGISTRY["random"])  # a user's method
+    protocol = ex.Protocol(seeds=(1, 2), episodes=128, tasks=("ellipse",), shape_methods=("my-search", "cmaes"),
+                           label="user")
+    outcome = ex.run(protocol)
+    paths = report.write_all(tmp_path, outcome)
+    names = {p.name for p in paths}
+    assert {"training_curves_ellipse.png", "annulus_ellipse.png", "morphology_ellipse.png"} <= names
+    assert ex.gap_table(outcome).column("method") == ["my-search", "CMA-ES"]
+    assert "| my-search |" in (tmp_path / "summary.md").read_text()
