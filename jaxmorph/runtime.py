@@ -1,8 +1,8 @@
 """How XLA's CPU runtime uses the cores: :func:`configure_cpu` and :func:`cpu_runtime_info`.
 
-JAX's CPU defaults suit a quiet bare-metal machine. On a small virtual machine (this project's
-2-core firecracker VM) a thread wake-up on the other core costs tens of microseconds, and the
-defaults pay it on every call and inside every compiled step:
+JAX's CPU defaults suit a quiet bare-metal machine. On a small virtual machine a thread wake-up on
+the other core costs tens of microseconds, and the defaults pay it on every call and inside every
+compiled step:
 
 * **async dispatch**: every computation of more than 1,000 flops runs on a worker thread, not on
   the calling one (JAX's ``jax_cpu_enable_async_dispatch``, read when the backend starts);
@@ -10,13 +10,9 @@ defaults pay it on every call and inside every compiled step:
   into one task per thread of its pool (one thread per core), and the pool size is fixed when the
   backend starts (environment variable ``PJRT_NPROC``).
 
-Measured here (``python benchmarks/reward_throughput.py``, which runs both settings): the reward of
-1,024 rectangle designs takes ~300 us with the defaults and ~130 us with one thread and inline
-dispatch, and 5 seeds of (64, 64) SAC / DDPG train 1.7x / 2.0x faster on one device with one
-thread (``benchmarks/train_throughput.py --cpu-threads 1``); (256, 256) SAC, whose matmuls do use
-two threads, was 22% slower on one. Sharding the seeds over two CPU devices (``devices=2`` here,
-``devices="all"`` in :func:`jaxmorph.optimize`) runs one half-size program per core and is the
-fastest setting measured for training (64, 64) networks (README, "Two CPU devices").
+``benchmarks/reward_throughput.py`` and ``benchmarks/train_throughput.py --cpu-threads 1`` time
+both layouts; sharding the seeds over several CPU devices (``devices`` here, ``devices="all"`` in
+:func:`jaxmorph.optimize`) runs one smaller program per core.
 
 All three settings take effect only when JAX starts its backend (the first ``jax.devices()`` or
 array operation), so :func:`configure_cpu` must run before that; ``import jaxmorph`` does not start
