@@ -65,7 +65,11 @@ def _cache_scope(args):
             try:
                 cache.enable_cache(args.cache or None)
             except (TypeError, ValueError) as exc:
-                _die(f"--cache: {exc}")
+                if args.cache is not None:
+                    _die(f"--cache: {exc}")
+                # the default location cannot be used (a read-only home): run without the cache
+                print(f"jaxmorph: warning: running without the compilation cache: {exc}", file=sys.stderr)
+                cache.disable_cache()
         yield
     finally:
         if before["jax_compilation_cache_dir"]:
@@ -81,11 +85,13 @@ def _size(n: int) -> str:
 
 
 def _cache_line() -> str | None:
+    import jax
+
     from jaxmorph import cache
 
-    info = cache.cache_info()
-    if not info["enabled"]:
+    if not jax.config.jax_compilation_cache_dir:  # off
         return None
+    info = cache.cache_info(jax.config.jax_compilation_cache_dir)
     return f"compilation cache {info['dir']}: {info['entries']} entries, {_size(info['bytes'])}"
 
 

@@ -175,3 +175,13 @@ def test_ground_truth_x64_computes_the_baselines_in_float64(capsys):
             assert rows[name][-1] == f"{band_match_reward(name, x64):.6f}", (name, flags)
     # the rectangle's band-match is where float32 and float64 differ in the printed digits
     assert f"{band_match_reward('rectangle', True):.6f}" != f"{band_match_reward('rectangle', False):.6f}"
+
+
+def test_an_unusable_default_location_warns_and_runs_without_the_cache(monkeypatch, tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker))  # $XDG_CACHE_HOME/jaxmorph cannot be made
+    assert cli.main(["optimize", "--method", "random", "--budget", "64", "--seeds", "1"]) == 0
+    cap = capsys.readouterr()
+    assert "running without the compilation cache" in cap.err and "a_file" in cap.err
+    assert len(seed_rows(cap.out)) == 1 and "compilation cache" not in cap.out
