@@ -11,8 +11,8 @@ empty directory) and the minimum of each column is printed.
 
 Printed per method, in seconds: ``process`` is the whole child process from start to exit (the
 interpreter, ``import jaxmorph``, the call, exit), ``call`` the first ``optimize`` call (what the
-cache acts on), ``run`` the same call again in the same process (compiled, in memory), so
-``call - run`` is the part outside the run: tracing, lowering and compiling (cold) or loading
+cache acts on), ``run`` the same call again in the same process (compiled, in memory; the minimum
+over all processes), so ``call - run`` is the part outside the run: tracing, lowering and compiling (cold) or loading
 (warm). The warm child must report as many cache hits as the cold one wrote entries and write
 none (through ``jax.monitoring``), and both must return the same bits, or the script stops.
 """
@@ -106,8 +106,8 @@ def main(argv=None) -> None:
         pairs = [pair(method, args.seeds, args.episodes, args.cpu_threads) for _ in range(args.repeats)]
         best = {k: {which: min(p[i][k] for p in pairs) for i, which in enumerate(("cold", "warm"))}
                 for k in ("call", "run", "process")}
-        outside = {w: min(p[i]["call"] - p[i]["run"] for p in pairs) for i, w in enumerate(("cold", "warm"))}
         run = min(best["run"].values())
+        outside = {w: best["call"][w] - run for w in ("cold", "warm")}
         info = pairs[0][0]["info"]
         print(f"{method:<7} {run:>6.2f} {best['call']['cold']:>10.2f} {best['call']['warm']:>10.2f} "
               f"{outside['cold']:>10.2f} / {outside['warm']:<9.2f} {best['process']['cold']:>13.2f} "
