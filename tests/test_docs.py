@@ -264,7 +264,8 @@ if __name__ != "__main__":
             env = {**os.environ, "HOME": str(home), "XDG_CACHE_HOME": str(home / ".cache"),
                    "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
                    "MPLBACKEND": "Agg"}
-            env.pop("XLA_FLAGS", None)
+            for var in ("XLA_FLAGS", "JAXMORPH_CACHE_DIR"):  # the examples set what they need
+                env.pop(var, None)
             proc = subprocess.run([sys.executable, __file__, str(out), *group], env=env, cwd=ROOT,
                                   capture_output=True, text=True, timeout=600)
             done = json.loads(out.read_text()) if out.exists() else {}
