@@ -238,7 +238,7 @@ def _run_file(path: str) -> dict:
 
 
 def _worker(out: str, paths: list[str]) -> None:
-    os.chdir(tempfile.mkdtemp(prefix="jaxmorph-docs-"))  # files the examples write land here
+    os.chdir(tempfile.mkdtemp(prefix="cwd-", dir=os.environ.get("HOME")))  # what the examples write
     sys.path.insert(0, str(ROOT))
     results = {}
     for path in paths:
@@ -311,6 +311,23 @@ if __name__ != "__main__":
             if page.name != "index.md":
                 assert page.resolve() in linked, f"docs/{page.name} is linked from no page"
         assert (ROOT / "docs" / "index.md").resolve() in linked
+
+    def test_a_failing_block_names_its_file_and_first_line(tmp_path):
+        page = tmp_path / "page.md"
+        cases = [
+            ("```python\nx = 1\n```\n\n```python\nassert x == 2, 'x'\n```\n", 5, "assert x == 2, 'x'"),
+            ("```bash\njaxmorph optimize --no-such-flag\n```\n", 1, "jaxmorph optimize --no-such-flag"),
+            ("```bash\nmake all\n```\n", 1, "make all"),
+            ("```bash\npip install -e \".[no-such-extra]\"\n```\n", 1, 'pip install -e ".[no-such-extra]"'),
+            ("```text\nanything\n```\n", 1, "anything"),
+            ("See `jaxmorph reproduce --quick`.\n", 1, "`jaxmorph reproduce --quick` (inline)"),
+        ]
+        for text, line, first in cases:
+            page.write_text(text)
+            r = _run_file(str(page))
+            assert (r["ok"], r["line"], r["first"]) == (False, line, first), (text, r)
+        page.write_text("```python\nx = 1\n```\n\n```python\nassert x == 1\n```\n")
+        assert _run_file(str(page))["ok"]
 
     def test_readme_is_short():
         assert len((ROOT / "README.md").read_text().splitlines()) <= 200
