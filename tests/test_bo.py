@@ -13,7 +13,6 @@ from jaxmorph import ground_truth
 from jaxmorph.methods import bo, core, get_method
 
 
-from _shared import CountingProblem, _counting  # noqa: E402
 
 
 # jitted once per shape: far fewer compilations than running the pieces op by op
@@ -122,11 +121,10 @@ def test_paper_lengthscale_units():
 # The method
 
 
-def test_circle_recovers_45_degrees_at_the_paper_budget_with_honest_counts():
+def test_circle_recovers_45_degrees_at_the_paper_budget_with_honest_counts(counting):
     prob = jm.problems.paper("circle")
-    CountingProblem.log.clear()
-    res = core.solve_seeds(bo.build(bo.BOConfig()), _counting(prob), core.keys_from_seeds(range(8)))
-    calls = CountingProblem.calls()
+    res = core.solve_seeds(bo.build(bo.BOConfig()), counting(prob), core.keys_from_seeds(range(8)))
+    calls = counting.calls()
     assert res.n_evals == 45 == get_method("bo").default_budget
     # 8 seeds x (45 counted evaluations + 1 uncounted GREEDY evaluation by the driver)
     assert len(calls) == 8 * (res.n_evals + 1)

@@ -15,13 +15,11 @@ import jaxmorph as jm
 from jaxmorph.methods import cmaes, core, get_method
 from jaxmorph.methods.core import from_ask_tell
 
-# Independent ground truth: a dense (L1, L2) grid with zoom refinement, in float64 (tests/_shared.py).
-from _shared import dense_grid_optimum, reward64  # noqa: E402
-
 
 @pytest.fixture(scope="module")
-def truth():
-    return {n: dense_grid_optimum(n) for n in ("ellipse", "rectangle")}
+def truth(paper_truth):
+    """The float64 dense-grid optima (conftest.py: independent of every method)."""
+    return paper_truth
 
 
 # ----------------------------------------------------------------------------------------------
@@ -46,7 +44,7 @@ def test_circle_recovers_45_degrees(circle64):
 
 
 @pytest.mark.parametrize("name", ["ellipse", "rectangle"])
-def test_paper_problems_within_1e5_of_the_dense_grid(truth, name):
+def test_paper_problems_within_1e5_of_the_dense_grid(truth, reward64, name):
     res = jm.optimize("cmaes", jm.problems.paper(name), seeds=range(5))  # float32
     assert res.n_evals == 720 and res.best_reward.dtype == jnp.float32
     for actions in (res.best_action, res.greedy_action):
@@ -409,7 +407,7 @@ def test_an_optimum_on_the_faces_of_the_box():
     assert np.all(np.abs(np.asarray(states.mean)) <= 1.0)  # the mean itself never leaves the box
 
 
-def test_theta2_on_the_paper_ellipse_in_float32_with_reflection(truth):
+def test_theta2_on_the_paper_ellipse_in_float32_with_reflection(truth, reward64):
     # 500 generations (8x the paper's) in float32, where a blown-up C would show first; with
     # bounds="reflect", whose mean is free to leave the box (it stands for its reflection)
     config = cmaes.CMAESConfig(bounds="reflect")

@@ -13,7 +13,6 @@ from jaxmorph.methods import core, get_method, gradient
 from jaxmorph.problem import Problem
 
 
-from _shared import CountingProblem, _counting  # noqa: E402
 
 
 def _sorted_rows(a):
@@ -37,17 +36,21 @@ def truth64():
     }
 
 
-def _run_counted(config, problem, seeds=(0,), budget=None):
+@pytest.fixture
+def run_counted(counting):
     """Run a freshly built method (so it is compiled anew with the counting problem)."""
-    CountingProblem.log.clear()
-    res = core.solve_seeds(gradient.build(config), _counting(problem), core.keys_from_seeds(seeds), budget)
-    return res, CountingProblem.calls()
+
+    def run(config, problem, seeds=(0,), budget=None):
+        res = core.solve_seeds(gradient.build(config), counting(problem), core.keys_from_seeds(seeds), budget)
+        return res, counting.calls()
+
+    return run
 
 
 @pytest.mark.parametrize("name", ["ellipse", "rectangle"])
-def test_lbfgs_from_the_centre_reaches_1e6_within_60_counted_evaluations(truth64, name):
+def test_lbfgs_from_the_centre_reaches_1e6_within_60_counted_evaluations(truth64, name, run_counted):
     prob = jm.problems.paper(name)
-    res, calls = _run_counted(gradient.GradientConfig(), prob, budget=60)
+    res, calls = run_counted(gradient.GradientConfig(), prob, budget=60)
     # 60 counted evaluations (1 at init + 59 steps), each one real call; +1 uncounted GREEDY
     assert res.n_evals == 60 and res.rewards.shape == (1, 60)
     assert len(calls) == res.n_evals + 1
@@ -65,9 +68,9 @@ def test_lbfgs_from_the_centre_reaches_1e6_within_60_counted_evaluations(truth64
     np.testing.assert_array_equal(np.asarray(res.greedy_action), np.asarray(res.best_action))
 
 
-def test_adam_counts_one_evaluation_per_step_and_gets_within_1e3(truth64):
+def test_adam_counts_one_evaluation_per_step_and_gets_within_1e3(truth64, run_counted):
     prob = jm.problems.paper("ellipse")
-    res, calls = _run_counted(gradient.GradientConfig(optimizer="adam"), prob)
+    res, calls = run_counted(gradient.GradientConfig(optimizer="adam"), prob)
     assert res.n_evals == 60 and len(calls) == 61  # no evaluation at init, one per step
     gap = truth64["ellipse"] - reward64(prob, res.best_action[0])
     assert -1e-9 <= gap <= 1e-3

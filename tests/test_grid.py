@@ -12,7 +12,6 @@ from jaxmorph.methods import core, get_method, grid
 from jaxmorph.problem import Problem
 
 
-from _shared import CountingProblem, _counting  # noqa: E402
 
 
 def _sorted_rows(a):
@@ -97,12 +96,11 @@ def test_chunking_does_not_change_the_result(box_runs):
     )
 
 
-def test_every_counted_evaluation_is_a_real_call():
+def test_every_counted_evaluation_is_a_real_call(counting):
     plain = jm.problems.paper("rectangle")
     method = grid.build(grid.GridConfig(points=49, chunk=10))  # a fresh Method: compiled anew
-    CountingProblem.log.clear()
-    res = core.solve_seeds(method, _counting(plain), core.keys_from_seeds([0]))
-    calls = CountingProblem.calls()
+    res = core.solve_seeds(method, counting(plain), core.keys_from_seeds([0]))
+    calls = counting.calls()
     # 5 chunks of 10 = 50 counted evaluations, plus the driver's one uncounted GREEDY evaluation
     assert res.n_evals == 50 and len(calls) == res.n_evals + 1
     expected = np.c_[_numpy_grid(7, 2)[np.arange(50) % 49], np.zeros(50)].astype(np.float32)

@@ -9,13 +9,11 @@ import pytest
 import jaxmorph as jm
 from jaxmorph.methods import core, get_method, pso
 
-# Independent ground truth: a dense (L1, L2) grid with zoom refinement, in float64 (tests/_shared.py).
-from _shared import dense_grid_optimum, reward64  # noqa: E402
-
 
 @pytest.fixture(scope="module")
-def truth():
-    return {n: dense_grid_optimum(n) for n in ("ellipse", "rectangle")}
+def truth(paper_truth):
+    """The float64 dense-grid optima (conftest.py: independent of every method)."""
+    return paper_truth
 
 
 # ----------------------------------------------------------------------------------------------
@@ -39,7 +37,7 @@ def test_circle_recovers_45_degrees(circle):
 
 
 @pytest.mark.parametrize("name", ["ellipse", "rectangle"])
-def test_paper_problems_within_1e3_of_the_dense_grid(truth, name):
+def test_paper_problems_within_1e3_of_the_dense_grid(truth, reward64, name):
     res = jm.optimize("pso", jm.problems.paper(name), seeds=range(5))
     assert res.n_evals == 3630
     gap = truth[name] - reward64(name, res.best_action)

@@ -427,7 +427,7 @@ def test_importing_report_leaves_the_umask_alone_and_files_get_the_usual_mode(tm
 def test_a_user_registered_method_gets_its_own_name_in_tables_and_figures(tmp_path, monkeypatch):
     from jaxmorph.methods import registry
 
-    monkeypatch.setitem(registry._REGISTRY, "my-search", registry._REGISTRY["random"])  # a user's method
+    monkeypatch.setitem(registry._REGISTRY, "my-search", registry.lookup("random"))  # a user's method
     protocol = ex.Protocol(seeds=(1, 2), episodes=128, tasks=("ellipse",), shape_methods=("my-search", "cmaes"),
                            label="user")
     outcome = ex.run(protocol)
