@@ -54,11 +54,12 @@ their multiplicities, exactly like the 2R reward. The terms are the 2R reward's
 * ``wn_bar = w_bar / w_max`` with the **n-link normaliser** ``w_max(L)``, the largest manipulability
   of the arm over all postures (:func:`max_manipulability`): ``L1 L2`` for n = 2 (exactly, so
   ``wn = |sin theta2|`` there), and for n >= 3 the best of three fixed-iteration ascents on
-  ``log det(J J^T)`` (within 2.5e-4 relative of a 20-start SciPy optimum on 24 random designs,
-  n = 3..8, always from below). So ``wn`` is scale free and in ``[0, 1]`` (up to that 2.5e-4), like
-  ``|sin theta2|``: the fraction of the arm's best manipulability used along the path. (A closed
-  form such as ``sum_{i<j} L_i L_j``, also ``L1 L2`` for n = 2, is not a bound for n >= 3, and an
-  optimiser exploits it: with it the best 3-link ellipse design had ``wn_bar = 1.02``.)
+  ``log det(J J^T)``: the manipulability of a posture the ascent reached, so never above the true
+  maximum (its accuracy: docs/nlink.md). So ``wn`` is scale free and in ``[0, 1]`` up to the
+  ascent's shortfall, like ``|sin theta2|``: the fraction of the arm's best manipulability used
+  along the path. (A closed form such as ``sum_{i<j} L_i L_j``, also ``L1 L2`` for n = 2, is not a
+  bound for n >= 3: a posture can exceed it, so ``wn`` could exceed 1 and an optimiser would
+  seek that out.)
 * ``B = W_in [b - r_min]_+^2 + W_out [r_max - a]_+^2`` on the reachable annulus above;
 * ``D_unr = W_unr (1 - cov)``, ``D_len = W_len sum L``.
 """

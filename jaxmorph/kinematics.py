@@ -46,7 +46,7 @@ def reach_tolerance(l1: jax.Array, l2: jax.Array, dtype) -> tuple[jax.Array, jax
 
     That is a few ulps of each edge and no more: a path whose radius is stationary at an extreme
     (an ellipse near its minor axis) has neighbouring samples only ~1e-6 apart in ``r^2`` at
-    N = 720, and a looser tolerance scaled by ``r_max^2`` for both edges wrongly admitted them.
+    N = 720, and a looser tolerance scaled by ``r_max^2`` at both edges would admit them.
     """
     return annulus_tolerance(jnp.abs(l1 - l2), l1 + l2, dtype)
 

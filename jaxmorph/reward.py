@@ -173,8 +173,8 @@ def terms_from_radii(
     two_w = safe_sqrt(gap_in * gap_out)
     n_total = jnp.sum(weight)
     # The two weighted sums over samples as one vector-matrix product ``weight @ X^T`` with X the
-    # (rows, m) stack of both summands: XLA's CPU backend runs it 2-4x faster than row
-    # reductions (or ``X @ weight``) of the same fused elementwise work. HIGHEST keeps float32
+    # (rows, m) stack of both summands: XLA's CPU backend runs it faster than row reductions (or
+    # ``X @ weight``) of the same fused elementwise work (docs/benchmarks.md). HIGHEST keeps float32
     # accumulation on GPUs/TPUs, whose default dot precision is lower.
     # With the exact indicator, two_w is already 0 wherever ind is (sqrt of a product <= 0).
     w_terms = two_w if temperature is None else ind * two_w
@@ -242,8 +242,8 @@ def _check_temperature(temperature: Any) -> None:
         _checks.check_positive_finite("temperature", temperature)
 
 
-#: Designs per block when a large batch is evaluated against one task. Blocks of (designs x
-#: samples) stay in cache; one unblocked pass over 65,536 designs is ~5x slower per design.
+#: Designs per block when a large batch is evaluated against one task, so that the blocks of
+#: (designs x samples) temporaries stay in cache (the gain is measured in docs/reward.md).
 CHUNK = 1024
 
 

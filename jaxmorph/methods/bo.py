@@ -1,9 +1,23 @@
 """Bayesian optimisation: a Gaussian process with an RBF kernel and expected improvement, jitted.
 
-The paper's settings (Appendix B, Table B.1): RBF kernel with lengthscale 0.12, noise 1e-10,
-expected improvement (EI) with ``xi = 0.01``, 5 initial uniform points, then 40 iterations (45
-evaluations), the acquisition maximised over a 2,000-point grid inside the bounds. All are the
-defaults here except ``xi``, which defaults to 0 (plain EI, as in Jones et al. 1998; see Targets).
+The paper's Table B.1 (Appendix B) gives BO's settings for the circle's 1-D ``phi`` only: 5
+initial points uniform in the bounds, 40 iterations (45 evaluations), an RBF kernel with
+lengthscale 0.12 and noise 1e-10, expected improvement (EI) with ``xi = 0.01``, maximised over a
+grid of 2,000 points inside the bounds. On a 1-D space the defaults here are those, with these
+differences (each is a config field):
+
+* ``xi`` defaults to 0 (plain EI, as in Jones et al. 1998), not 0.01; see Targets below.
+* Rewards are standardised before the fit, so ``noise`` and ``xi`` are in standardised units (the
+  paper does not say in which units its GP works), and in float32 a ``jitter`` of 1e-5 is added to
+  the diagonal (see Numerics).
+* Table B.1's seed 0 is not a config field: the seeds are :func:`jaxmorph.optimize`'s.
+
+The paper runs BO on the circle only and gives no settings for more search dimensions (the
+ellipse and the rectangle). There ``n_init``, ``n_iter``, ``noise`` and ``xi`` are as in 1-D, the
+lengthscale is the 1-D one as the same fraction of each coordinate's range, and the rest is
+jaxmorph's own: a random candidate set plus ``n_local`` perturbations of the incumbent instead of
+a grid, observations floored at a quantile (``floor_quantile``), and ``dims="effective"``, which
+leaves out theta2. What ``xi`` and ``floor_quantile`` change, measured: docs/methods.md.
 
 Everything is an array program over fixed-size buffers, so one seed is a ``lax.scan`` and many
 seeds are a ``vmap``: the observations live in a buffer of capacity ``n_init + n_iter`` with a
@@ -40,9 +54,7 @@ fit, and ``xi`` is in those standardised units.
 * ``xi``. On the circle the reward ``sin(2 phi)`` is flat at the top: the grid points nearest to
   45 deg (0.0225 deg away) and the next ones (0.067 deg) differ by 2.4e-6 in reward, while
   ``xi = 0.01`` asks for an improvement of about 3e-3. With it, EI keeps exploring once the top
-  is found and BEST lands within 0.05 deg of 45 deg for 68% of 50 seeds (float32; 21% of 100 in
-  float64, and 50% of 100 with unstandardised rewards as in scikit-learn's default GP); with
-  ``xi = 0``, for 100 of 100 seeds. On the ellipse and the rectangle ``xi`` in ``[0, 0.01]`` changes little.
+  is found instead of refining it, which is why the default is 0.
 * ``floor_quantile``. The ellipse and rectangle rewards span a large range (an arm that reaches
   nothing scores about -5, the optimum about 0.65) with cliffs where coverage is lost; a
   stationary GP fitted to all of it rings around the cliffs, and after standardisation the
@@ -51,10 +63,7 @@ fit, and ``xi`` is in those standardised units.
   models the best observations in detail and sees the rest as a flat floor (EI does not need to
   know how bad a bad region is). ``"auto"`` (default) uses no floor with one search dimension
   (45 points resolve a 1-D function, and the floor's kink would distort the fit of the flat top)
-  and 0.75 with more. Measured with ``xi = 0`` at the paper's 45 evaluations, BEST re-evaluated
-  in float64 (ellipse, rectangle): floor 0.75, gap below 1e-3 for 100% and 100% of 100 seeds
-  (median gaps 3.9e-5 and 3.2e-5, worst 5.2e-4 and 7.6e-4). In a comparison at 30 seeds, the
-  fraction below 1e-3 was 67% and 70% with floor 0.5, and 20% and 10% with no floor.
+  and 0.75 with more.
 
 Numerics. ``noise`` (1e-10, the paper's) is added to the kernel diagonal. In float32 that is far
 below rounding: the kernel matrix of clustered points (BO clusters them near the optimum) is
@@ -101,7 +110,10 @@ AUTO_FLOOR_QUANTILE = 0.75
 
 @flax.struct.dataclass
 class BOConfig:
-    """Settings of Bayesian optimisation; the defaults are the paper's (Appendix B) except ``xi``.
+    """Settings of Bayesian optimisation. On a 1-D space the defaults are the paper's (Table B.1)
+    except ``xi`` (0, not 0.01), and the GP sees standardised rewards and, in float32, a
+    ``jitter``; with more search dimensions the candidate set, ``n_local``, ``floor_quantile`` and
+    ``dims`` are jaxmorph's own (the paper gives no settings there); see the module docstring.
     ``lengthscale``, ``noise``, ``jitter`` and ``xi`` are pytree leaves (a
     :func:`~jaxmorph.methods.sweep` can vmap over them); the other fields are static.
 

@@ -8,13 +8,15 @@ weights for the ``lambda - mu`` worst samples (active CMA, the tutorial's defaul
 ``active=False`` drops them). The covariance is eigendecomposed every generation
 (``jnp.linalg.eigh``; ``dim`` is 1 or 3 here).
 
-Paper settings (Appendix B): ``lambda = 12``, ``mu = 6``, 60 generations = 720 evaluations, mean
-started at the centre of the bounds, ``sigma0 = 0.2 x range``, sigma clipped to
-``[1e-4, 0.5] x range``, elitist, clipped to the bounds. Here every length is in **action units**
-(the box ``[-1, 1]^dim``, so ``range = 2``): ``sigma0 = 0.4`` and ``sigma`` in ``[2e-4, 1.0]``.
-For the circle's phi space one action unit is ``pi/4 - eps`` = 0.784 rad, so the paper's ``sigma0``
-(0.2 x the phi range) is exactly ours; its lower clip, quoted as ``1e-4`` (rad), is 1.6e-4 rad here
-(it is reached, by the end of the paper's budget, in about 1 run in 20).
+Paper settings (Appendix B, Table B.1, for the circle's phi): ``lambda = 12``, ``mu = 6``, 60
+generations = 720 evaluations, mean started at the centre of the bounds, ``sigma0 = 0.2 x range``,
+sigma clipped to ``[1e-4, 0.5 x range]``, elitist, clipped to the bounds. Here every length is in
+**action units** (the box ``[-1, 1]^dim``, so ``range = 2``) and sigma is clipped to
+``[sigma_min, sigma_max] x range``: ``sigma0 = 0.4`` and ``sigma`` in ``[2e-4, 1.0]``. For the
+circle's phi space one action unit is ``pi/4 - eps`` = 0.784 rad, so the paper's ``sigma0`` and
+upper clip are exactly ours. Its lower clip is quoted as ``1e-4`` with no factor of the range;
+``sigma_min`` is a fraction of the range like the other two, so the default floor is
+``1e-4 x range`` = 1.6e-4 rad of phi.
 
 Design choices (all documented on :class:`CMAESConfig`):
 
@@ -23,13 +25,10 @@ Design choices (all documented on :class:`CMAESConfig`):
 
   - ``"clip"`` (the paper's): evaluate ``clip(x)``; after recombination the new mean is clipped
     into the box too, and both evolution paths use this actual mean shift. The mean and the
-    recommendation therefore never leave the box. (Two alternatives were measured on a quadratic
-    whose optimum lies on an edge of the box, 10 seeds: using the clipped points in the update
-    ("Lamarckian") stalled short of the optimum in 7 runs, because the selected clipped steps
-    point towards the faces generation after generation, the CSA path lengthens and ``sigma``
-    does not shrink; leaving the mean unclipped converged as fast as this rule but let the mean
-    drift to 4.8, far outside, where the reward is flat beyond a face. On the paper's problems
-    the three rules need evaluations within 5% of each other.)
+    recommendation therefore never leave the box. (Updating with the clipped points instead
+    lets the selected clipped steps point at a face generation after generation, so the CSA path
+    lengthens and ``sigma`` does not shrink; leaving the mean unclipped lets it drift outside,
+    where the reward is flat beyond a face. The two alternatives, compared: docs/methods.md.)
   - ``"reflect"``: evaluate ``x`` mirrored at the faces; CMA-ES then optimises
     ``reward(reflect(x))`` over all of ``R^n``, a continuous mirror-periodic function whose maxima
     include the box's, so the mean is left where it is (it stands for ``reflect(mean)``).
@@ -80,9 +79,12 @@ ACTION_RANGE = 2.0
 
 @flax.struct.dataclass
 class CMAESConfig:
-    """CMA-ES settings; the defaults are the paper's (Appendix B). ``sigma_init``, ``sigma_min``,
-    ``sigma_max`` and ``max_condition`` are pytree leaves (a :func:`~jaxmorph.methods.sweep` can
-    vmap over them); the other fields are static.
+    """CMA-ES settings. The defaults are the paper's (Appendix B, Table B.1) but for ``sigma_min``,
+    a fraction of the range where the paper quotes an absolute 1e-4; what the paper leaves open
+    (the tutorial's rank-one and active updates besides rank-mu, ``max_condition``) follows the
+    module docstring. ``sigma_init``, ``sigma_min``, ``sigma_max`` and ``max_condition`` are
+    pytree leaves (a :func:`~jaxmorph.methods.sweep` can vmap over them); the other fields are
+    static.
 
     Args:
       popsize: ``lambda``, samples (reward evaluations) per generation.
@@ -95,7 +97,7 @@ class CMAESConfig:
       bounds: ``"clip"`` or ``"reflect"`` samples into the box before evaluating them (see the
         module docstring).
       active: use the tutorial's negative weights for the worst ``lambda - mu`` samples (active
-        CMA, the tutorial's default; here it saves about 10% of the evaluations to a 1e-6 gap).
+        CMA, the tutorial's default; ``False``: positive weights only).
       max_condition: cap on the condition number of ``C`` (``None``: 1e6 in float32, 1e14 in
         float64).
     """

@@ -1,8 +1,8 @@
 """Gradient-based search on the differentiable reward: L-BFGS with a line search, or Adam (optax).
 
 The paper never tries these, but the reward is differentiable almost everywhere (see
-:mod:`jaxmorph.reward`), so a quasi-Newton method started at the centre of the box reaches the
-optimum of the ellipse and the rectangle to float32 precision in about ten evaluations.
+:mod:`jaxmorph.reward`), so a quasi-Newton method can climb it directly from the centre of the box
+(evaluations to the optimum: docs/benchmarks.md).
 
 Parameterisation. The method works on an unconstrained ``z`` and evaluates ``action = tanh(z)``:
 the paper's tanh box, so every iterate is a valid design and no projection is needed (the paper's
@@ -35,21 +35,14 @@ sigmoid relaxation *for the gradient and the line search only*; the rewards repo
 point in the same evaluation. The relaxation helps from starts far from the optimum (an arm that
 is too short sees no gradient towards more coverage), and biases the converged point by a term
 that vanishes with ``temperature`` (it is negligible when the optimum has full coverage with a
-margin of many temperatures, as on the paper's problems). Measured, one uniform random start, 60
-evaluations, 200 seeds, fraction with a gap below 1e-5 (ellipse, rectangle): exact 96.5% and 94%;
-``temperature=1e-3`` 98.5% and 99%; ``3e-3`` 100% and 99.5%, with unchanged median gaps;
-``1e-2`` biases every run by about 2e-3. From the centre all give the same result, so the
-default is ``None`` (the exact reward, no bias on any task). The theta2 coordinate of the box
-never enters the reward: its gradient is exactly zero and it stays at its start.
+margin of many temperatures, as on the paper's problems). The default is ``None``: the exact
+reward, no bias on any task (what a temperature changes from random starts: docs/methods.md). The
+theta2 coordinate of the box never enters the reward: its gradient is exactly zero and it stays at
+its start.
 
-Measured from the centre (``optimize("gradient", paper(name), budget=b)``, float32, BEST
-re-evaluated in float64 against the float64 dense-grid optimum): L-BFGS reaches a gap of 2.6e-9
-(ellipse) and 2.3e-8 (rectangle) after 9 evaluations; Adam (``learning_rate=0.05``) is at 9e-5
-and 1.2e-4 after 60 and needs about 100 for 1e-6.
-
-Precision. In float32 the reward is resolved to about 1e-7, which bounds the gap as measured in
-float32 (the points found are better than that in float64, above); after convergence the line
-search keeps evaluating (and rejecting) points near the optimum.
+Precision. In float32 the reward is resolved to about 1e-7 (an ulp near the optimum), which bounds
+the gap as measured in float32; after convergence the line search keeps evaluating (and
+rejecting) points near the optimum.
 
 Recommendation (GREEDY): none of its own, so the driver's BEST, the best point evaluated (by the
 exact reward) over all starts.
