@@ -111,15 +111,9 @@ class Protocol:
 
     def __post_init__(self):
         from jaxmorph.methods import available
+        from jaxmorph.methods.core import check_seeds
 
-        seeds = tuple(self.seeds)
-        if not seeds:
-            raise ValueError("seeds must be a non-empty sequence of integers, got ()")
-        for s in seeds:
-            _checks.check_int("seed", s, minimum=-(2**31))
-        if len(set(seeds)) != len(seeds):
-            raise ValueError(f"seeds must be distinct, got {list(seeds)}")
-        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
+        object.__setattr__(self, "seeds", check_seeds(self.seeds))
         _checks.check_int("episodes", self.episodes)
         tasks = tuple(self.tasks)
         for t in tasks:

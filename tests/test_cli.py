@@ -185,3 +185,22 @@ def test_an_unusable_default_location_warns_and_runs_without_the_cache(monkeypat
     cap = capsys.readouterr()
     assert "running without the compilation cache" in cap.err and "a_file" in cap.err
     assert len(seed_rows(cap.out)) == 1 and "compilation cache" not in cap.out
+
+
+def test_seeds_do_not_wrap_and_bad_seeds_and_budgets_exit_2(capsys):
+    assert cli.main(["optimize", "--method", "random", "--problem", "ellipse", "--no-cache",
+                     "--seeds", "0", str(2**32), "--budget", "64"]) == 0
+    rows = [ln.split() for ln in capsys.readouterr().out.splitlines() if re.match(r"^\s*(0|4294967296)\s", ln)]
+    assert len(rows) == 2 and rows[0][1:] != rows[1][1:]  # two seeds, two runs
+    for args, words in [
+        (["--seeds", "-1"], "seeds must lie in [0, 2**64 - 1]"),
+        (["--seeds", "3", "3"], "seeds must be distinct"),
+        (["--budget", str(10**18)], f"budget={10**18} is too large"),
+        (["--budget", str(10**30)], f"budget={10**30} is too large"),
+    ]:
+        with pytest.raises(SystemExit) as exc:
+            cli.main(["optimize", "--method", "random", "--problem", "ellipse", "--no-cache", *args])
+        assert exc.value.code == 2
+        err = capsys.readouterr().err
+        assert words in err and "Traceback" not in err
+

@@ -81,10 +81,50 @@ def test_error_messages(ellipse):
         jm.optimize("random", ellipse, budget=5)
     with pytest.raises(TypeError, match=r"unknown override\(s\) \['popsize'\].*accepted: batch, budget"):
         jm.optimize("random", ellipse, popsize=3)
-    with pytest.raises(ValueError, match=r"seeds must be a non-empty sequence of integers"):
+    with pytest.raises(ValueError, match=r"seeds must be a non-empty 1-D sequence of integers"):
         jm.optimize("random", ellipse, seeds=())
     with pytest.raises(TypeError, match=r"problem must be a jaxmorph.Problem"):
         jm.optimize("random", "ellipse")
+
+
+def test_every_seed_in_range_has_its_own_key_and_the_rest_are_refused(ellipse):
+    # The key of a seed below 2^32 is jax.random.PRNGKey's (so results are what they always were);
+    # above it, the 64 bits of the seed as (high word, low word), PRNGKey's rule with 64-bit ints.
+    seeds = [0, 1, 2**32 - 1, 2**32, 2**40, 2**62, 2**63, 2**64 - 1]
+    keys = np.asarray(core.keys_from_seeds(seeds))
+    assert keys.dtype == np.uint32 and keys.shape == (8, 2)
+    np.testing.assert_array_equal(keys, [[s >> 32, s % 2**32] for s in seeds])
+    for s in (0, 1, 2**32 - 1):
+        np.testing.assert_array_equal(keys[seeds.index(s)], jax.random.PRNGKey(s))
+    assert len({tuple(k) for k in keys}) == len(seeds)
+    a = jm.optimize("random", ellipse, seeds=(0, 2**32), budget=64)
+    assert not np.array_equal(np.asarray(a.best_action[0]), np.asarray(a.best_action[1]))
+    for bad, exc, msg in [
+        ((-1,), ValueError, r"seeds must lie in \[0, 2\*\*64 - 1\].*got -1"),
+        ((2**64,), ValueError, r"got 18446744073709551616"),
+        ((2**63, 0), None, None),
+        ((3, 1, 3), ValueError, r"seeds must be distinct.*\[3\]"),
+        ((1.0,), TypeError, r"seeds must hold integers, got 1.0"),
+        ((True,), TypeError, r"seeds must hold integers, got True"),
+        ("12", TypeError, r"seeds must be a sequence of integers"),
+        ([[1, 2]], ValueError, r"1-D"),
+    ]:
+        if exc is None:
+            core.keys_from_seeds(bad)  # a valid pair of seeds
+            continue
+        with pytest.raises(exc, match=msg):
+            jm.optimize("random", ellipse, seeds=bad, budget=64)
+
+
+def test_budgets_a_run_cannot_hold_are_refused_by_name(ellipse):
+    for budget in (10**18, 2**63, 10**30):
+        with pytest.raises(ValueError, match=rf"budget={budget} is too large"):
+            jm.optimize("random", ellipse, seeds=(0,), budget=budget)
+    # memory: 2 floats per evaluation and seed; a budget that fits in steps but not in memory
+    total = core._memory_bytes()
+    budget = 32 * (total // (2 * 4 * 32) + 1)
+    with pytest.raises(ValueError, match=r"budget=\d+ is too large: the curve and rewards of 1 seed"):
+        jm.optimize("random", ellipse, seeds=(0,), budget=budget)
 
 
 def test_canonicalize_and_gap(ellipse):
@@ -210,6 +250,11 @@ def test_sweep_rows_are_the_single_runs(ellipse, x64):
     for h, (w, c2) in enumerate([(0.5, 1.0), (0.9, 2.0)]):
         one = jm.optimize("pso", ellipse, seeds=(5,), budget=120, inertia=w, c2=c2)
         chex.assert_trees_all_close(_row(sw, h), one, atol=1e-9, rtol=0)
+    # static fields every row shares come as overrides
+    sw = core.sweep("pso", ellipse, seeds=(5,), budget=120, overrides={"n_particles": 12}, inertia=[0.5, 0.9])
+    for h, w in enumerate([0.5, 0.9]):
+        one = jm.optimize("pso", ellipse, seeds=(5,), budget=120, inertia=w, n_particles=12)
+        chex.assert_trees_all_close(_row(sw, h), one, atol=1e-9, rtol=0)
 
 
 def test_sweep_refuses_what_it_cannot_vmap(ellipse):
@@ -225,6 +270,10 @@ def test_sweep_refuses_what_it_cannot_vmap(ellipse):
         core.sweep("pso", ellipse, inertia=[-0.1])
     with pytest.raises(ValueError, match=r"1-D sequences of one length"):
         core.sweep("pso", ellipse, inertia=[0.5, 0.6], c1=[1.0])
+    with pytest.raises(TypeError, match=r"both swept and overridden"):
+        core.sweep("pso", ellipse, overrides={"inertia": 0.5}, inertia=[0.5])
+    with pytest.raises(TypeError, match=r"unknown override\(s\) \['colour'\]"):
+        core.sweep("pso", ellipse, overrides={"colour": 1}, inertia=[0.5])
     with pytest.raises(TypeError, match=r"method must be a method name"):
         core.sweep(jm.get_method("pso"), ellipse, inertia=[0.5])
     assert core.numeric_fields(type(jm.get_method("bo").config)) == ("lengthscale", "noise", "jitter", "xi")

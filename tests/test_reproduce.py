@@ -290,6 +290,8 @@ def test_help_lists_every_flag(capsys):
         (["--episodes", "x"], "--episodes"),
         (["--quick", "--episodes", "100"], "at least|>= 128"),
         (["--seeds", "1", "1"], "distinct"),
+        (["--seeds", "-1"], "seeds must lie in"),
+        (["--seeds", str(2**64)], "seeds must lie in"),
         (["--seeds", "a"], "--seeds"),
         (["--bogus"], "--bogus"),
     ],

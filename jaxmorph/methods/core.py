@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 import sys
 from typing import Any, Callable, NamedTuple
 
@@ -46,6 +47,8 @@ __all__ = [
     "keys_from_seeds",
     "n_steps_for_budget",
     "canonicalize",
+    "check_seeds",
+    "MAX_SEED",
     "keep_best",
     "nan_to_neginf",
     "resolve_devices",
@@ -230,8 +233,24 @@ def canonicalize(design: jax.Array) -> jax.Array:
     return design.at[..., 0].set(hi).at[..., 1].set(lo)
 
 
-def n_steps_for_budget(method: Method, budget: int | None) -> int:
-    """Number of steps that fit in ``budget`` evaluations (never exceeding it)."""
+def _memory_bytes() -> int:
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):  # not POSIX: assume 2^40 bytes
+        return 2**40
+
+
+#: The most steps one run may take: ``lax.scan`` counts them in int32.
+MAX_STEPS = 2**31 - 1
+
+
+def n_steps_for_budget(method: Method, budget: int | None, n_seeds: int = 1) -> int:
+    """Number of steps that fit in ``budget`` evaluations (never exceeding it).
+
+    Budgets a run cannot hold are refused: more than :data:`MAX_STEPS` steps, or a curve and a
+    reward per evaluation (``2 * budget * n_seeds`` floats, returned by every run) larger than the
+    machine's memory.
+    """
     if budget is None:
         if method.default_budget is None:
             raise ValueError(f"method {method.name!r} has no default budget; pass budget=<evaluations>")
@@ -243,7 +262,21 @@ def n_steps_for_budget(method: Method, budget: int | None) -> int:
             f"budget={budget} is too small for {method.name!r}: it needs at least {minimum} evaluations "
             f"({method.init_evals} at init + {method.evals_per_step} per step)"
         )
-    return (budget - method.init_evals) // method.evals_per_step
+    n_steps = (budget - method.init_evals) // method.evals_per_step
+    if n_steps > MAX_STEPS:
+        raise ValueError(
+            f"budget={budget} is too large for {method.name!r}: at most {MAX_STEPS} steps of "
+            f"{method.evals_per_step} evaluations fit in one run"
+        )
+    need = 2 * (method.init_evals + n_steps * method.evals_per_step) * n_seeds * jnp.dtype(jnp.result_type(float)).itemsize
+    if need > _memory_bytes():
+        limit = _memory_bytes() // (2 * n_seeds * jnp.dtype(jnp.result_type(float)).itemsize)
+        raise ValueError(
+            f"budget={budget} is too large: the curve and rewards of {n_seeds} seed(s) alone take "
+            f"{need / 2**30:.3g} GiB, more than this machine's {_memory_bytes() / 2**30:.3g} GiB "
+            f"(at most budget={limit} here)"
+        )
+    return n_steps
 
 
 def solve(method: Method, problem: Problem, key: jax.Array, n_steps: int, report: Callable | None = None):
@@ -338,12 +371,42 @@ def _solve_seeds(method, n_steps, problem, keys, progress: bool = False):
 _solve_seeds_jit = jax.jit(_solve_seeds, static_argnums=(0, 1), static_argnames=("progress",))
 
 
+#: Seeds are integers in ``[0, MAX_SEED]``: a threefry key holds 64 bits, so every such seed has
+#: its own key (``(seed >> 32, seed & 0xFFFFFFFF)``, what ``jax.random.PRNGKey`` gives with 64-bit
+#: integers; for seeds below 2^32 also what it gives without them).
+MAX_SEED = 2**64 - 1
+
+
+def check_seeds(seeds, name: str = "seeds") -> tuple[int, ...]:
+    """``seeds`` as a tuple of distinct Python ints in ``[0, MAX_SEED]``, or a ValueError/TypeError
+    naming ``name`` and the offending value."""
+    if isinstance(seeds, (str, bytes)) or not hasattr(seeds, "__iter__"):
+        raise TypeError(f"{name} must be a sequence of integers, got {seeds!r}")
+    arr = np.asarray(seeds, dtype=object) if not isinstance(seeds, np.ndarray) else seeds
+    if arr.ndim != 1 or arr.size < 1:
+        raise ValueError(f"{name} must be a non-empty 1-D sequence of integers, got {seeds!r}")
+    out = []
+    for s in arr.tolist():
+        if isinstance(s, bool) or not isinstance(s, (int, np.integer)):
+            raise TypeError(f"{name} must hold integers, got {s!r} ({type(s).__name__})")
+        s = int(s)
+        if not 0 <= s <= MAX_SEED:
+            raise ValueError(f"{name} must lie in [0, 2**64 - 1] (the 64 bits of a PRNG key), got {s}")
+        out.append(s)
+    if len(set(out)) != len(out):
+        dup = sorted({s for s in out if out.count(s) > 1})
+        raise ValueError(f"{name} must be distinct (a repeated seed repeats its run), got {dup} more than once")
+    return tuple(out)
+
+
 def keys_from_seeds(seeds) -> jax.Array:
-    """PRNG keys for integer seeds (a sequence or an int array)."""
-    arr = np.asarray(seeds)
-    if arr.ndim != 1 or arr.size < 1 or not np.issubdtype(arr.dtype, np.integer):
-        raise ValueError(f"seeds must be a non-empty sequence of integers, got {seeds!r}")
-    return jax.vmap(jax.random.PRNGKey)(jnp.asarray(arr))
+    """PRNG keys ``(S, 2)`` for distinct integer seeds in ``[0, MAX_SEED]`` (see :func:`check_seeds`)."""
+    seeds = check_seeds(seeds)
+    if jax.config.jax_default_prng_impl != "threefry2x32":
+        if max(seeds) >= 2**32:
+            raise ValueError(f"seeds must be below 2**32 with the {jax.config.jax_default_prng_impl!r} PRNG, got {max(seeds)}")
+        return jax.vmap(jax.random.PRNGKey)(jnp.asarray(np.asarray(seeds, np.uint32)))
+    return jnp.asarray(np.array([(s >> 32, s & 0xFFFFFFFF) for s in seeds], dtype=np.uint32))
 
 
 def solve_seeds(
@@ -371,7 +434,7 @@ def solve_seeds(
     if not isinstance(progress, bool):
         raise TypeError(f"progress must be True or False, got {progress!r}")
     devices = None if devices is None else resolve_devices(devices)
-    n_steps = n_steps_for_budget(method, budget)
+    n_steps = n_steps_for_budget(method, budget, n_seeds=int(np.shape(keys)[0]))
     n_evals = method.init_evals + n_steps * method.evals_per_step
     if devices is None:
         out = _solve_seeds_jit(method, n_steps, problem, keys, progress=progress)
@@ -446,17 +509,21 @@ def _sweep_impl(build, config, n_steps, problem, keys, values):
 _sweep_jit = jax.jit(_sweep_impl, static_argnums=(0, 1, 2))
 
 
-def sweep(method: str, problem: Problem, seeds=(0,), budget: int | None = None, keys=None, **values) -> Result:
+def sweep(
+    method: str, problem: Problem, seeds=(0,), budget: int | None = None, keys=None, overrides=None, **values
+) -> Result:
     """Run method ``method`` for each of ``H`` values of some numeric config fields and every
     seed, in one jit-compiled call (a ``vmap`` over the values of the vmapped driver).
 
     Args:
-      method: a name from :func:`~jaxmorph.methods.available`; its default config gives every
-        field not swept.
+      method: a name from :func:`~jaxmorph.methods.available`; its default config, with
+        ``overrides``, gives every field not swept.
       problem: a :class:`~jaxmorph.problem.Problem`.
       seeds: integer seeds; ignored when ``keys`` is given.
       budget: evaluations per run (default: the method's).
       keys: PRNG keys ``(S, 2)`` instead of ``seeds``.
+      overrides: a dict of config fields (static ones too, e.g. ``{"widths": (32, 32)}``) that
+        every run shares, as in :func:`optimize`.
       **values: numeric config fields (:func:`numeric_fields`) -> sequences of one length ``H``;
         value ``h`` of every field together make run ``h``. Each value is validated first, as
         ``config.replace(field=value)``.
@@ -489,13 +556,24 @@ def sweep(method: str, problem: Problem, seeds=(0,), budget: int | None = None, 
     shapes = {k: a.shape for k, a in arrays.items()}
     if any(len(sh) != 1 for sh in shapes.values()) or len({sh[0] for sh in shapes.values()}) != 1:
         raise ValueError(f"swept values must be 1-D sequences of one length, got shapes {shapes}")
-    config = config_cls()
+    if overrides is None:
+        overrides = {}
+    if not isinstance(overrides, dict):
+        raise TypeError(f"overrides must be a dict of config fields, got {overrides!r}")
+    unknown = sorted(set(overrides) - set(fields))
+    if unknown:
+        raise TypeError(f"unknown override(s) {unknown} for method {method!r}; fields: {', '.join(fields)}")
+    clash = sorted(set(overrides) & set(values))
+    if clash:
+        raise TypeError(f"fields {clash} are both swept and overridden; give each once")
+    config = config_cls(**overrides)
     for k, a in arrays.items():  # every value validated eagerly; the errors name the field
         for x in a:
             config.replace(**{k: float(x)})
     m = build(config)
-    n_steps = n_steps_for_budget(m, budget)
     keys = keys_from_seeds(seeds) if keys is None else keys
+    n_runs = int(np.shape(keys)[0]) * next(iter(arrays.values())).shape[0]
+    n_steps = n_steps_for_budget(m, budget, n_seeds=n_runs)
     traced = {k: jnp.asarray(a, dtype) for k, a in arrays.items()}
     out = _sweep_jit(build, config, n_steps, problem, keys, traced)
     n_evals = m.init_evals + n_steps * m.evals_per_step
