@@ -68,7 +68,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -470,7 +470,7 @@ def nlink_terms(design, n, offsets, task, weights, temperature, r2, weight, conf
 # --------------------------------------------------------------------------------------------
 
 
-@flax.struct.dataclass(eq=False)
+@struct.dataclass(eq=False)
 class NLinkSpace(Space):
     """The tanh box for an n-link arm: one action per link length, ``L_i in [low, high]``, and with
     ``offsets=True`` one more per joint 2..n, its offset in ``[offset_low, offset_high]`` (the IK's
@@ -486,9 +486,9 @@ class NLinkSpace(Space):
 
     low: Any
     high: Any
-    n: int = flax.struct.field(pytree_node=False)
-    offsets: bool = flax.struct.field(pytree_node=False)
-    ik: IKConfig = flax.struct.field(pytree_node=False)
+    n: int = struct.field(pytree_node=False)
+    offsets: bool = struct.field(pytree_node=False)
+    ik: IKConfig = struct.field(pytree_node=False)
 
     def __init__(self, n: int, low=0.05, high=0.60, offsets: bool = False, offset_low=-np.pi,
                  offset_high=0.0, ik: IKConfig = IKConfig()):

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 
 from jaxmorph import _checks
@@ -20,7 +20,7 @@ from jaxmorph.tasks import Circle, Ellipse, Rectangle, Task, default_n_points
 __all__ = ["Problem", "paper", "PAPER_PROBLEMS"]
 
 
-@flax.struct.dataclass(eq=False)
+@struct.dataclass(eq=False)
 class Problem:
     """Task + design space + reward.
 
@@ -35,7 +35,7 @@ class Problem:
 
     Calling the problem on actions of shape ``(..., dim)`` returns rewards of shape ``(...)``.
 
-    A pytree (a ``flax.struct`` dataclass): task, space, weights and temperature are data; kind,
+    A pytree (a pytree dataclass, :mod:`jaxmorph._struct`): task, space, weights and temperature are data; kind,
     n_points and name are static structure. ``replace(**fields)`` returns a validated copy of the
     same class. A subclass (one that overrides ``__call__``, say) is made a dataclass and a pytree
     the same way when it is defined.
@@ -43,15 +43,15 @@ class Problem:
 
     task: Task
     space: Space | None = None
-    kind: str = flax.struct.field(pytree_node=False, default="hybrid")
-    n_points: int | None = flax.struct.field(pytree_node=False, default=None)
+    kind: str = struct.field(pytree_node=False, default="hybrid")
+    n_points: int | None = struct.field(pytree_node=False, default=None)
     weights: Weights | None = None
     temperature: Any = None
-    name: str | None = flax.struct.field(pytree_node=False, default=None)
+    name: str | None = struct.field(pytree_node=False, default=None)
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
-        flax.struct.dataclass(cls, eq=False)
+        struct.dataclass(cls, eq=False)
 
     def __post_init__(self):
         if not isinstance(self.task, Task):

@@ -29,7 +29,7 @@ from __future__ import annotations
 from functools import partial
 from typing import Any, NamedTuple
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -56,7 +56,7 @@ __all__ = [
 REWARD_KINDS = ("raw", "norm", "band", "hybrid", "relative")
 
 
-@flax.struct.dataclass(eq=False)
+@struct.dataclass(eq=False)
 class Weights:
     """Reward weights; the defaults are the paper's Table 5. A pytree, so weights can be vmapped.
 

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from typing import Any, ClassVar
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -36,7 +36,7 @@ def _f64(x: Any) -> Any:
 class Space:
     """Base class: ``dim`` action components, each in ``[-1, 1]``.
 
-    Subclasses are ``flax.struct`` dataclasses (their numeric fields are pytree leaves). Besides
+    Subclasses are pytree dataclasses (:mod:`jaxmorph._struct`) (their numeric fields are pytree leaves). Besides
     the maps between actions and designs, a space says what a method needs to know about it, with
     defaults that suit any space: :attr:`effective_dims`, :meth:`units_per_action` and
     :meth:`length_scale`.
@@ -80,7 +80,7 @@ class Space:
         return jnp.asarray(action)
 
 
-@flax.struct.dataclass(eq=False)
+@struct.dataclass(eq=False)
 class BoxSpace(Space):
     """The tanh box: ``design = low + (action + 1) / 2 * (high - low)``, component-wise.
 
@@ -125,7 +125,7 @@ class BoxSpace(Space):
         return 2.0 * (d - self.low) / (self.high - self.low) - 1.0
 
 
-@flax.struct.dataclass(eq=False)
+@struct.dataclass(eq=False)
 class PhiSpace(Space):
     """The circle's phi space with radius ``radius`` and margin ``eps`` (radians)."""
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from typing import Any, ClassVar
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -56,7 +56,7 @@ def _check_n(n: Any) -> int:
 
 
 class Task:
-    """Base class of every task path. Subclasses are ``flax.struct`` dataclasses whose fields are
+    """Base class of every task path. Subclasses are pytree dataclasses (:mod:`jaxmorph._struct`) whose fields are
     the pytree leaves, and define the geometry."""
 
     #: Index of the task kind in the context one-hot (see :meth:`context`).
@@ -138,7 +138,7 @@ def _check_center(center: Any) -> Any:
     return _leaf(center)
 
 
-@flax.struct.dataclass(eq=False)
+@struct.dataclass(eq=False)
 class Circle(Task):
     """Circle of radius ``radius`` (metres), centred at the base unless ``center`` is given."""
 
@@ -177,7 +177,7 @@ class Circle(Task):
         return r2 + jnp.sum(jnp.asarray(self.center) ** 2, axis=-1)
 
 
-@flax.struct.dataclass(eq=False)
+@struct.dataclass(eq=False)
 class Ellipse(Task):
     """Ellipse with semi-axis ``a`` along x and ``b`` along y (metres)."""
 
@@ -263,7 +263,7 @@ def _ellipse_extent(a, b, center, n_dense: int = 4096, newton: int = 4):
     return jnp.sqrt(lo), jnp.sqrt(hi)
 
 
-@flax.struct.dataclass(eq=False)
+@struct.dataclass(eq=False)
 class Rectangle(Task):
     """Axis-aligned rectangle, ``width`` along x and ``height`` along y (metres)."""
 
@@ -332,7 +332,7 @@ class Rectangle(Task):
         return m + jnp.sum(jnp.asarray(self.center) ** 2, axis=-1)
 
 
-@flax.struct.dataclass(eq=False)
+@struct.dataclass(eq=False)
 class Points(Task):
     """Any user-supplied path: ``xy`` of shape ``(..., n, 2)`` in metres, in the base frame.
 

@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
+import os
+import time
 from typing import ClassVar
+from unittest import mock
 
 import jax
 import jax.numpy as jnp
@@ -39,17 +44,24 @@ except ImportError:  # hypothesis is in the dev extra; without it the property t
 
 # Under pytest-xdist (the README's `-n 2`), tests that share expensive per-process state run on
 # one worker, so that the state is computed once rather than once per worker: the quick
-# `jaxmorph reproduce` run (read by test_reproduce.py and test_notebooks.py) and the background
-# pool of RL runs in test_rl_common.py (alone: 1:39 on one worker against 2:01 and 1.6x the CPU
-# time on two). `--dist loadgroup` (pyproject) honours these groups and hands every other test to
-# whichever worker is free. (Grouping every module with module-scoped fixtures as well measured
-# the same wall time.)
-_XDIST_GROUPS = {"test_reproduce.py": "reproduce", "test_notebooks.py": "reproduce", "test_rl_common.py": "rl_common"}
+# `jaxmorph reproduce` run (read by test_reproduce.py and test_notebooks.py), the float64 dense-grid
+# optima (test_cmaes.py, test_pso.py), and every module whose module-scoped fixture trains or runs
+# a subprocess (a group of its own). `--dist loadgroup` (pyproject) honours these groups and hands
+# every other test to whichever worker is free.
+_XDIST_GROUPS = {
+    "test_reproduce.py": "reproduce", "test_notebooks.py": "reproduce",
+    "test_cmaes.py": "paper_truth", "test_pso.py": "paper_truth",
+}
+_MODULE_GROUPS = {
+    "test_rl_common.py", "test_sharding.py", "test_runtime.py", "test_contextual.py", "test_envs.py",
+    "test_ppo.py", "test_gradient.py", "test_grid.py",
+}
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        group = _XDIST_GROUPS.get(item.path.name)
+        name = item.path.name
+        group = _XDIST_GROUPS.get(name, name[:-3] if name in _MODULE_GROUPS else None)
         if group is not None:
             item.add_marker(pytest.mark.xdist_group(group))
 
@@ -146,3 +158,22 @@ def reward64():
 def paper_truth():
     """The float64 dense-grid optima of the paper's ellipse and rectangle (computed once per process)."""
     return {n: _dense_grid_optimum(n) for n in ("ellipse", "rectangle")}
+
+
+# ----------------------------------------------------------------------------------------------
+# The quick reproduction, once per session (test_reproduce.py and test_notebooks.py read it).
+
+@pytest.fixture(scope="session")
+def quick_reproduce(tmp_path_factory) -> dict:
+    """`jaxmorph reproduce --out DIR --quick`, once per session: ``{out, rc, stdout, stderr, seconds}``
+    (its default compilation cache in a temporary ``XDG_CACHE_HOME``, not the real home)."""
+    from jaxmorph import cli
+
+    out = tmp_path_factory.mktemp("reproduce") / "quick"
+    env = {k: v for k, v in os.environ.items() if k != "JAXMORPH_CACHE_DIR"}
+    env["XDG_CACHE_HOME"] = str(tmp_path_factory.mktemp("xdg"))
+    buf, err, t0 = io.StringIO(), io.StringIO(), time.perf_counter()
+    with mock.patch.dict(os.environ, env, clear=True), contextlib.redirect_stdout(buf), \
+            contextlib.redirect_stderr(err):
+        rc = cli.main(["reproduce", "--out", str(out), "--quick"])
+    return dict(out=out, rc=rc, stdout=buf.getvalue(), stderr=err.getvalue(), seconds=time.perf_counter() - t0)

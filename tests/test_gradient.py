@@ -10,7 +10,6 @@ import pytest
 import jaxmorph as jm
 from jaxmorph import ground_truth
 from jaxmorph.methods import core, get_method, gradient
-from jaxmorph.problem import Problem
 
 
 

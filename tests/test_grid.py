@@ -9,7 +9,6 @@ import pytest
 import jaxmorph as jm
 from jaxmorph import ground_truth
 from jaxmorph.methods import core, get_method, grid
-from jaxmorph.problem import Problem
 
 
 

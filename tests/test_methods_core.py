@@ -85,6 +85,8 @@ def test_error_messages(ellipse):
         jm.optimize("random", ellipse, seeds=())
     with pytest.raises(TypeError, match=r"problem must be a jaxmorph.Problem"):
         jm.optimize("random", "ellipse")
+    with pytest.raises(TypeError, match=r"sigma_init must be a plain Python value.*jaxmorph.methods.sweep"):
+        jm.get_method("cmaes", sigma_init=jnp.float32(0.2))
 
 
 def test_every_seed_in_range_has_its_own_key_and_the_rest_are_refused(ellipse):

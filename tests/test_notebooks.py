@@ -15,7 +15,6 @@ import pytest
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
-from test_reproduce import quick_run  # noqa: E402  (the session's quick run, shared)
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
 
@@ -30,8 +29,8 @@ def execute(name: str, tmp_path: Path):
     return outputs, text
 
 
-def test_reproduce_paper_notebook_shows_the_tables_and_figures(tmp_path_factory, tmp_path, monkeypatch):
-    quick = quick_run(tmp_path_factory)
+def test_reproduce_paper_notebook_shows_the_tables_and_figures(quick_reproduce, tmp_path, monkeypatch):
+    quick = quick_reproduce
     assert quick["rc"] == 0
     monkeypatch.setenv("JAXMORPH_REPRODUCE_DIR", str(quick["out"]))
     outputs, text = execute("reproduce_paper.ipynb", tmp_path)

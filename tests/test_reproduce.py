@@ -2,15 +2,13 @@
 and every file it writes is checked against numbers computed here, from the per-seed CSVs, from
 the paper's closed-form baselines and from ``jm.reward`` itself.
 
-The quick run is shared through :func:`quick_run` (``test_notebooks.py`` shows the same output
-directory in the reproduction notebook instead of running the protocol again).
+The quick run is conftest.py's session fixture ``quick_reproduce`` (``test_notebooks.py`` shows the
+same output directory in the reproduction notebook instead of running the protocol again).
 """
 
 from __future__ import annotations
 
-import contextlib
 import csv
-import io
 import math
 import os
 import re
@@ -19,7 +17,6 @@ import sys
 import textwrap
 import time
 from pathlib import Path
-from unittest import mock
 
 import jax
 import jax.numpy as jnp
@@ -49,24 +46,6 @@ FIGURES = ["training_curves_circle.png", "training_curves_ellipse.png", "trainin
            "morphology_rectangle.png", "circle_endpoints.png", "circle_abs_error.png",
            "arm_circle.png", "arm_ellipse.png", "arm_rectangle.png"]
 
-_QUICK: dict = {}
-
-
-def quick_run(tmp_path_factory) -> dict:
-    """`jaxmorph reproduce --out DIR --quick`, once per session: ``{out, rc, stdout, stderr, seconds}``
-    (its default compilation cache in a temporary ``XDG_CACHE_HOME``, not the real home)."""
-    if not _QUICK:
-        out = tmp_path_factory.mktemp("reproduce") / "quick"
-        env = {k: v for k, v in os.environ.items() if k != "JAXMORPH_CACHE_DIR"}
-        env["XDG_CACHE_HOME"] = str(tmp_path_factory.mktemp("xdg"))
-        buf, err, t0 = io.StringIO(), io.StringIO(), time.perf_counter()
-        with mock.patch.dict(os.environ, env, clear=True), contextlib.redirect_stdout(buf), \
-                contextlib.redirect_stderr(err):
-            rc = cli.main(["reproduce", "--out", str(out), "--quick"])
-        _QUICK.update(out=out, rc=rc, stdout=buf.getvalue(), stderr=err.getvalue(), seconds=time.perf_counter() - t0)
-    return _QUICK
-
-
 @pytest.fixture(autouse=True)
 def _temporary_cache_home(tmp_path, monkeypatch):
     """The CLI's default compilation cache in a temporary directory for every test here."""
@@ -75,8 +54,8 @@ def _temporary_cache_home(tmp_path, monkeypatch):
 
 
 @pytest.fixture(scope="session")
-def quick(tmp_path_factory):
-    return quick_run(tmp_path_factory)
+def quick(quick_reproduce):
+    return quick_reproduce
 
 
 def read_csv(path: Path) -> tuple[list[str], list[dict]]:

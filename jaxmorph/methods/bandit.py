@@ -24,7 +24,7 @@ import numbers
 from typing import Any
 
 import flax.linen as nn
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -197,7 +197,7 @@ def mlp_shape(params) -> tuple[tuple[int, ...], int, int]:
 
 def static(default):
     """A config field that shapes the compiled program: static metadata, not a pytree leaf."""
-    return flax.struct.field(pytree_node=False, default=default)
+    return struct.field(pytree_node=False, default=default)
 
 
 #: Hidden-layer activations an agent's config may name.

@@ -81,7 +81,7 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -108,7 +108,7 @@ DIMS = ("effective", "all")
 AUTO_FLOOR_QUANTILE = 0.75
 
 
-@flax.struct.dataclass
+@struct.dataclass
 class BOConfig:
     """Settings of Bayesian optimisation. On a 1-D space the defaults are the paper's (Table B.1)
     except ``xi`` (0, not 0.01), and the GP sees standardised rewards and, in float32, a
@@ -138,16 +138,16 @@ class BOConfig:
       dims: ``"effective"`` (search only the coordinates the reward depends on) or ``"all"``.
     """
 
-    n_init: int = flax.struct.field(pytree_node=False, default=5)
-    n_iter: int = flax.struct.field(pytree_node=False, default=40)
+    n_init: int = struct.field(pytree_node=False, default=5)
+    n_iter: int = struct.field(pytree_node=False, default=40)
     lengthscale: float | None = None
     noise: float = 1e-10
     jitter: float | None = None
     xi: float = 0.0
-    n_candidates: int = flax.struct.field(pytree_node=False, default=2000)
-    n_local: int = flax.struct.field(pytree_node=False, default=256)
-    floor_quantile: float | str | None = flax.struct.field(pytree_node=False, default="auto")
-    dims: str = flax.struct.field(pytree_node=False, default="effective")
+    n_candidates: int = struct.field(pytree_node=False, default=2000)
+    n_local: int = struct.field(pytree_node=False, default=256)
+    floor_quantile: float | str | None = struct.field(pytree_node=False, default="auto")
+    dims: str = struct.field(pytree_node=False, default="effective")
 
     def __post_init__(self):
         _checks.check_int("n_init", self.n_init)

@@ -10,7 +10,7 @@ replacement from given random words (cheaper to compile than a ``randint`` per u
 
 from __future__ import annotations
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 
@@ -19,7 +19,7 @@ from jaxmorph.methods.bandit import index_from_bits
 __all__ = ["Buffer", "buffer_init", "buffer_add", "buffer_sample"]
 
 
-@flax.struct.dataclass
+@struct.dataclass
 class Buffer:
     obs: jax.Array  # (capacity, obs_dim)
     action: jax.Array  # (capacity, action_dim)

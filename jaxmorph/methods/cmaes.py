@@ -60,7 +60,7 @@ from __future__ import annotations
 import math
 from typing import Callable, NamedTuple
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -77,7 +77,7 @@ BOUNDS = ("clip", "reflect")
 ACTION_RANGE = 2.0
 
 
-@flax.struct.dataclass
+@struct.dataclass
 class CMAESConfig:
     """CMA-ES settings. The defaults are the paper's (Appendix B, Table B.1) but for ``sigma_min``,
     a fraction of the range where the paper quotes an absolute 1e-4; what the paper leaves open
@@ -102,15 +102,15 @@ class CMAESConfig:
         float64).
     """
 
-    popsize: int = flax.struct.field(pytree_node=False, default=12)
-    mu: int | None = flax.struct.field(pytree_node=False, default=None)
-    generations: int = flax.struct.field(pytree_node=False, default=60)
+    popsize: int = struct.field(pytree_node=False, default=12)
+    mu: int | None = struct.field(pytree_node=False, default=None)
+    generations: int = struct.field(pytree_node=False, default=60)
     sigma_init: float = 0.2
     sigma_min: float = 1e-4
     sigma_max: float = 0.5
-    elitist: bool = flax.struct.field(pytree_node=False, default=True)
-    bounds: str = flax.struct.field(pytree_node=False, default="clip")
-    active: bool = flax.struct.field(pytree_node=False, default=True)
+    elitist: bool = struct.field(pytree_node=False, default=True)
+    bounds: str = struct.field(pytree_node=False, default="clip")
+    active: bool = struct.field(pytree_node=False, default=True)
     max_condition: float | None = None
 
     def __post_init__(self):

@@ -25,7 +25,7 @@ import os
 import sys
 from typing import Any, Callable, NamedTuple
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -129,7 +129,7 @@ def from_ask_tell(
     return Method(name, _init, _step, recommend, evals_per_step, 0, default_budget, config, extras)
 
 
-@flax.struct.dataclass(eq=False)
+@struct.dataclass(eq=False)
 class Result:
     """What a run returns, per seed (every array has a leading seed axis ``S``; a :func:`sweep`
     adds a leading axis ``H`` before it).
@@ -144,7 +144,7 @@ class Result:
       n_evals: evaluations made per seed (a Python int).
       method, problem: names, for reports.
 
-    A pytree (a ``flax.struct`` dataclass): the arrays and ``extras`` are its leaves; ``n_evals``,
+    A pytree (a pytree dataclass, :mod:`jaxmorph._struct`): the arrays and ``extras`` are its leaves; ``n_evals``,
     ``method`` and ``problem`` are static.
     """
 
@@ -156,10 +156,10 @@ class Result:
     greedy_reward: jax.Array
     curve: jax.Array
     rewards: jax.Array
-    extras: Any = flax.struct.field(default_factory=dict)
-    n_evals: int = flax.struct.field(pytree_node=False, default=0)
-    method: str = flax.struct.field(pytree_node=False, default="")
-    problem: str = flax.struct.field(pytree_node=False, default="")
+    extras: Any = struct.field(default_factory=dict)
+    n_evals: int = struct.field(pytree_node=False, default=0)
+    method: str = struct.field(pytree_node=False, default="")
+    problem: str = struct.field(pytree_node=False, default="")
 
     @property
     def n_seeds(self) -> int:
@@ -494,7 +494,7 @@ def optimize(
 
 
 def numeric_fields(config_cls: type) -> tuple[str, ...]:
-    """The fields of a ``flax.struct`` config class that are pytree leaves (the numeric
+    """The fields of a config class (:mod:`jaxmorph._struct`) that are pytree leaves (the numeric
     hyperparameters a :func:`sweep` can vmap over); the others are static."""
     return tuple(f.name for f in dataclasses.fields(config_cls) if f.metadata.get("pytree_node", True))
 

@@ -20,7 +20,7 @@ policy for the design of any (unseen) task.
 
 from __future__ import annotations
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 import optax
@@ -36,7 +36,7 @@ __all__ = ["DDPGConfig", "build", "explore", "policy_action"]
 # --------------------------------------------------------------------------------------------
 
 
-@flax.struct.dataclass
+@struct.dataclass
 class DDPGConfig(offpolicy.OffPolicyConfig):
     """DDPG settings: those of :class:`~jaxmorph.methods.offpolicy.OffPolicyConfig` (``lr``: paper
     1e-3), and

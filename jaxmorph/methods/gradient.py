@@ -52,7 +52,7 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 import optax
@@ -70,7 +70,7 @@ STARTS = ("center", "random")
 _START_SHRINK = 0.95
 
 
-@flax.struct.dataclass
+@struct.dataclass
 class GradientConfig:
     """Settings of gradient-based search. ``learning_rate``, ``armijo`` and ``temperature`` are
     pytree leaves (a :func:`~jaxmorph.methods.sweep` can vmap over them); the other fields are
@@ -91,12 +91,12 @@ class GradientConfig:
         in metres used for the gradient and the line search (see the module docstring).
     """
 
-    optimizer: str = flax.struct.field(pytree_node=False, default="lbfgs")
-    n_starts: int = flax.struct.field(pytree_node=False, default=1)
-    start: str = flax.struct.field(pytree_node=False, default="center")
-    budget: int = flax.struct.field(pytree_node=False, default=60)
+    optimizer: str = struct.field(pytree_node=False, default="lbfgs")
+    n_starts: int = struct.field(pytree_node=False, default=1)
+    start: str = struct.field(pytree_node=False, default="center")
+    budget: int = struct.field(pytree_node=False, default=60)
     learning_rate: float = 0.05
-    memory_size: int = flax.struct.field(pytree_node=False, default=10)
+    memory_size: int = struct.field(pytree_node=False, default=10)
     armijo: float = 1e-4
     temperature: float | None = None
 

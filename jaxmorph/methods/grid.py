@@ -33,7 +33,7 @@ Recommendation (GREEDY): none of its own, so the driver's BEST, the best grid po
 
 from __future__ import annotations
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -53,7 +53,7 @@ def default_chunk(points: int) -> int:
     return max(d for d in range(1, min(points, MAX_DEFAULT_CHUNK) + 1) if points % d == 0)
 
 
-@flax.struct.dataclass
+@struct.dataclass
 class GridConfig:
     """Grid-search settings (all static: they fix the shapes of the program).
 
@@ -64,8 +64,8 @@ class GridConfig:
         1024).
     """
 
-    points: int = flax.struct.field(pytree_node=False, default=2025)
-    chunk: int | None = flax.struct.field(pytree_node=False, default=None)
+    points: int = struct.field(pytree_node=False, default=2025)
+    chunk: int | None = struct.field(pytree_node=False, default=None)
 
     def __post_init__(self):
         _checks.check_int("points", self.points)

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from typing import Any, Callable, NamedTuple
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 import optax
@@ -46,7 +46,7 @@ __all__ = [
 ]
 
 
-@flax.struct.dataclass
+@struct.dataclass
 class OffPolicyConfig:
     """The settings every off-policy agent has. Defaults: the paper's Table 5 where it gives a
     value, else stated here.
@@ -118,14 +118,14 @@ class Agent(NamedTuple):
     update_noise: int = 0
 
 
-@flax.struct.dataclass
+@struct.dataclass
 class State:
     params: Any  # the agent's networks and optimiser states
     buffer: Buffer
     episodes: jax.Array  # episodes done (int32; the same for every seed)
 
 
-@flax.struct.dataclass
+@struct.dataclass
 class ActorCritic:
     actor: Any  # actor parameters
     critic: Any  # critic parameters

@@ -33,7 +33,7 @@ over the pool where they vary (entries constant over the pool, e.g. the kind one
 they are, so a single-task run sees the raw context); the shift and scale travel with the exported
 parameters.
 
-**Config.** :class:`PPOConfig` is a ``flax.struct`` dataclass: its numeric fields (``lr``,
+**Config.** :class:`PPOConfig` is a pytree dataclass, :mod:`jaxmorph._struct`: its numeric fields (``lr``,
 ``clip_eps``, ``ent_coef``, ``vf_coef``, ``max_grad_norm``, ``log_std_init``, ``adam_eps``) are
 pytree leaves, which :func:`build` uses only in traceable arithmetic, so a sweep over them is one
 ``vmap``; its shape-like fields are static. Table 5 gives lr 3e-4, clip 0.2, minibatch 128 and
@@ -53,7 +53,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 import optax
@@ -73,7 +73,7 @@ __all__ = ["PPOConfig", "PPOState", "build", "policy_action", "value"]
 # ----------------------------------------------------------------------------------------------
 # Config: numeric fields are pytree leaves (traceable, sweepable), shape-like fields static
 # ----------------------------------------------------------------------------------------------
-@flax.struct.dataclass
+@struct.dataclass
 class PPOConfig:
     """PPO settings. Table 5 fixes ``lr``, ``clip_eps``, ``minibatch_size`` and the 5,000-episode
     budget; the rest is left open by the paper and chosen here.
@@ -170,7 +170,7 @@ def _normalize(obs, shift, scale):
     return (obs - shift) / scale
 
 
-@flax.struct.dataclass
+@struct.dataclass
 class PPOState:
     params: Any  # {"actor": ..., "critic": ...}
     opt_state: Any

@@ -36,7 +36,7 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -50,7 +50,7 @@ __all__ = ["PSOConfig", "PSOState", "build"]
 VELOCITY_UNITS = ("physical", "action")
 
 
-@flax.struct.dataclass
+@struct.dataclass
 class PSOConfig:
     """PSO settings; the defaults are the paper's (Appendix B). ``inertia``, ``c1``, ``c2`` and
     ``init_velocity`` are pytree leaves (a :func:`~jaxmorph.methods.sweep` can vmap over them);
@@ -68,13 +68,13 @@ class PSOConfig:
         phi, metres of link length, radians of theta2) or ``"action"`` (action units).
     """
 
-    n_particles: int = flax.struct.field(pytree_node=False, default=30)
-    iterations: int = flax.struct.field(pytree_node=False, default=120)
+    n_particles: int = struct.field(pytree_node=False, default=30)
+    iterations: int = struct.field(pytree_node=False, default=120)
     inertia: float = 0.72
     c1: float = 1.49
     c2: float = 1.49
     init_velocity: float = 0.05
-    velocity_units: str = flax.struct.field(pytree_node=False, default="physical")
+    velocity_units: str = struct.field(pytree_node=False, default="physical")
 
     def __post_init__(self):
         _checks.check_int("n_particles", self.n_particles)

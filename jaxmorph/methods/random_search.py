@@ -5,7 +5,7 @@ It keeps no state and makes no recommendation of its own: GREEDY is the driver's
 
 from __future__ import annotations
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 
 from jaxmorph import _checks
@@ -13,12 +13,12 @@ from jaxmorph.methods.core import Method, from_ask_tell
 from jaxmorph.methods.registry import register
 
 
-@flax.struct.dataclass
+@struct.dataclass
 class RandomSearchConfig:
     """Args (static): batch: actions drawn per step; budget: default evaluations per seed."""
 
-    batch: int = flax.struct.field(pytree_node=False, default=32)
-    budget: int = flax.struct.field(pytree_node=False, default=1024)
+    batch: int = struct.field(pytree_node=False, default=32)
+    budget: int = struct.field(pytree_node=False, default=1024)
 
     def __post_init__(self):
         _checks.check_int("batch", self.batch)

@@ -69,4 +69,12 @@ def get_method(name: str, **overrides: Any):
         raise TypeError(
             f"unknown override(s) {unknown} for method {name!r}; accepted: {', '.join(fields)}"
         )
+    for key, value in overrides.items():  # a built method is cached on its (hashable) config
+        try:
+            hash(value)
+        except TypeError:
+            raise TypeError(
+                f"{key} must be a plain Python value (a number, string or tuple), got {value!r}; "
+                f"to vary a numeric field as an array use jaxmorph.methods.sweep"
+            ) from None
     return _build(name, config_cls(**overrides))

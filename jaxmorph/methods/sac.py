@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from typing import Any
 
-import flax.struct
+from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 import optax
@@ -38,7 +38,7 @@ __all__ = ["SACConfig", "SACParams", "build", "sample_action", "policy_action"]
 # --------------------------------------------------------------------------------------------
 
 
-@flax.struct.dataclass
+@struct.dataclass
 class SACConfig(offpolicy.OffPolicyConfig):
     """SAC settings: those of :class:`~jaxmorph.methods.offpolicy.OffPolicyConfig` (``lr``: paper
     3e-4), and
@@ -62,7 +62,7 @@ class SACConfig(offpolicy.OffPolicyConfig):
         bandit.check_real("target_entropy", self.target_entropy)
 
 
-@flax.struct.dataclass
+@struct.dataclass
 class SACParams:
     nets: offpolicy.ActorCritic  # the actor and the two critics (stacked), with their Adam states
     log_alpha: Any  # log of the entropy coefficient (auto_alpha; else None)
