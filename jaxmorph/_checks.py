@@ -1,11 +1,11 @@
 """Eager argument validation shared by the public constructors.
 
-Only host values (Python numbers and strings, NumPy arrays and scalars: what a user types) are
-inspected; a bad one raises an error that names the argument and shows the value. Everything else
-is passed through unchecked: JAX arrays and tracers (the results of a computation, such as a
-gradient, whose values need not be valid parameters) and the placeholders JAX puts into a pytree
-while it transforms one (``None``, ``object()``, abstract values). Pytree constructors run these
-checks in ``__post_init__``, which JAX also calls when it unflattens, so they must let those through.
+Values a user passes (Python numbers and strings, NumPy arrays and scalars, concrete JAX arrays)
+are inspected; a bad one raises an error that names the argument and shows the value. Tracers (a
+task built inside ``jit``) and the placeholders JAX puts into a pytree while it transforms one
+(``None``, ``object()``, abstract values) pass unchecked. JAX rebuilds pytrees without calling
+their constructors (:mod:`jaxmorph._struct`), so a gradient with respect to a task, whose values
+need not be valid parameters, is never checked.
 """
 
 from __future__ import annotations
@@ -26,6 +26,17 @@ def is_concrete(x: Any) -> bool:
     return bool(leaves) and all(isinstance(leaf, _HOST) for leaf in leaves)
 
 
+def is_checkable(x: Any) -> bool:
+    """True when ``x`` has values to validate: host data (:func:`is_concrete`) or concrete JAX
+    arrays a user passed in (not tracers or placeholders). Pytrees rebuilt by JAX (unflatten, a
+    gradient) never reach a constructor's checks (:mod:`jaxmorph._struct`)."""
+    leaves = jax.tree_util.tree_leaves(x)
+    return bool(leaves) and all(
+        isinstance(leaf, _HOST) or (isinstance(leaf, jax.Array) and not isinstance(leaf, jax.core.Tracer))
+        for leaf in leaves
+    )
+
+
 def _short(value: Any) -> str:
     arr = np.asarray(value)
     if arr.size <= 6:
@@ -43,7 +54,7 @@ def as_float_array(name: str, value: Any) -> np.ndarray:
 
 def check_positive_finite(name: str, value: Any) -> None:
     """Raise ValueError unless every entry of a concrete ``value`` is finite and > 0."""
-    if not is_concrete(value):
+    if not is_checkable(value):
         return
     arr = as_float_array(name, value)
     if not np.all(np.isfinite(arr)) or not np.all(arr > 0):
@@ -52,7 +63,7 @@ def check_positive_finite(name: str, value: Any) -> None:
 
 def check_nonnegative_finite(name: str, value: Any) -> None:
     """Raise ValueError unless every entry of a concrete ``value`` is finite and >= 0."""
-    if not is_concrete(value):
+    if not is_checkable(value):
         return
     arr = as_float_array(name, value)
     if not np.all(np.isfinite(arr)) or not np.all(arr >= 0):
@@ -60,7 +71,7 @@ def check_nonnegative_finite(name: str, value: Any) -> None:
 
 
 def check_finite(name: str, value: Any) -> None:
-    if not is_concrete(value):
+    if not is_checkable(value):
         return
     arr = as_float_array(name, value)
     if not np.all(np.isfinite(arr)):

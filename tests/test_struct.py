@@ -61,6 +61,9 @@ def test_unflatten_does_not_validate_but_construction_and_replace_do():
         jm.Ellipse(-1.0, 0.25)
     with pytest.raises(ValueError, match=r"b must be finite and > 0, got 0.0"):
         jm.Ellipse(0.4, 0.25).replace(b=0.0)
+    with pytest.raises(ValueError, match=r"radius must be finite and > 0, got -1.0"):
+        jm.Circle(jnp.array(-1.0))  # a concrete JAX array is a value to check too
+    jax.jit(lambda r: jm.Circle(r).radius)(-1.0)  # a tracer is not (a task built inside jit)
     sub = _Subclass(jm.Ellipse(0.4, 0.25))
     assert type(sub.replace(name="x")) is _Subclass
 
