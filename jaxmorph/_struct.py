@@ -11,7 +11,8 @@ class is registered with JAX:
   hashes differ). A jit cache that meets two such structures in one bucket then runs the program
   traced for one class on the other: a silently wrong number. Here each class is registered with
   ``register_pytree_with_keys``, whose structures compare the class, so an ellipse, a rectangle
-  and a problem subclass each get their own program (``tests/test_struct.py`` checks both facts).
+  and a problem subclass each get their own program (``tests/test_struct.py`` checks that
+  structures of different classes differ).
 * Unflattening rebuilds an instance without calling ``__init__``: JAX rebuilds pytrees with
   placeholders and with values that need not be valid parameters (a gradient with respect to a
   task is a task of cotangents), so validation in ``__post_init__`` runs only when a user builds
