@@ -74,6 +74,13 @@ class Task:
 
     _size_fields: ClassVar[tuple[str, ...]] = ()
 
+    def __post_init__(self):
+        """Validate a shape task: every size field finite and > 0, the centre a finite (x, y)."""
+        for name in self._size_fields:
+            _checks.check_positive_finite(name, getattr(self, name))
+        _set(self, **{name: _leaf(getattr(self, name)) for name in self._size_fields},
+             center=_check_center(self.center))
+
     def _centered_sample(self, n: int) -> jax.Array:
         raise NotImplementedError
 
@@ -147,10 +154,6 @@ class Circle(Task):
     _size_fields: ClassVar[tuple[str, ...]] = ("radius",)
     kind_index: ClassVar[int] = 0
 
-    def __post_init__(self):
-        _checks.check_positive_finite("radius", self.radius)
-        _set(self, radius=_leaf(self.radius), center=_check_center(self.center))
-
     def _centered_sample(self, n):
         t = 2 * jnp.pi * jnp.arange(n) / n
         r = jnp.asarray(self.radius)[..., None]
@@ -186,11 +189,6 @@ class Ellipse(Task):
     center: Any = None
     _size_fields: ClassVar[tuple[str, ...]] = ("a", "b")
     kind_index: ClassVar[int] = 1
-
-    def __post_init__(self):
-        _checks.check_positive_finite("a", self.a)
-        _checks.check_positive_finite("b", self.b)
-        _set(self, a=_leaf(self.a), b=_leaf(self.b), center=_check_center(self.center))
 
     def _centered_sample(self, n):
         t = 2 * jnp.pi * jnp.arange(n) / n
@@ -272,11 +270,6 @@ class Rectangle(Task):
     center: Any = None
     _size_fields: ClassVar[tuple[str, ...]] = ("width", "height")
     kind_index: ClassVar[int] = 2
-
-    def __post_init__(self):
-        _checks.check_positive_finite("width", self.width)
-        _checks.check_positive_finite("height", self.height)
-        _set(self, width=_leaf(self.width), height=_leaf(self.height), center=_check_center(self.center))
 
     def _perimeter_points(self, s):
         w = jnp.asarray(self.width)[..., None]
