@@ -277,14 +277,12 @@ def rescore(task_name: str, designs) -> np.ndarray:
 
 
 def rescore_actions(task_name: str, actions) -> np.ndarray:
-    """Float64 rewards of paper problem ``task_name`` at actions ``(..., dim)``: the action (what a
-    method returns) is mapped to its design in float64 too, so the circle's phi design stays exactly
-    on ``L1^2 + L2^2 = R^2`` (a float32 design is off it by an ulp, enough to score above 1)."""
+    """Float64 rewards of paper problem ``task_name`` at actions ``(..., dim)``
+    (:func:`jaxmorph.ground_truth.score`: the action is mapped to its design in float64 too)."""
     import jaxmorph as jm
+    from jaxmorph.ground_truth import score
 
-    with jax.enable_x64(True):
-        problem = jm.problems.paper(task_name)
-        return np.asarray(problem(jnp.asarray(np.asarray(actions, np.float64))), np.float64)
+    return score(jm.problems.paper(task_name), actions)
 
 
 def ground_truth(task_name: str, x64: bool = True) -> Truth:

@@ -12,6 +12,12 @@ paper problem is at most 2-D and its optimum is cheap to find exactly:
 Zooming on grids (not a local gradient method) is robust to the reward's kinks (band penalty) and
 jumps (coverage), which is what makes it a trustworthy reference. Every method is scored by its gap
 ``optimum.reward - reward``.
+
+A problem's optimum is a fixed number, so :func:`optimum` computes it once: the float64 optima of
+the paper's three problems at the default settings ship with the package (``tests/test_ground_truth.py``
+recomputes them and checks every bit), and any other result is kept for the rest of the process,
+keyed by the problem's structure, its values and the settings. :func:`score` is the float64
+reward of a handful of actions in one small compiled program.
 """
 
 from __future__ import annotations
@@ -24,9 +30,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph import _checks
-from jaxmorph.problem import Problem
+from jaxmorph.problem import Problem, paper
 
-__all__ = ["GroundTruth", "optimum"]
+__all__ = ["GroundTruth", "optimum", "score"]
 
 
 class GroundTruth(NamedTuple):
@@ -46,6 +52,65 @@ def _evaluate(problem, points, dims):
     return problem(a)
 
 
+@jax.jit
+def _score(problem, actions):
+    return problem(actions)
+
+
+def score(problem: Problem, actions) -> np.ndarray:
+    """Float64 rewards of ``problem`` at ``actions`` ``(..., dim)``: the action is mapped to its
+    design in float64 too (so the circle's phi design stays on ``L1^2 + L2^2 = R^2``, which a
+    float32 design misses by an ulp, enough to score above 1). How every returned design is scored
+    against :func:`optimum` (one compile per problem structure and action shape)."""
+    if not isinstance(problem, Problem):
+        raise TypeError(f"problem must be a jaxmorph.Problem, got {type(problem).__name__}")
+    with jax.enable_x64(True):
+        a = jnp.asarray(np.asarray(actions, np.float64))
+        if a.ndim == 0 or a.shape[-1] != problem.dim:
+            raise ValueError(f"actions must have shape (..., {problem.dim}), got {tuple(a.shape)}")
+        return np.asarray(_score(problem, a), np.float64)
+
+
+def _fingerprint(problem: Problem):
+    """What determines a problem's optimum: its pytree structure (classes and static fields) and
+    its leaves' values; ``None`` for a traced problem (nothing to reuse)."""
+    leaves, treedef = jax.tree_util.tree_flatten(problem)
+    if any(isinstance(x, jax.core.Tracer) for x in leaves):
+        return None
+    values = tuple((np.shape(x), np.asarray(x, np.float64).tobytes()) for x in leaves)
+    return type(problem), treedef, values
+
+
+# The float64 optima of the paper's problems at optimum()'s default settings, bit for bit (float.hex):
+# action, canonical design, reward and evaluations, as optimum(paper(name), x64=True, reuse=False)
+# gives them. tests/test_ground_truth.py recomputes each and compares every bit.
+_PAPER_OPTIMA = {
+    "circle": (("0x0.0p+0",), ("0x1.21a1851ff630bp-2", "0x1.21a1851ff630ap-2", "0x1.921fb54442d18p+0"),
+               "0x1.fffffffffffffp-1", 5097),
+    "ellipse": (("-0x1.6f007eb51eb85p-1", "-0x1.5fc2480a3d700p-5", "0x0.0p+0"),
+                ("0x1.40b55252d9168p-2", "0x1.05e5db0591687p-3", "0x1.921fb54442d18p+0"),
+                "0x1.4c2057656a611p-1", 181617),
+    "rectangle": (("-0x1.11014387ae148p-3", "-0x1.45401d75c28f5p-1", "0x0.0p+0"),
+                  ("0x1.274306b6f1a9fp-2", "0x1.33d312cb43958p-3", "0x1.921fb54442d18p+0"),
+                  "0x1.4484faf724feap-1", 181617),
+}
+_KNOWN: dict = {}  # (fingerprint, settings) -> GroundTruth: every optimum found in this process
+_KNOWN_MAX = 256
+
+
+def _known(key):
+    if key not in _KNOWN and key[1][5]:  # float64: the paper's problems may be stored
+        for name, (action, design, reward, n_evals) in _PAPER_OPTIMA.items():
+            prob = paper(name)
+            if key == (_fingerprint(prob), _stored_settings(len(prob.space.effective_dims))):
+                _KNOWN[key] = GroundTruth(
+                    np.array([float.fromhex(v) for v in action]), np.array([float.fromhex(v) for v in design]),
+                    float.fromhex(reward), n_evals)
+    gt = _KNOWN.get(key)
+    # copies: a caller may write into the arrays it is given
+    return None if gt is None else gt._replace(action=gt.action.copy(), design=gt.design.copy())
+
+
 def _grid(center, half, m):
     axes = [np.linspace(c - h, c + h, m) for c, h in zip(center, half)]
     mesh = np.meshgrid(*axes, indexing="ij")
@@ -61,6 +126,7 @@ def optimum(
     tol: float = 1e-10,
     x64: bool = False,
     chunk: int = 65536,
+    reuse: bool = True,
 ) -> GroundTruth:
     """The optimum of ``problem`` over its action box, to ``tol`` in action units.
 
@@ -74,6 +140,8 @@ def optimum(
       tol: stop refining when the cell is below this (action units; the box is [-1, 1]).
       x64: evaluate in float64 (recommended for references quoted to 1e-6 and below).
       chunk: designs per compiled evaluation (bounds memory).
+      reuse: return the stored optimum of a paper problem, or one found earlier in this process for
+        an equal problem with the same settings, instead of searching again (the same numbers).
 
     Returns:
       :class:`GroundTruth`.
@@ -90,7 +158,30 @@ def optimum(
     _checks.check_int("zoom", zoom, minimum=2)
     _checks.check_int("window", window, minimum=5)
     _checks.check_positive_finite("tol", tol)
+    _checks.check_int("chunk", chunk)
+    if not isinstance(reuse, bool):
+        raise TypeError(f"reuse must be True or False, got {reuse!r}")
+    fp = _fingerprint(problem) if reuse else None
+    key = None if fp is None else (fp, (resolution, n_starts, zoom, window, float(tol), bool(x64), chunk))
+    if key is not None and (gt := _known(key)) is not None:
+        return gt
+    gt = _search(problem, dims, resolution, n_starts, zoom, window, tol, x64, chunk)
+    if key is not None:
+        if len(_KNOWN) >= _KNOWN_MAX:
+            _KNOWN.pop(next(iter(_KNOWN)))
+        _KNOWN[key] = gt
+        return _known(key)
+    return gt
 
+
+def _stored_settings(k: int) -> tuple:
+    """The settings the paper's optima are stored for: optimum()'s defaults in float64 (``k``
+    effective dimensions)."""
+    return (4001 if k == 1 else 401, 8, 8, 17, 1e-10, True, 65536)
+
+
+def _search(problem, dims, resolution, n_starts, zoom, window, tol, x64, chunk) -> GroundTruth:
+    k = len(dims)
     with jax.enable_x64(x64):
         prob = problem
         dtype = np.float64 if x64 else np.float32

@@ -51,3 +51,52 @@ def test_bad_arguments():
         optimum("ellipse")
     with pytest.raises(ValueError, match="resolution must be >= 3, got 1"):
         optimum(jm.problems.paper("ellipse"), resolution=1)
+
+
+@pytest.mark.parametrize("name", ["circle", "ellipse", "rectangle"])
+def test_the_stored_paper_optima_are_what_the_search_finds_bit_for_bit(name):
+    stored = optimum(jm.problems.paper(name), x64=True)
+    found = optimum(jm.problems.paper(name), x64=True, reuse=False)
+    assert stored.reward == found.reward and stored.n_evals == found.n_evals
+    np.testing.assert_array_equal(stored.action, found.action)
+    np.testing.assert_array_equal(stored.design, found.design)
+
+
+def test_an_optimum_is_searched_once_per_problem_and_settings(monkeypatch):
+    from jaxmorph import ground_truth
+
+    calls = []
+    search = ground_truth._search
+    monkeypatch.setattr(ground_truth, "_search", lambda *a: calls.append(a) or search(*a))
+    prob = jm.problems.paper("ellipse", n_points=90)
+    first = optimum(prob, resolution=41, tol=1e-6)
+    first.design[:] = 0.0  # a caller writing into its arrays changes nothing stored
+    again = optimum(jm.problems.paper("ellipse", n_points=90), resolution=41, tol=1e-6)  # an equal problem
+    assert len(calls) == 1 and again.reward == first.reward and again.design[0] > 0
+    optimum(prob, resolution=41, tol=1e-5)  # other settings
+    optimum(jm.problems.paper("ellipse", n_points=91), resolution=41, tol=1e-6)  # another problem
+    optimum(prob.replace(task=jm.Ellipse(0.4, 0.26)), resolution=41, tol=1e-6)  # another value
+    optimum(prob, resolution=41, tol=1e-6, reuse=False)
+    assert len(calls) == 5
+    # the stored paper optima are for the default settings in float64 only
+    optimum(jm.problems.paper("circle"), resolution=101)
+    assert len(calls) == 6
+
+
+def test_score_is_the_float64_reward_of_the_actions():
+    import jax
+
+    from jaxmorph.ground_truth import score
+
+    rng = np.random.default_rng(3)
+    for name in ("circle", "ellipse"):
+        prob = jm.problems.paper(name)
+        a = rng.uniform(-1, 1, (4, 5, prob.dim))
+        with jax.enable_x64(True):
+            d = np.asarray(prob.design(jnp.asarray(a)))
+            ref = np.asarray(jm.reward(jnp.asarray(d), prob.task, kind=prob.kind, n_points=prob.n_points))
+        got = score(prob, a)
+        assert got.dtype == np.float64 and got.shape == (4, 5)
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-14)
+    with pytest.raises(ValueError, match=r"actions must have shape \(\.\.\., 3\), got \(2, 2\)"):
+        score(jm.problems.paper("ellipse"), np.zeros((2, 2)))

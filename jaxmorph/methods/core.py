@@ -180,8 +180,10 @@ class Result:
     def canonical_designs(self, which: str = "best") -> np.ndarray:
         """Designs with ``L1 >= L2`` (the reward is symmetric in L1 <-> L2), shape ``(S, 3)``."""
         _checks.check_choice("which", which, ("best", "greedy"))
-        d = self.best_design if which == "best" else self.greedy_design
-        return np.asarray(canonicalize(jnp.asarray(d)))
+        d = np.array(self.best_design if which == "best" else self.greedy_design)  # on the host: no compile
+        l1, l2 = d[..., 0].copy(), d[..., 1].copy()
+        d[..., 0], d[..., 1] = np.maximum(l1, l2), np.minimum(l1, l2)
+        return d
 
     def summary(self, optimum: float | None = None) -> str:
         d = self.canonical_designs("best")
