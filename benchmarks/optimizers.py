@@ -63,7 +63,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import _common  # noqa: E402
 
 import jaxmorph as jm  # noqa: E402
-from jaxmorph.ground_truth import optimum  # noqa: E402
+from jaxmorph.ground_truth import optimum, score  # noqa: E402
 from jaxmorph.methods.core import keys_from_seeds, n_steps_for_budget  # noqa: E402
 
 TASKS = ("ellipse", "rectangle")
@@ -116,14 +116,30 @@ def evals_to_gap(curve: np.ndarray, opt: float, tol: float) -> np.ndarray:
     return np.where(hit.any(axis=1), np.argmax(hit, axis=1) + 1, -1)
 
 
-def run_from_curve(label, curve, opt, generations, first_s, run_s, call=None) -> Run:
+def final_gaps(prob, opt: float, best_actions) -> np.ndarray:
+    """``opt - reward`` of each seed's best action, re-scored in float64 (``opt`` is the float64
+    optimum): a float32 reward can sit a rounding error above it. Differences at float64 rounding
+    level (at most 1e-12) are zero; a design that beats the ground truth by more stops the script."""
+    gap = float(opt) - score(prob, np.asarray(best_actions))
+    if np.any(gap < -1e-12):
+        raise SystemExit(f"a design beats the ground truth by {-gap.min():.1e}: the ground truth is wrong")
+    return np.maximum(gap, 0.0)
+
+
+def best_of_evals(actions, rewards) -> np.ndarray:
+    """Each seed's best action ``(S, dim)`` from all its evaluations ``(S, n, dim)``, ``(S, n)``."""
+    r = np.where(np.isnan(rewards), -np.inf, np.asarray(rewards, np.float64))
+    return np.asarray(actions)[np.arange(len(r)), np.argmax(r, axis=1)]
+
+
+def run_from_curve(label, curve, opt, generations, first_s, run_s, call=None, *, prob, best_actions) -> Run:
     curve = np.asarray(curve, np.float64)
     return Run(
         label=label,
         budget=curve.shape[1],
         generations=generations,
         evals={t: _inf_misses(evals_to_gap(curve, opt, t)) for t in TOLS},
-        final_gap=float(opt) - curve[:, -1],
+        final_gap=final_gaps(prob, opt, best_actions),
         first_s=first_s,
         run_s=run_s,
         call=call,
@@ -174,7 +190,7 @@ def run_ours(label, name, overrides, prob, opt, n_seeds, budget, repeats) -> Run
         budget=res.n_evals,
         generations=generations,
         evals={t: _inf_misses(res.evals_to_gap(opt, t)) for t in TOLS},
-        final_gap=np.asarray(res.gap(opt), np.float64),
+        final_gap=final_gaps(prob, opt, res.best_action),
         first_s=first,
         run_s=best,
         call=call,
@@ -202,6 +218,7 @@ def run_pycma(prob, opt, n_seeds, budget, repeats) -> Run:
             for s in range(r * n_seeds, (r + 1) * n_seeds)
         ]
         rewards = np.empty((n_seeds, gens * POPSIZE))
+        actions = np.empty((n_seeds, gens * POPSIZE, prob.dim))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             for g in range(gens):
@@ -211,11 +228,13 @@ def run_pycma(prob, opt, n_seeds, budget, repeats) -> Run:
                 for es, x, rr in zip(ess, xs, rw):
                     es.tell(x, list(-rr))  # pycma minimises
                 rewards[:, g * POPSIZE : (g + 1) * POPSIZE] = rw
-        return rewards
+                actions[:, g * POPSIZE : (g + 1) * POPSIZE] = np.asarray(xs)
+        return rewards, actions
 
-    first, best, rewards = _common.first_and_best(call, repeats)
+    first, best, (rewards, actions) = _common.first_and_best(call, repeats)
     curve = np.maximum.accumulate(np.where(np.isnan(rewards), -np.inf, rewards), axis=1)
-    return run_from_curve(f"pycma {_common.version('cma')} CMA-ES", curve, opt, gens, first, best)
+    return run_from_curve(f"pycma {_common.version('cma')} CMA-ES", curve, opt, gens, first, best,
+                          prob=prob, best_actions=best_of_evals(actions, rewards))
 
 
 def _evosax_tell(algo, key, x, fitness, state, params):
@@ -231,10 +250,10 @@ def _time_jitted(fn, prob, n_seeds, repeats):
     def call(r):
         return fn(prob, keys_from_seeds(np.arange(r * n_seeds, (r + 1) * n_seeds)))
 
-    first, best, rewards = _common.first_and_best(call, repeats)
+    first, best, (actions, rewards) = _common.first_and_best(call, repeats)
     rewards = np.asarray(rewards, np.float64)
     curve = np.maximum.accumulate(np.where(np.isnan(rewards), -np.inf, rewards), axis=1)
-    return first, best, curve, call
+    return first, best, curve, call, best_of_evals(actions, rewards)
 
 
 def run_evosax_cmaes(prob, opt, n_seeds, budget, repeats) -> Run:
@@ -253,16 +272,18 @@ def run_evosax_cmaes(prob, opt, n_seeds, budget, repeats) -> Run:
         def body(state, k):
             k_ask, k_tell = jax.random.split(k)
             x, state = es.ask(k_ask, state, params)
-            r = problem(jnp.clip(x, -1.0, 1.0))
+            x = jnp.clip(x, -1.0, 1.0)
+            r = problem(x)
             state = _evosax_tell(es, k_tell, x, -r, state, params)  # evosax minimises
-            return state, r
+            return state, (x, r)
 
-        _, r = jax.lax.scan(body, state, jax.random.split(k_loop, gens))
-        return r.reshape(-1)
+        _, (x, r) = jax.lax.scan(body, state, jax.random.split(k_loop, gens))
+        return x.reshape(-1, dim), r.reshape(-1)
 
     fn = jax.jit(lambda problem, keys: jax.vmap(lambda k: one(problem, k))(keys))
-    first, best, curve, call = _time_jitted(fn, prob, n_seeds, repeats)
-    return run_from_curve(f"evosax {_common.version('evosax')} CMA_ES", curve, opt, gens, first, best, call)
+    first, best, curve, call, best_a = _time_jitted(fn, prob, n_seeds, repeats)
+    return run_from_curve(f"evosax {_common.version('evosax')} CMA_ES", curve, opt, gens, first, best, call,
+                          prob=prob, best_actions=best_a)
 
 
 def run_evosax_pso(prob, opt, n_seeds, budget, repeats) -> Run:
@@ -294,14 +315,15 @@ def run_evosax_pso(prob, opt, n_seeds, budget, repeats) -> Run:
             x = jnp.clip(x, -1.0, 1.0)
             r = problem(x)
             state = _evosax_tell(pso, k_tell, x, -r, state, params)
-            return state, r
+            return state, (x, r)
 
-        _, r = jax.lax.scan(body, state, jax.random.split(k_loop, iters))
-        return jnp.concatenate([r0, r.reshape(-1)])
+        _, (x, r) = jax.lax.scan(body, state, jax.random.split(k_loop, iters))
+        return jnp.concatenate([x0, x.reshape(-1, dim)]), jnp.concatenate([r0, r.reshape(-1)])
 
     fn = jax.jit(lambda problem, keys: jax.vmap(lambda k: one(problem, k))(keys))
-    first, best, curve, call = _time_jitted(fn, prob, n_seeds, repeats)
-    return run_from_curve(f"evosax {_common.version('evosax')} PSO", curve, opt, iters + 1, first, best, call)
+    first, best, curve, call, best_a = _time_jitted(fn, prob, n_seeds, repeats)
+    return run_from_curve(f"evosax {_common.version('evosax')} PSO", curve, opt, iters + 1, first, best, call,
+                          prob=prob, best_actions=best_a)
 
 
 # --------------------------------------------------------------------------------------------
@@ -403,7 +425,7 @@ def main() -> None:
     for task in args.tasks:
         prob = jm.problems.paper(task)
         t0 = time.perf_counter()
-        gt = optimum(prob, x64=args.x64)
+        gt = optimum(prob, x64=True)  # float64 always: every final gap is re-scored in float64
         opt = gt.reward
         print(
             f"\n== {task}: optimum reward {opt:.7f} at L1={gt.design[0]:.5f} L2={gt.design[1]:.5f} "

@@ -16,11 +16,11 @@ from typing import Any
 import jax
 import numpy as np
 
-_HOST = (numbers.Number, str, np.ndarray, np.generic)
+_HOST = (numbers.Number, str, bytes, np.ndarray, np.generic)
 
 
 def is_concrete(x: Any) -> bool:
-    """True when ``x`` is host data to inspect: every leaf a Python number or string or a NumPy
+    """True when ``x`` is host data to inspect: every leaf a Python number, string or bytes or a NumPy
     value (not a JAX array, tracer or placeholder), and at least one leaf."""
     leaves = jax.tree_util.tree_leaves(x)
     return bool(leaves) and all(isinstance(leaf, _HOST) for leaf in leaves)
@@ -45,11 +45,31 @@ def _short(value: Any) -> str:
 
 
 def as_float_array(name: str, value: Any) -> np.ndarray:
+    """``value`` as a float array, or a TypeError naming ``name``: only real numbers are accepted
+    (no strings, booleans, complex numbers, ragged or object arrays, each of which NumPy would
+    convert or truncate without a word)."""
     try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged nesting
         raise TypeError(f"{name} must be a real number or array of real numbers, got {value!r}") from exc
-    return arr
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(
+            f"{name} must be a real number or array of real numbers, got {_short_any(value)} (dtype {arr.dtype})"
+        )
+    return arr.astype(float)
+
+
+def _short_any(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def as_real(name: str, value: Any) -> float:
+    """A real scalar (Python or NumPy number, or a 0-d real array) as a float, else a TypeError."""
+    arr = as_float_array(name, value)
+    if arr.ndim != 0:
+        raise TypeError(f"{name} must be a real number, got an array of shape {arr.shape}")
+    return float(arr)
 
 
 def check_positive_finite(name: str, value: Any) -> None:

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph import _checks
-from jaxmorph.problem import Problem, paper
+from jaxmorph.problem import Problem, check_single_task, paper
 
 __all__ = ["GroundTruth", "optimum", "score"]
 
@@ -148,6 +148,7 @@ def optimum(
     """
     if not isinstance(problem, Problem):
         raise TypeError(f"problem must be a jaxmorph.Problem, got {type(problem).__name__}")
+    check_single_task(problem, "optimum()")
     dims = problem.space.effective_dims
     if len(dims) > 2:
         raise ValueError(f"ground truth by dense grid supports at most 2 effective dimensions, got {len(dims)}")

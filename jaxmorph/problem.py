@@ -99,6 +99,17 @@ class Problem:
 PAPER_PROBLEMS = ("circle", "ellipse", "rectangle")
 
 
+def check_single_task(problem: Problem, who: str) -> None:
+    """Raise a ValueError, with advice, unless ``problem`` holds one task (batch shape ``()``)."""
+    shape = tuple(problem.task.batch_shape)
+    if shape:
+        raise ValueError(
+            f"{who} optimises one design for one task, but problem.task is a batch of tasks (batch shape "
+            f"{shape}); run it once per task (problem.replace(task=jaxmorph.contextual.task_at(tasks, i))), or "
+            "train one policy for the whole pool with an RL agent ('sac', 'ddpg', 'ppo')"
+        )
+
+
 def paper(name: str, **overrides: Any) -> Problem:
     """The paper's problems (Tables 6 and 7).
 

@@ -93,6 +93,11 @@ class Terms(NamedTuple):
 
 
 def _split_design(design: Any) -> tuple[jax.Array, jax.Array]:
+    if not isinstance(design, jax.Array):  # host data: real numbers only, of one rectangular shape
+        design = _checks.as_float_array("design", design) if not isinstance(design, np.ndarray) or \
+            design.dtype.kind not in "iuf" else design
+    elif not (jnp.issubdtype(design.dtype, jnp.floating) or jnp.issubdtype(design.dtype, jnp.integer)):
+        raise TypeError(f"design must hold real numbers, got a JAX array of dtype {design.dtype}")
     shape = jnp.shape(design)
     if len(shape) == 0 or shape[-1] != 3:
         raise ValueError(
@@ -179,9 +184,12 @@ def terms_from_radii(
     # With the exact indicator, two_w is already 0 wherever ind is (sqrt of a product <= 0).
     w_terms = two_w if temperature is None else ind * two_w
     stacked = jnp.stack([ind, w_terms], axis=-2)  # batch + (2, m)
-    sums = jnp.matmul(
-        weight, stacked.reshape(-1, stacked.shape[-1]).T, precision=jax.lax.Precision.HIGHEST
-    ).reshape(stacked.shape[:-1])
+    if stacked.shape[-1] <= PAIRWISE_FROM:
+        sums = jnp.matmul(
+            weight, stacked.reshape(-1, stacked.shape[-1]).T, precision=jax.lax.Precision.HIGHEST
+        ).reshape(stacked.shape[:-1])
+    else:  # many samples: a dot's running sum would lose the count and the mean in float32
+        sums = pairwise_sum(weight * stacked)
     n_reach, w_sum = sums[..., 0], sums[..., 1]
     denom = jnp.maximum(n_reach, 1.0)
     w_bar = 0.5 * w_sum / denom
@@ -207,6 +215,25 @@ def terms_from_radii(
         r_max=guard(r_max),
         mean_sq_radius=jnp.broadcast_to(jnp.asarray(mean_sq_radius, dtype), jnp.shape(coverage)),
     )
+
+
+#: Above this many distinct squared radii, the two sums over samples are pairwise sums (error
+#: O(log m) roundings of the result, so a count stays exact to float32's precision at any size)
+#: instead of one dot product (whose running sum, in float32, stops counting at 2^24 = 16.7M).
+PAIRWISE_FROM = 4096
+
+
+def pairwise_sum(x: jax.Array) -> jax.Array:
+    """Sum over the last axis by pairwise (cascade) summation: zero-padded to a power of two, then
+    halved ``log2`` times by adding neighbours. The rounding error grows with ``log2(m)``, not with
+    ``m`` as a running sum's does."""
+    m = x.shape[-1]
+    p = 1 << max(m - 1, 0).bit_length()
+    x = jnp.concatenate([x, jnp.zeros(x.shape[:-1] + (p - m,), x.dtype)], axis=-1) if p > m else x
+    while x.shape[-1] > 1:
+        half = x.reshape(x.shape[:-1] + (x.shape[-1] // 2, 2))
+        x = half[..., 0] + half[..., 1]
+    return x[..., 0]
 
 
 def reward_from_terms(terms: Terms, kind: str = "hybrid") -> jax.Array:
@@ -337,6 +364,8 @@ def reward_checked(design: Any, task: Task, kind: str = "hybrid", **kwargs) -> j
     is thrown on return, naming the first offending design. For debugging; :func:`reward` is the
     fast path.
     """
+
+    _split_design(design)  # a host design's type and shape, before JAX converts it
 
     def f(d):
         l1, l2 = _split_design(d)

@@ -80,6 +80,16 @@ class Task:
             _checks.check_positive_finite(name, getattr(self, name))
         _set(self, **{name: _leaf(getattr(self, name)) for name in self._size_fields},
              center=_check_center(self.center))
+        try:
+            self.batch_shape
+        except ValueError:  # a batch of tasks whose parameters do not broadcast together
+            shapes = {n: tuple(jnp.shape(getattr(self, n))) for n in self._size_fields}
+            if self.center is not None:
+                shapes["center"] = tuple(jnp.shape(self.center))
+            raise ValueError(
+                f"{type(self).__name__}: the parameters of a batch of tasks must broadcast together "
+                f"(center with a trailing (x, y) axis), got shapes {shapes}"
+            ) from None
 
     def _centered_sample(self, n: int) -> jax.Array:
         raise NotImplementedError

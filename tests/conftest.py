@@ -5,6 +5,8 @@ from __future__ import annotations
 import contextlib
 import io
 import os
+import shutil
+import tempfile
 import time
 from typing import ClassVar
 from unittest import mock
@@ -40,6 +42,25 @@ try:
     settings.load_profile("jaxmorph")
 except ImportError:  # hypothesis is in the dev extra; without it the property tests cannot run
     pass
+
+
+# One JAX compilation cache for the whole run: the xdist workers and the subprocesses that tests
+# start inherit the environment, so a program one process of the run has compiled is loaded, not
+# compiled again, by the others. Tests of the cache itself use directories of their own.
+def pytest_configure(config):
+    if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+        os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="jaxmorph-tests-jax-cache-")
+        config.stash[_OWN_CACHE] = os.environ["JAX_COMPILATION_CACHE_DIR"]
+    jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
+
+
+def pytest_unconfigure(config):
+    own = config.stash.get(_OWN_CACHE, None)
+    if own is not None:
+        shutil.rmtree(own, ignore_errors=True)
+
+
+_OWN_CACHE = pytest.StashKey[str]()
 
 
 # Under pytest-xdist (the README's `-n 2`), tests that share expensive per-process state run on

@@ -133,6 +133,7 @@ def test_partial_budget_walks_a_prefix_of_the_grid(box_runs):
         (dict(points=2.5), TypeError, "points must be an integer, got 2.5"),
         (dict(chunk=0), ValueError, "chunk must be >= 1, got 0"),
         (dict(chunk="big"), TypeError, "chunk must be an integer, got 'big'"),
+        (dict(points=9, chunk=100), ValueError, "chunk=100 must be <= points=9"),
         (dict(resolution=3), TypeError, "accepted: points, chunk"),
     ],
 )

@@ -821,3 +821,18 @@ def test_large_batches_are_blocked_exactly():
     assert np.isnan(big[5]) and np.isfinite(np.delete(big, 5)).all()
     g = jax.grad(lambda x: jm.reward(x, task).sum())(d.at[5].set(jnp.array([0.3, 0.2, 0.1])))
     assert g.shape == d.shape and bool(jnp.isfinite(g).all())
+
+
+@pytest.mark.parametrize("task", [jm.Ellipse(0.40, 0.25), jm.Rectangle(0.70, 0.40)], ids=repr)
+def test_float32_terms_stay_accurate_at_ten_million_points(task):
+    """The sums over samples are pairwise above PAIRWISE_FROM radii: at 10^7 points the float32
+    coverage and mean manipulability match a float64 NumPy evaluation of the same samples."""
+    n, (l1, l2) = 10**7, (float(np.float32(0.3132)), float(np.float32(0.1279)))  # the float32 design
+    t = jm.reward_terms(jnp.array([l1, l2, 1.5708]), task, n_points=n)
+    pts = np.asarray(task.sample(n), np.float64)  # the same float32 samples, in float64 from here
+    r2 = np.sum(pts * pts, axis=1)
+    reach = (r2 >= (l1 - l2) ** 2) & (r2 <= (l1 + l2) ** 2)
+    c = (r2[reach] - l1 * l1 - l2 * l2) / (2 * l1 * l2)
+    assert abs(float(t.coverage) - reach.mean()) <= 1e-6
+    assert abs(float(t.wn_bar) - np.sqrt(1 - c * c).mean()) <= 1e-6
+    assert float(t.n_reach) == pytest.approx(reach.sum(), rel=1e-7)

@@ -250,17 +250,18 @@ def test_a_sweep_row_is_the_run_with_that_rows_values(agent):
     lr = CONFIGS[agent]().lr
     field, default, other = {"sac": ("alpha", 0.2, 0.05), "ddpg": ("noise_std", 0.1, 0.3)}[agent]
     circ = problem("circle")
-    sw = core.sweep(agent, circ, seeds=(SEEDS[0],), budget=PREFIX, lr=[lr, lr / 3], **{field: [default, other]})
+    sw = core.sweep(agent, circ, seeds=(SEEDS[0],), budget=PREFIX, overrides=dict(CIRCLE_KW[agent]),
+                    lr=[lr / 3, lr], **{field: [other, default]})
     chex.assert_shape(sw.best_reward, (2, 1))
     chex.assert_shape(sw.rewards, (2, 1, PREFIX))
-    # the second row is the single run with its values (to float32 rounding)
-    alone = jm.optimize(agent, circ, seeds=(SEEDS[0],), budget=PREFIX, lr=lr / 3, **{field: other})
+    # the second row is the single run with its values, the defaults (to float32 rounding)
+    alone = singles(agent)[0]  # that run, compiled once for the tests above
     np.testing.assert_allclose(np.asarray(sw.rewards[1]), np.asarray(alone.rewards), atol=1e-5, rtol=0)
     np.testing.assert_allclose(np.asarray(sw.greedy_action[1]), np.asarray(alone.greedy_action), atol=1e-4)
     # the second row trains differently (the random warm-up before learning starts is the same)
     r = np.asarray(sw.rewards)[:, 0]
-    np.testing.assert_allclose(r[1, :256], r[0, :256], atol=1e-6)
-    assert np.abs(r[1, 300:] - r[0, 300:]).max() > 1e-2
+    np.testing.assert_allclose(r[0, :256], r[1, :256], atol=1e-6)
+    assert np.abs(r[0, 300:] - r[1, 300:]).max() > 1e-2
 
 
 # ----------------------------------------------------------------------------------------------
@@ -435,7 +436,8 @@ def test_dedupe_obs_is_the_every_row_update(agent, kw):
     for net in ("actor", "critic"):
         chex.assert_trees_all_close(r1["extras"][net], r0["extras"][net], atol=2e-6, rtol=1e-5)
     # ... and the updates did move the actor (the comparison is not of two untouched inits)
-    untouched = run(True, n_steps=39)[0]["extras"]["actor"]  # 39 episodes: no update yet
+    m = method(True)
+    untouched = jax.jit(lambda k: m.extras(m.init(jax.random.split(k)[0], prob)[0], prob))(key)["actor"]
     moved = jax.tree_util.tree_map(lambda a, b: float(jnp.max(jnp.abs(a - b))), r1["extras"]["actor"], untouched)
     assert max(jax.tree_util.tree_leaves(moved)) > 1e-4
 

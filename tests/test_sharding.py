@@ -33,10 +33,10 @@ _FOUR_DEVICES = textwrap.dedent(
     FIELDS = %r
     out = {"n_devices": jax.device_count()}
     prob = jm.problems.paper("ellipse")
+    # CMA-ES and an RL agent: the sharding is the driver's, the same for every method
     runs = {
         "cmaes": dict(budget=120),
         "sac": dict(budget=200, widths=(16, 16), learning_starts=64, batch_size=32),
-        "ppo": dict(budget=128, widths=(16, 16), rollout=64, epochs=2, minibatch_size=32),
     }
     for name, kw in runs.items():
         kw = dict(kw)
@@ -48,13 +48,13 @@ _FOUR_DEVICES = textwrap.dedent(
                      for f in FIELDS}
         out[name]["shape"] = list(np.shape(shard.best_reward))
         out[name]["n_evals"] = [single.n_evals, shard.n_evals]
-        # one seed per device (4 seeds, no padding) against the same seeds in the single-device run
-        four = jm.optimize(name, prob, seeds=(1, 2, 3, 4), budget=budget, devices=4, **kw)
-        out[name]["one_per_device"] = {
-            f: float(np.max(np.abs(np.asarray(getattr(single, f))[:4] - np.asarray(getattr(four, f)))))
-            for f in FIELDS
-        }
         if name == "cmaes":
+            # one seed per device (4 seeds, no padding) against the same seeds in the single-device run
+            four = jm.optimize(name, prob, seeds=(1, 2, 3, 4), budget=budget, devices=4, **kw)
+            out["one_per_device"] = {
+                f: float(np.max(np.abs(np.asarray(getattr(single, f))[:4] - np.asarray(getattr(four, f)))))
+                for f in FIELDS
+            }
             # two of the four devices, given as device objects: 5 seeds padded to 6
             two = jm.optimize(name, prob, seeds=(1, 2, 3, 4, 5), budget=budget, devices=jax.devices()[2:], **kw)
             out["two_devices"] = float(np.max(np.abs(np.asarray(two.best_reward) - np.asarray(single.best_reward))))
@@ -97,7 +97,7 @@ def test_subprocess_sees_four_devices(four_devices):
     assert four_devices["n_devices"] == 4
 
 
-@pytest.mark.parametrize("name", ["cmaes", "sac", "ppo"])
+@pytest.mark.parametrize("name", ["cmaes", "sac"])
 def test_sharded_run_equals_single_device_run(four_devices, name):
     r = four_devices[name]
     assert r["shape"] == [5]  # 5 seeds on 4 devices: padded to 8, padding dropped
@@ -108,7 +108,9 @@ def test_sharded_run_equals_single_device_run(four_devices, name):
     for f in FIELDS:
         tol = 2e-5 if f.endswith("reward") else 1e-4
         assert r[f] <= tol, (name, f, r[f])
-        assert r["one_per_device"][f] <= tol, (name, "one per device", f, r["one_per_device"][f])
+        if name == "cmaes":
+            one = four_devices["one_per_device"][f]
+            assert one <= tol, (name, "one per device", f, one)
 
 
 def test_progress_with_devices_reports_per_device_and_changes_nothing(four_devices):

@@ -32,7 +32,7 @@ import numpy as np
 
 from jaxmorph import _checks
 from jaxmorph.methods import registry
-from jaxmorph.problem import Problem
+from jaxmorph.problem import Problem, check_single_task
 
 __all__ = [
     "Evals",
@@ -83,6 +83,9 @@ class Method(NamedTuple):
       extras: optional ``(state, problem) -> pytree`` of small things to return from the final state
         (e.g. an RL agent's policy parameters, for contextual use); they appear in
         ``Result.extras`` with a leading seed axis. Keep it small: it is returned per seed.
+      pools: whether the method accepts a task pool (a problem whose task has batch shape
+        ``(K,)``: one policy for every task, as the RL agents do); a method that optimises one
+        design for one task refuses a pool with advice.
     """
 
     name: str
@@ -94,6 +97,25 @@ class Method(NamedTuple):
     default_budget: int | None = None
     config: Any = None
     extras: Callable | None = None
+    pools: bool = False
+
+
+def check_keys(keys) -> jax.Array:
+    """``keys`` as PRNG keys, one per seed: raw uint32 keys ``(S, 2)`` (threefry) or typed keys of shape
+    ``(S,)``; otherwise an error naming ``keys``."""
+    if isinstance(keys, jax.Array) and jnp.issubdtype(keys.dtype, jax.dtypes.prng_key):
+        if keys.ndim != 1 or keys.shape[0] < 1:
+            raise ValueError(f"keys must be a 1-D array of typed PRNG keys (one per seed), got shape {keys.shape}")
+        return keys
+    try:
+        arr = np.asarray(keys)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"keys must be PRNG keys of shape (S, 2), got {keys!r}") from exc
+    width = jax.eval_shape(lambda: jax.random.PRNGKey(0)).shape[-1]  # 2 for threefry (JAX's default)
+    if arr.dtype != np.uint32 or arr.ndim != 2 or arr.shape[1] != width or arr.shape[0] < 1:
+        raise ValueError(f"keys must be uint32 PRNG keys of shape (S, {width}) (jax.random.PRNGKey per seed), "
+                         f"got dtype {arr.dtype} and shape {arr.shape}")
+    return jnp.asarray(keys)
 
 
 def from_ask_tell(
@@ -169,11 +191,12 @@ class Result:
         """``optimum - reward`` per seed for BEST (``which="best"``) or GREEDY (``"greedy"``)."""
         _checks.check_choice("which", which, ("best", "greedy"))
         r = self.best_reward if which == "best" else self.greedy_reward
-        return float(optimum) - np.asarray(r)
+        return _checks.as_real("optimum", optimum) - np.asarray(r)
 
     def evals_to_gap(self, optimum: float, tol: float) -> np.ndarray:
         """Per seed, the number of evaluations until the best-so-far gap is ``<= tol`` (-1: never)."""
-        hit = (float(optimum) - np.asarray(self.curve)) <= tol
+        optimum, tol = _checks.as_real("optimum", optimum), _checks.as_real("tol", tol)
+        hit = (optimum - np.asarray(self.curve)) <= tol
         first = np.argmax(hit, axis=1) + 1
         return np.where(hit.any(axis=1), first, -1)
 
@@ -435,6 +458,9 @@ def solve_seeds(
     """
     if not isinstance(progress, bool):
         raise TypeError(f"progress must be True or False, got {progress!r}")
+    keys = check_keys(keys)
+    if not method.pools:
+        check_single_task(problem, f"method {method.name!r}")
     devices = None if devices is None else resolve_devices(devices)
     n_steps = n_steps_for_budget(method, budget, n_seeds=int(np.shape(keys)[0]))
     n_evals = method.init_evals + n_steps * method.evals_per_step

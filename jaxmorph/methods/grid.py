@@ -61,7 +61,9 @@ class GridConfig:
       points: total grid points (the default budget): the 1-D sweep's size, or ``side ** k`` for a
         ``k``-D grid (default 2025 = 45 x 45; odd, so the 1-D sweep contains phi = 45 deg).
       chunk: grid points evaluated per step (``None``: the largest divisor of ``points`` not above
-        1024).
+        1024); at most ``points``. A chunk that does not divide ``points`` wraps around in its last
+        step: the first grid points are evaluated again, and those evaluations count (the budget
+        pays for them), so a divisor wastes nothing.
     """
 
     points: int = struct.field(pytree_node=False, default=2025)
@@ -71,6 +73,9 @@ class GridConfig:
         _checks.check_int("points", self.points)
         if self.chunk is not None:
             _checks.check_int("chunk", self.chunk)
+            if self.chunk > self.points:
+                raise ValueError(f"chunk={self.chunk} must be <= points={self.points} (a step would evaluate "
+                                 "grid points more than once)")
 
     @property
     def chunk_size(self) -> int:

@@ -229,6 +229,7 @@ def make_method(agent: Agent, config: OffPolicyConfig) -> core.Method:
         default_budget=config.episodes,
         config=config,
         extras=lambda state, problem: agent.extras(state.params),
+        pools=True,
     )
 
 

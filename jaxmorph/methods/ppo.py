@@ -296,7 +296,7 @@ def build(config: PPOConfig) -> Method:
             "obs_scale": state.obs_scale,
         }
 
-    return Method("ppo", init, step, recommend, config.rollout, 0, config.episodes, config, extras)
+    return Method("ppo", init, step, recommend, config.rollout, 0, config.episodes, config, extras, pools=True)
 
 
 # ----------------------------------------------------------------------------------------------
