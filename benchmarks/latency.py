@@ -195,7 +195,7 @@ def main() -> None:
     floor = stats([timed_process([py, "-c", FLOOR], env)[0] for _ in range(args.repeats)])
     imp = stats([timed_process([py, "-c", "import jaxmorph"], env)[0] for _ in range(args.repeats)])
     print(f"{'import jax + one array op':<34} {floor[0]:6.2f} / {floor[1]:6.2f}")
-    print(f"{'import jaxmorph':<34} {imp[0]:6.2f} / {imp[1]:6.2f}   (+{imp[0] - floor[0]:.2f} over jax's min)")
+    print(f"{'import jaxmorph':<34} {imp[0]:6.2f} / {imp[1]:6.2f}   ({imp[0] - floor[0]:+.2f} s against the first row)")
 
     tmp = Path(tempfile.mkdtemp(prefix="jaxmorph-latency-"))
     data = tmp / "ellipse.npz"

@@ -99,6 +99,13 @@ def main() -> None:
             ratio = min(t_64, t_32) / t_j
             print(f"{name:<10} {b:>7} {t_compile:>10.3f} {b / t_j:>14.3e} {b / t_64:>13.3e} "
                   f"{b / t_32:>13.3e} {ratio:>6.1f}x   ({n_off} edge-ulp disagreements)")
+        # A design's reward depends on the batch it is evaluated in by float32 rounding only: XLA's
+        # code for a batch (the dot's order of additions, vectorised loops; blocks above 2,048)
+        # differs from its code for one design.
+        alone = jax.jit(lambda d: jax.lax.map(lambda x: jm.reward(x, task), d))(dj)
+        dev = np.abs(np.asarray(f(dj)) - np.asarray(alone))
+        print(f"{name:<10} batch {b}: |reward in the batch - reward alone| at most {dev.max():.1e} "
+              f"({int(np.sum(dev > 0))} of {b} designs differ at all)")
 
 
 if __name__ == "__main__":

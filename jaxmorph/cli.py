@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -21,6 +22,12 @@ from pathlib import Path
 def _die(msg: str) -> None:
     print(f"jaxmorph: error: {msg}", file=sys.stderr)
     raise SystemExit(2)
+
+
+def _io_error(exc: OSError) -> str:
+    """One line for a failed write or directory operation: the file and the cause."""
+    where = f"{exc.filename!s}" if exc.filename else "a file"
+    return f"cannot write {where}: {exc.strerror or exc}" + (" (the disk is full)" if exc.errno == 28 else "")
 
 
 def _seeds(values):
@@ -99,7 +106,9 @@ def _cache_command(args) -> int:
     from jaxmorph import cache
 
     try:
-        info = (cache.clear_cache if args.action == "clear" else cache.cache_info)(args.dir)
+        # the directory the commands use (not whatever JAX's own settings point at in this process)
+        where = cache.default_dir() if args.dir is None else args.dir
+        info = (cache.clear_cache if args.action == "clear" else cache.cache_info)(where)
     except (TypeError, ValueError) as exc:
         _die(f"--dir: {exc}")
     if args.action == "clear":
@@ -173,10 +182,13 @@ def _reproduce(args) -> int:
     from jaxmorph import report
 
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        _die(f"--out {str(out)!r} exists and is not a directory")
-    if out.is_dir() and any(out.iterdir()) and not args.force:
-        _die(f"--out {str(out)!r} exists and is not empty; pass --force to overwrite its files")
+    try:
+        if out.exists() and not out.is_dir():
+            _die(f"--out {str(out)!r} exists and is not a directory")
+        if out.is_dir() and any(out.iterdir()) and not args.force:
+            _die(f"--out {str(out)!r} exists and is not empty; pass --force to overwrite its files")
+    except OSError as exc:  # e.g. a name longer than the filesystem allows
+        _die(f"--out {str(out)!r}: {exc.strerror or exc}")
     seeds = _seeds(args.seeds) if args.seeds is not None else None
     overrides = {k: v for k, v in (("seeds", seeds), ("episodes", args.episodes)) if v is not None}
     try:
@@ -216,9 +228,13 @@ def _reproduce(args) -> int:
         print("writing tables, figures and summary.md ...", flush=True)
         paths = report.write_all(out, outcome, command="jaxmorph reproduce " + " ".join(args.argv))
     except KeyboardInterrupt:
+        _second_interrupt_exits()
         print(f"jaxmorph: interrupted after {time.perf_counter() - t0:.1f} s; the {len(written)} finished runs' "
               f"per-seed CSVs{' and ground_truth.csv' if truths else ''} in {out} are complete", file=sys.stderr)
         return 130
+    except OSError as exc:
+        _die(f"{_io_error(exc)}; the {len(written)} finished runs' per-seed CSVs"
+             f"{' and ground_truth.csv' if truths else ''} in {out} are complete")
     print(f"wrote {len(paths)} files to {out} (tables and figures {time.perf_counter() - t_fig:.1f} s)")
     print(f"wall time {outcome.wall_s:.1f} s for the {protocol.label} protocol "
           f"(jax {outcome.env['jax']} on {outcome.env['device']}; load {outcome.env['load']} at start, "
@@ -228,6 +244,30 @@ def _reproduce(args) -> int:
     if line:
         print(line)
     return 0
+
+
+_IN_PROCESS = threading.local()  # main(argv) called by a program, not from the command line
+
+
+def _second_interrupt_exits() -> None:
+    """After a first Ctrl-C on the command line: a second one ends the process at once with status
+    130 (skipping the interpreter's exit handlers, JAX's among them, which would print a
+    traceback). ``main(argv)`` called by a program leaves the program's own handler alone."""
+    import os
+    import signal
+
+    if getattr(_IN_PROCESS, "on", False):
+        return
+
+    def stop(signum, frame):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+
+    try:
+        signal.signal(signal.SIGINT, stop)
+    except ValueError:  # not the main thread: nothing to change
+        pass
 
 
 class _Parser(argparse.ArgumentParser):
@@ -293,10 +333,19 @@ def main(argv=None) -> int:
                          help="the cache directory (default: $JAXMORPH_CACHE_DIR, else $XDG_CACHE_HOME/jaxmorph, "
                               "else ~/.cache/jaxmorph)")
 
+    _IN_PROCESS.on = argv is not None
     argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0].startswith("-") and argv[0] not in ("-h", "--help"):
+        _die(f"unrecognized option {argv[0]!r}: the command comes first ({', '.join(sub.choices)}; "
+             "see `jaxmorph --help`)")
     args = parser.parse_args(argv)
-    with _cache_scope(args):
-        return _command(args, argv)
+    try:
+        with _cache_scope(args):
+            return _command(args, argv)
+    except KeyboardInterrupt:
+        _second_interrupt_exits()
+        print("jaxmorph: interrupted", file=sys.stderr)
+        return 130
 
 
 def _command(args, argv) -> int:

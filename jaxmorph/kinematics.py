@@ -27,6 +27,12 @@ __all__ = [
 ]
 
 
+#: The range of lengths in metres (link lengths, task sizes) the reward is defined on: a micrometre
+#: to a thousand kilometres. Every product and square the reward forms, down to ``L^4``, stays a
+#: normal float32 number there, so rewards and gradients are finite (see :mod:`jaxmorph.reward`).
+MIN_LENGTH, MAX_LENGTH = 1e-6, 1e6
+
+
 def safe_sqrt(x: jax.Array) -> jax.Array:
     """``sqrt(max(x, 0))`` whose gradient is finite everywhere (0 where ``x <= 0``)."""
     pos = x > 0

@@ -13,7 +13,7 @@ from jaxmorph import _struct as struct
 import jax
 
 from jaxmorph import _checks
-from jaxmorph.reward import REWARD_KINDS, Weights, reward_from_terms
+from jaxmorph.reward import REWARD_KINDS, Weights, check_relative, reward_from_terms
 from jaxmorph.spaces import BoxSpace, PhiSpace, Space
 from jaxmorph.tasks import Circle, Ellipse, Rectangle, Task, default_n_points
 
@@ -60,6 +60,7 @@ class Problem:
         if not isinstance(space, Space):
             raise TypeError(f"space must be a jaxmorph Space (BoxSpace, PhiSpace), got {space!r}")
         _checks.check_choice("reward kind", self.kind, REWARD_KINDS)
+        check_relative(self.task, self.kind)
         weights = Weights() if self.weights is None else self.weights
         if not isinstance(weights, Weights):
             raise TypeError(f"weights must be a jaxmorph.Weights or None, got {weights!r}")

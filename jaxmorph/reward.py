@@ -20,8 +20,11 @@ Numerics. ``sin theta2_k`` is computed as ``sqrt((r_max^2 - r_k^2)(r_k^2 - r_min
 behind a safe ``where`` (no ``arccos``), so every gradient is finite, including for unreachable
 samples, designs on band edges, ``L1 = L2`` and samples exactly at ``r_min`` or ``r_max``.
 
-Invalid designs (a non-positive or non-finite link length, or a non-finite theta2) give NaN inside
-``jit``, never a silent number; :func:`reward_checked` raises instead.
+Valid designs have link lengths in ``[MIN_LENGTH, MAX_LENGTH]`` = [1e-6 m, 1e6 m] (a micrometre to
+a thousand kilometres, the range task sizes must lie in too: every product and square the reward
+forms, down to ``L^4``, stays a normal number in float32 there, so the reward and its gradient are
+finite) and a finite theta2. Any other
+design gives NaN inside ``jit``, never a silent number; :func:`reward_checked` raises instead.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ import numpy as np
 from jax.experimental import checkify
 
 from jaxmorph import _checks
-from jaxmorph.kinematics import annulus_tolerance, safe_sqrt
+from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH, annulus_tolerance, safe_sqrt
 from jaxmorph.tasks import Task, default_n_points
 
 __all__ = [
@@ -167,7 +170,7 @@ def terms_from_radii(
     dtype = jnp.result_type(l1, l2, r2)
     l1 = jnp.asarray(l1, dtype)
     l2 = jnp.asarray(l2, dtype)
-    valid = (l1 > 0) & (l2 > 0) & jnp.isfinite(l1) & jnp.isfinite(l2)
+    valid = (l1 >= MIN_LENGTH) & (l1 <= MAX_LENGTH) & (l2 >= MIN_LENGTH) & (l2 <= MAX_LENGTH)
     l1e, l2e = l1[..., None], l2[..., None]
     rmax2 = (l1e + l2e) ** 2
     rmin2 = (l1e - l2e) ** 2
@@ -264,6 +267,18 @@ def _resolve(task: Any, n_points: Any, weights: Any) -> tuple[int | None, Weight
     return n, weights
 
 
+def check_relative(task: Task, kind: str) -> None:
+    """``kind="relative"`` divides by ``E[r^2] / 2``: refuse a user path whose points all sit at the
+    origin (``E[r^2] = 0``; a shape task's sizes are at least :data:`MIN_LENGTH`)."""
+    from jaxmorph.tasks import Points
+
+    if kind == "relative" and isinstance(task, Points) and _checks.is_checkable(task.xy):
+        xy = np.asarray(task.xy, np.float64)
+        if np.any(np.mean(np.sum(xy * xy, axis=-1), axis=-1) == 0):
+            raise ValueError("kind='relative' divides by E[r^2] / 2, and every point of this Points path is at "
+                             "the origin (E[r^2] = 0): use another reward kind or a path away from the base")
+
+
 def _check_temperature(temperature: Any) -> None:
     if temperature is not None:
         _checks.check_positive_finite("temperature", temperature)
@@ -354,6 +369,7 @@ def reward(
     Works under ``jax.jit``, ``jax.vmap`` and ``jax.grad`` (in design, task and weights).
     """
     _checks.check_choice("reward kind", kind, REWARD_KINDS)
+    check_relative(task, kind)
     return reward_from_terms(reward_terms(design, task, n_points, weights, temperature), kind)
 
 
@@ -369,12 +385,13 @@ def reward_checked(design: Any, task: Task, kind: str = "hybrid", **kwargs) -> j
 
     def f(d):
         l1, l2 = _split_design(d)
-        ok = (l1 > 0) & (l2 > 0) & jnp.isfinite(l1) & jnp.isfinite(l2) & jnp.isfinite(d[..., 2])
+        ok = ((l1 >= MIN_LENGTH) & (l1 <= MAX_LENGTH) & (l2 >= MIN_LENGTH) & (l2 <= MAX_LENGTH)
+              & jnp.isfinite(d[..., 2]))
         flat = jnp.reshape(d, (-1, 3))
         i = jnp.argmin(jnp.reshape(ok, (-1,)))
         checkify.check(
             jnp.all(ok),
-            "design must have finite link lengths L1, L2 > 0 and a finite theta2; "
+            f"design must have finite link lengths L1, L2 in [{MIN_LENGTH:g}, {MAX_LENGTH:g}] m and a finite theta2; "
             "design #{i} is (L1={a}, L2={b}, theta2={c})",
             i=i,
             a=flat[i, 0],

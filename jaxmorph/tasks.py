@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph import _checks
+from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH
 
 __all__ = ["Task", "Circle", "Ellipse", "Rectangle", "Points", "DEFAULT_N_POINTS"]
 
@@ -55,6 +56,15 @@ def _check_n(n: Any) -> int:
     return _checks.check_int("n_points", n, minimum=1)
 
 
+
+def _check_length_range(name: str, value) -> None:
+    """A task size outside [MIN_LENGTH, MAX_LENGTH] metres (where the reward is defined) is refused."""
+    if _checks.is_checkable(value):
+        arr = _checks.as_float_array(name, value)
+        if np.any(arr < MIN_LENGTH) or np.any(arr > MAX_LENGTH):
+            raise ValueError(f"{name} must lie in [{MIN_LENGTH:g}, {MAX_LENGTH:g}] m (where the reward is "
+                             f"defined in float32), got {_checks._short(value)}")
+
 class Task:
     """Base class of every task path. Subclasses are pytree dataclasses (:mod:`jaxmorph._struct`) whose fields are
     the pytree leaves, and define the geometry."""
@@ -78,6 +88,7 @@ class Task:
         """Validate a shape task: every size field finite and > 0, the centre a finite (x, y)."""
         for name in self._size_fields:
             _checks.check_positive_finite(name, getattr(self, name))
+            _check_length_range(name, getattr(self, name))
         _set(self, **{name: _leaf(getattr(self, name)) for name in self._size_fields},
              center=_check_center(self.center))
         try:

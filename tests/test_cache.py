@@ -24,12 +24,25 @@ import jaxmorph as jm
 from jaxmorph import cache
 
 
+_OPTIONS = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs",
+            "jax_persistent_cache_min_entry_size_bytes")
+
+
+@pytest.fixture(autouse=True)
+def restore_jax_cache():
+    """Every test here changes JAX's cache settings: put back what the test run had (the suite's
+    shared cache, tests/conftest.py)."""
+    before = {k: getattr(jax.config, k) for k in _OPTIONS}
+    yield
+    jm.disable_cache()  # also resets JAX's cache object, so that the directory below is used anew
+    for k, v in before.items():
+        jax.config.update(k, v)
+
+
 @pytest.fixture
 def jax_cache(tmp_path):
-    """JAX's compilation cache on in ``tmp_path / "cache"`` for one test, off afterwards."""
-    root = jm.enable_cache(tmp_path / "cache")
-    yield root
-    jm.disable_cache()
+    """JAX's compilation cache on in ``tmp_path / "cache"`` for one test."""
+    return jm.enable_cache(tmp_path / "cache")
 
 
 def listing(root):

@@ -26,8 +26,9 @@ def xdg(tmp_path, monkeypatch):
     home = tmp_path / "xdg"
     monkeypatch.setenv("XDG_CACHE_HOME", str(home))
     monkeypatch.delenv("JAXMORPH_CACHE_DIR", raising=False)
+    before = jax.config.jax_compilation_cache_dir
     yield home
-    assert jax.config.jax_compilation_cache_dir is None  # main() left JAX's cache as it found it
+    assert jax.config.jax_compilation_cache_dir == before  # main() left JAX's cache as it found it
 
 
 def listing(root: Path):
@@ -122,11 +123,14 @@ def test_cache_info_and_clear(xdg, capsys):
     root = xdg / "jaxmorph"
     assert cli.main(["cache", "info"]) == 0
     assert capsys.readouterr().out.splitlines() == [f"location: {root}", "entries:  0", "size:     0 bytes (0.0 MiB)"]
+    before = {k: getattr(jax.config, k) for k in cli._JAX_CACHE_OPTIONS}
     jm.enable_cache(root)  # fill it as a run would
     try:
         jax.jit(lambda x: x * 11 + 2)(jax.numpy.ones(4)).block_until_ready()
     finally:
         jm.disable_cache()
+        for k, v in before.items():
+            jax.config.update(k, v)
     (root / "keep.txt").write_text("mine")  # not an entry: clear leaves it
     n, size, _ = listing(root)
     size -= len("mine")
@@ -204,3 +208,27 @@ def test_seeds_do_not_wrap_and_bad_seeds_and_budgets_exit_2(capsys):
         err = capsys.readouterr().err
         assert words in err and "Traceback" not in err
 
+
+
+def test_optimize_compiles_each_program_once_and_a_second_run_compiles_nothing(capsys):
+    compiled = []
+
+    def listen(event, duration, fun_name=None, **kw):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiled.append(fun_name)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        argv = ["optimize", "--method", "pso", "--problem", "rectangle", "--seeds", "3", "4", "--budget", "95",
+                "--no-cache"]
+        assert cli.main(argv) == 0
+        first = list(compiled)
+        assert cli.main(argv) == 0
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    # the method's program and the float64 re-scoring once each (the best and the greedy actions
+    # share one program); besides them only JAX's staging of host arrays (keys, actions)
+    assert first.count("jit(_solve_seeds)") == 1 and first.count("jit(_score)") == 1
+    assert set(first) == {"jit(_solve_seeds)", "jit(_score)", "jit(stage)"}
+    assert compiled == first  # the second run: every program from jit's cache
+    capsys.readouterr()

@@ -9,9 +9,11 @@ same output directory in the reproduction notebook instead of running the protoc
 from __future__ import annotations
 
 import csv
+import errno
 import math
 import os
 import re
+import signal
 import subprocess
 import sys
 import textwrap
@@ -28,6 +30,8 @@ import jaxmorph as jm
 from jaxmorph import cli
 from jaxmorph import experiments as ex
 from jaxmorph import report
+
+ROOT = Path(__file__).resolve().parents[1]
 
 CIRCLE_ROWS = ["SAC", "DDPG", "PPO", "Grid", "PSO", "BO", "CMA-ES", "Gradient"]
 SHAPE_ROWS = ["SAC", "DDPG", "PPO", "CMA-ES", "PSO", "Gradient"]
@@ -329,6 +333,58 @@ def test_ctrl_c_keeps_the_finished_runs_csvs_complete(tmp_path, capsys, monkeypa
         assert all(len(r) == 12 and all(v != "" for v in r.values()) for r in rows)
     _, rows = read_csv(out / "ground_truth.csv")
     assert [r["task"] for r in rows] == ["circle"]
+
+
+def test_a_full_disk_ends_with_one_line_naming_the_file_and_keeps_what_was_written(tmp_path, capsys, monkeypatch):
+    """ENOSPC on the third file written (after ground_truth.csv and a first run's CSV)."""
+    tiny = ex.Protocol(seeds=(1, 2), episodes=128, tasks=("circle",), circle_methods=("grid", "gradient", "cmaes"),
+                       label="tiny")
+    monkeypatch.setattr(ex, "quick", lambda **kw: tiny)
+    real_fsync, calls = report.os.fsync, []
+
+    def fsync(fd):
+        calls.append(fd)
+        if len(calls) == 3:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real_fsync(fd)
+
+    monkeypatch.setattr(report.os, "fsync", fsync)
+    out = tmp_path / "out"
+    code, _, err = run_cli(["reproduce", "--out", str(out), "--quick"], capsys)
+    monkeypatch.undo()
+    lines = err.strip().splitlines()
+    assert code == 2 and lines[-1].startswith("jaxmorph: error: cannot write ")
+    assert "No space left on device (the disk is full)" in lines[-1] and "1 finished runs' per-seed CSVs" in lines[-1]
+    failed = Path(lines[-1].split("cannot write ")[1].split(":")[0])
+    assert failed.parent == out and not failed.exists()
+    names = sorted(p.name for p in out.iterdir())  # no temporary file; the two written files intact
+    assert len(names) == 2 and "ground_truth.csv" in names and not any(n.endswith(".tmp") for n in names)
+    (run_csv,) = [out / n for n in names if n != "ground_truth.csv"]
+    _, rows = read_csv(run_csv)
+    assert [r["seed"] for r in rows] == ["1", "2"] and all(v != "" for r in rows for v in r.values())
+    assert [r["task"] for r in read_csv(out / "ground_truth.csv")[1]] == ["circle"]
+
+
+def test_an_out_name_too_long_for_the_filesystem_exits_2_naming_it(tmp_path, capsys):
+    long = tmp_path / ("x" * 300)
+    code, _, err = run_cli(["reproduce", "--out", str(long), "--quick"], capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "--out" in err and "x" * 300 in err and "too long" in err
+
+
+def test_a_second_ctrl_c_exits_130_at_once_without_a_traceback(tmp_path):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.Popen([sys.executable, "-m", "jaxmorph.cli", "reproduce", "--out", str(tmp_path / "out"),
+                             "--quick", "--no-cache"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env, cwd=ROOT)
+    assert proc.stdout.readline().startswith("jaxmorph reproduce (quick)")  # running
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGINT)  # the runs in flight keep the process until they finish ...
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)  # ... unless asked again
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err[-2000:]
+    assert "interrupted" in err and "Traceback" not in err and "Exception ignored" not in err
 
 
 # ----------------------------------------------------------------------------------------------

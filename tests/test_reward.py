@@ -544,7 +544,7 @@ def test_no_nan_on_random_and_boundary_designs(rng):
         b, a = (float(x) for x in HYP_POINTS[name].band())
         special = [[a / 2, a / 2, np.pi], [b / 2, b / 2, 0.0], [0.05, 0.05, 0.0], [0.6, 0.6, np.pi],
                    [0.05, 0.6, 0.0], [0.6, 0.05, np.pi]]
-        if a > b:  # band-match (for the circle it has L2 = 0, an invalid design)
+        if (a - b) / 2 >= 1e-6:  # band-match (for the circle L2 = (a - b) / 2 is 0 or an ulp: not a length)
             special.append([(a + b) / 2, (a - b) / 2, 0.0])
         for x in np.concatenate([d, np.asarray(special, np.float32)]):
             assert_finite_everywhere(x, name)
