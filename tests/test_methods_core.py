@@ -36,16 +36,29 @@ def test_result_shapes_and_consistency(ellipse):
     np.testing.assert_allclose(ellipse.design(res.best_action), res.best_design, atol=1e-7)
 
 
-def test_seeds_equal_single_calls(ellipse):
-    many = jm.optimize("random", ellipse, seeds=(1, 2, 3, 4, 5), budget=320)
-    for i, s in enumerate((1, 2, 3, 4, 5)):
-        one = jm.optimize("random", ellipse, seeds=(s,), budget=320)
-        chex.assert_trees_all_close(
-            jax.tree_util.tree_map(lambda x: x[i], many),
-            jax.tree_util.tree_map(lambda x: x[0], one),
-            atol=1e-6,  # float32 reductions may round differently at another batch size
-            rtol=0,
-        )
+@pytest.mark.parametrize(
+    "name, kw, first",
+    [("random", dict(budget=320), 320), ("grid", dict(points=81), 81), ("cmaes", dict(budget=120), 12),
+     ("ppo", dict(budget=256, widths=(16, 16), rollout=64, minibatch_size=32, epochs=2), 64)],
+)
+def test_a_seeds_run_alone_first_last_or_among_seven_others_differs_by_rounding_only(ellipse, name, kw, first):
+    """A seed's evaluations before any feedback (``first``: all of them for random search and the
+    grid) agree to float32 rounding whatever batch the seed is in; XLA's CPU code depends on the
+    number of seeds vmapped together, so they need not agree bit for bit (docs/methods.md, "Seeds
+    and batches")."""
+    kw = dict(kw)
+    budget = kw.pop("budget", None)
+
+    def run(seeds):
+        res = jm.optimize(name, ellipse, seeds=seeds, budget=budget, **kw)
+        return np.asarray(res.rewards)[seeds.index(5), :first], float(res.best_reward[seeds.index(5)])
+
+    alone, best = run((5,))
+    for seeds in [(5, 9), (9, 5), (1, 2, 3, 5, 6, 7, 8, 4)]:
+        other, other_best = run(seeds)
+        np.testing.assert_allclose(other, alone, rtol=0, atol=4e-6)
+        if first == budget or name == "grid":  # no feedback: the whole run, BEST included
+            assert abs(other_best - best) <= 4e-6
 
 
 def test_same_key_identical_and_different_keys_differ(ellipse):
