@@ -219,7 +219,7 @@ def main() -> None:
     cols = ("jax", "jaxmorph", "trace", "lower", "compile", "run", "truth", "rescore", "rest", "total")
     print("(trace, lower, compile: the method's program; truth and rescore: the whole calls, compiles included; "
           "rest: interpreter start and exit, parsing, printing)")
-    print(f"{'method':<10}" + "".join(f"{c:>9}" for c in cols) + "   programs compiled (XLA seconds)")
+    print(f"{'method':<10}" + "".join(f"{c:>9}" for c in cols) + f"{'HLO ops':>9}   programs compiled (XLA seconds)")
     for m in methods:
         cmd = [py, "-c", PROFILE, "optimize", "--method", m, "--problem", "ellipse", "--seeds", "1",
                "--cache", str(tmp / f"{m}-profile")]
@@ -231,8 +231,21 @@ def main() -> None:
                  sp.get("ground truth", 0.0), sp.get("re-scoring", 0.0)]
         rest = total - sum(parts)
         progs = ", ".join(f"{k} {v:.2f}" for k, v in sorted(d["compile"].items(), key=lambda kv: -kv[1]))
-        print(f"{m:<10}" + "".join(f"{v:9.2f}" for v in parts + [rest, total]) + f"   {progs}", flush=True)
+        print(f"{m:<10}" + "".join(f"{v:9.2f}" for v in parts + [rest, total]) + f"{hlo_ops(m):>9}   {progs}",
+              flush=True)
     print(f"jax {_common.version('jax')}, jaxmorph from {Path(jm.__file__).parent}")
+
+
+def hlo_ops(method: str) -> int:
+    """Operations in the lowered (StableHLO) program of ``method`` on the paper's ellipse, 1 seed,
+    default budget: the size of what XLA compiles."""
+    import jaxmorph as jm
+    from jaxmorph.methods import core, registry
+
+    m = registry.get_method(method)
+    n_steps = core.n_steps_for_budget(m, None, n_seeds=1)
+    text = core._solve_seeds_jit.lower(m, n_steps, jm.problems.paper("ellipse"), core.keys_from_seeds((1,))).as_text()
+    return sum(" = stablehlo." in line or " = \"stablehlo." in line for line in text.splitlines())
 
 
 def peer_row(method, py, data, repeats, env) -> str:

@@ -373,33 +373,39 @@ def reward(
     return reward_from_terms(reward_terms(design, task, n_points, weights, temperature), kind)
 
 
-def reward_checked(design: Any, task: Task, kind: str = "hybrid", **kwargs) -> jax.Array:
+def _checked(design, task, kind, n_points, weights, temperature):
+    l1, l2 = _split_design(design)
+    ok = (l1 >= MIN_LENGTH) & (l1 <= MAX_LENGTH) & (l2 >= MIN_LENGTH) & (l2 <= MAX_LENGTH) & jnp.isfinite(design[..., 2])
+    flat = jnp.reshape(design, (-1, 3))
+    i = jnp.argmin(jnp.reshape(ok, (-1,)))
+    checkify.check(
+        jnp.all(ok),
+        f"design must have finite link lengths L1, L2 in [{MIN_LENGTH:g}, {MAX_LENGTH:g}] m and a finite theta2; "
+        "design #{i} is (L1={a}, L2={b}, theta2={c})",
+        i=i, a=flat[i, 0], b=flat[i, 1], c=flat[i, 2],
+    )
+    return reward_from_terms(_terms_jit(design, task, n_points, weights, temperature), kind)
+
+
+# compiled once per structure (task class, kind, sample count, shapes), like reward itself
+_checked_jit = jax.jit(checkify.checkify(_checked), static_argnums=(2, 3))
+
+
+def reward_checked(
+    design: Any, task: Task, kind: str = "hybrid", n_points: int | None = None, weights: Weights | None = None,
+    temperature: float | None = None,
+) -> jax.Array:
     """Like :func:`reward`, but raises if a design is invalid, even for a traced computation.
 
     Uses ``jax.experimental.checkify``: the check runs inside the compiled function and the error
     is thrown on return, naming the first offending design. For debugging; :func:`reward` is the
     fast path.
     """
-
     _split_design(design)  # a host design's type and shape, before JAX converts it
-
-    def f(d):
-        l1, l2 = _split_design(d)
-        ok = ((l1 >= MIN_LENGTH) & (l1 <= MAX_LENGTH) & (l2 >= MIN_LENGTH) & (l2 <= MAX_LENGTH)
-              & jnp.isfinite(d[..., 2]))
-        flat = jnp.reshape(d, (-1, 3))
-        i = jnp.argmin(jnp.reshape(ok, (-1,)))
-        checkify.check(
-            jnp.all(ok),
-            f"design must have finite link lengths L1, L2 in [{MIN_LENGTH:g}, {MAX_LENGTH:g}] m and a finite theta2; "
-            "design #{i} is (L1={a}, L2={b}, theta2={c})",
-            i=i,
-            a=flat[i, 0],
-            b=flat[i, 1],
-            c=flat[i, 2],
-        )
-        return reward(d, task, kind, **kwargs)
-
-    err, out = checkify.checkify(jax.jit(f))(design)
+    _checks.check_choice("reward kind", kind, REWARD_KINDS)
+    check_relative(task, kind)
+    n, weights = _resolve(task, n_points, weights)
+    _check_temperature(temperature)
+    err, out = _checked_jit(jnp.asarray(design), task, kind, n, weights, temperature)
     err.throw()
     return out

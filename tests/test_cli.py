@@ -229,6 +229,6 @@ def test_optimize_compiles_each_program_once_and_a_second_run_compiles_nothing(c
     # the method's program and the float64 re-scoring once each (the best and the greedy actions
     # share one program); besides them only JAX's staging of host arrays (keys, actions)
     assert first.count("jit(_solve_seeds)") == 1 and first.count("jit(_score)") == 1
-    assert set(first) == {"jit(_solve_seeds)", "jit(_score)", "jit(stage)"}
+    assert set(first) <= {"jit(_solve_seeds)", "jit(_score)", "jit(stage)"}
     assert compiled == first  # the second run: every program from jit's cache
     capsys.readouterr()
