@@ -23,8 +23,8 @@ samples, designs on band edges, ``L1 = L2`` and samples exactly at ``r_min`` or 
 Valid designs have link lengths in ``[MIN_LENGTH, MAX_LENGTH]`` = [1e-6 m, 1e6 m] (a micrometre to
 a thousand kilometres, the range task sizes must lie in too: every product and square the reward
 forms, down to ``L^4``, stays a normal number in float32 there, so the reward and its gradient are
-finite) and a finite theta2. Any other
-design gives NaN inside ``jit``, never a silent number; :func:`reward_checked` raises instead.
+finite) and a finite theta2. Any other design gives NaN inside ``jit``, never a silent number;
+:func:`reward_checked` raises instead.
 """
 
 from __future__ import annotations
@@ -97,8 +97,8 @@ class Terms(NamedTuple):
 
 def _split_design(design: Any) -> tuple[jax.Array, jax.Array]:
     if not isinstance(design, jax.Array):  # host data: real numbers only, of one rectangular shape
-        design = _checks.as_float_array("design", design) if not isinstance(design, np.ndarray) or \
-            design.dtype.kind not in "iuf" else design
+        if not (isinstance(design, np.ndarray) and design.dtype.kind in "iuf"):
+            design = _checks.as_float_array("design", design)
     elif not (jnp.issubdtype(design.dtype, jnp.floating) or jnp.issubdtype(design.dtype, jnp.integer)):
         raise TypeError(f"design must hold real numbers, got a JAX array of dtype {design.dtype}")
     shape = jnp.shape(design)

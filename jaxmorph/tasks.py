@@ -56,7 +56,6 @@ def _check_n(n: Any) -> int:
     return _checks.check_int("n_points", n, minimum=1)
 
 
-
 def _check_length_range(name: str, value) -> None:
     """A task size outside [MIN_LENGTH, MAX_LENGTH] metres (where the reward is defined) is refused."""
     if _checks.is_checkable(value):
@@ -64,6 +63,7 @@ def _check_length_range(name: str, value) -> None:
         if np.any(arr < MIN_LENGTH) or np.any(arr > MAX_LENGTH):
             raise ValueError(f"{name} must lie in [{MIN_LENGTH:g}, {MAX_LENGTH:g}] m (where the reward is "
                              f"defined in float32), got {_checks._short(value)}")
+
 
 class Task:
     """Base class of every task path. Subclasses are pytree dataclasses (:mod:`jaxmorph._struct`) whose fields are
