@@ -64,6 +64,12 @@ def _short_any(value: Any) -> str:
     return text if len(text) <= 80 else text[:77] + "..."
 
 
+def check_real_type(name: str, value: Any) -> None:
+    """A TypeError naming ``name`` unless ``value`` is a Python or NumPy real number (not a bool)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {value!r} ({type(value).__name__})")
+
+
 def as_real(name: str, value: Any) -> float:
     """A real scalar (Python or NumPy number, or a 0-d real array) as a float, else a TypeError."""
     arr = as_float_array(name, value)

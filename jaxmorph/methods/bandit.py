@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmorph import contextual
+from jaxmorph import _checks, contextual
 from jaxmorph.problem import Problem
 
 __all__ = [
@@ -213,7 +213,7 @@ def check_real(name: str, value: Any, low: float | None = None, high: float | No
     scalars are checked, anything else but a bool or a string passes unchecked.
     """
     if isinstance(value, (bool, np.bool_, str, bytes)):
-        raise TypeError(f"{name} must be a real number, got {value!r} ({type(value).__name__})")
+        _checks.check_real_type(name, value)  # raises
     if not isinstance(value, numbers.Real):
         return
     if math.isnan(value) or (math.isinf(value) and not allow_inf):

@@ -123,7 +123,7 @@ class CMAESConfig:
         sigmas = (self.sigma_init, self.sigma_min, self.sigma_max)
         if _checks.is_concrete(sigmas):  # not traced (a sweep) nor placeholders (unflatten)
             for name in ("sigma_init", "sigma_min", "sigma_max"):
-                _check_real(name, getattr(self, name))
+                _checks.check_real_type(name, getattr(self, name))
                 _checks.check_positive_finite(name, getattr(self, name))
             if not self.sigma_min < self.sigma_max:
                 raise ValueError(
@@ -140,18 +140,13 @@ class CMAESConfig:
             raise TypeError(f"active must be a bool, got {self.active!r}")
         _checks.check_choice("bounds", self.bounds, BOUNDS)
         if self.max_condition is not None and _checks.is_concrete(self.max_condition):
-            _check_real("max_condition", self.max_condition)
+            _checks.check_real_type("max_condition", self.max_condition)
             if not (math.isfinite(self.max_condition) and self.max_condition > 1):
                 raise ValueError(f"max_condition must be finite and > 1, got {self.max_condition!r}")
 
     @property
     def n_parents(self) -> int:
         return self.popsize // 2 if self.mu is None else self.mu
-
-
-def _check_real(name, value):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"{name} must be a real number, got {value!r} ({type(value).__name__})")
 
 
 class Strategy(NamedTuple):

@@ -39,7 +39,6 @@ from typing import NamedTuple
 from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from jaxmorph import _checks
 from jaxmorph.methods.core import Evals, Method, nan_to_neginf
@@ -83,8 +82,7 @@ class PSOConfig:
             value = getattr(self, name)
             if not _checks.is_concrete(value):  # traced (a sweep) or a placeholder (unflatten)
                 continue
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-                raise TypeError(f"{name} must be a real number, got {value!r} ({type(value).__name__})")
+            _checks.check_real_type(name, value)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
         _checks.check_choice("velocity_units", self.velocity_units, VELOCITY_UNITS)
