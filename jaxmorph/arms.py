@@ -74,7 +74,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph import _checks
-from jaxmorph.kinematics import safe_sqrt
+from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH, safe_sqrt
 from jaxmorph.reward import Terms, penalties, reach_indicator
 from jaxmorph.spaces import Space
 
@@ -386,7 +386,7 @@ def inverse_kinematics(lengths, points, start=None, offsets=None, config: IKConf
 def _terms1(lengths, start, extra_ok, r2, weight, lo, hi, msr, weights, temperature, cfg):
     """Terms of one arm on one task's squared radii ``(M,)`` with multiplicities ``weight``."""
     dtype = r2.dtype
-    valid = jnp.all(lengths > 0) & jnp.all(jnp.isfinite(lengths)) & extra_ok
+    valid = jnp.all((lengths >= MIN_LENGTH) & (lengths <= MAX_LENGTH)) & extra_ok  # NaN-safe: NaN fails both
     safe_l = jnp.where(valid, lengths, 0.1)  # keep NaN out of the IK (and its gradient)
     safe_start = jnp.where(valid, start, 0.0)
     rmin, rmax = annulus(safe_l)
@@ -430,7 +430,9 @@ def nlink_terms(design, n, offsets, task, weights, temperature, r2, weight, conf
       config: :class:`IKConfig`.
 
     Returns:
-      :class:`~jaxmorph.reward.Terms` with the broadcast of the design and task batch shapes.
+      :class:`~jaxmorph.reward.Terms` with the broadcast of the design and task batch shapes; NaN
+      for a design with a link length outside [1e-6, 1e6] m (as the 2R reward) or a non-finite
+      offset.
     """
     design = jnp.asarray(design)
     if not jnp.issubdtype(design.dtype, jnp.floating):
