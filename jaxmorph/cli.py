@@ -149,7 +149,8 @@ def _run(method: str, problem_name: str, seeds, budget, x64: bool) -> int:
     print(f"{method} on the paper's {problem_name} ({problem.task!r}), reward {problem.kind!r}, "
           f"{len(seeds)} seeds x {res.n_evals} evaluations in one jit call "
           f"({'float64' if x64 else 'float32'}): {t_run:.2f} s (incl. compile)")
-    print(f"true optimum (dense grid + zoom in float64, {gt.n_evals} evaluations, {t_gt:.2f} s): "
+    how = {"stored": "stored with the package", "reused": "found earlier"}.get(gt.source, f"{t_gt:.2f} s")
+    print(f"true optimum (dense grid + zoom in float64, {gt.n_evals} evaluations, {how}): "
           f"L1={gt.design[0]:.5f} m  L2={gt.design[1]:.5f} m  reward={gt.reward:.6f}")
     print("rewards and gaps below: each returned design scored in float64")
     d = res.canonical_designs("best")

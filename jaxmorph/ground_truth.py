@@ -36,12 +36,16 @@ __all__ = ["GroundTruth", "optimum", "score"]
 
 
 class GroundTruth(NamedTuple):
-    """The optimum of a problem: action ``(dim,)``, canonical design ``(3,)`` (L1 >= L2), reward."""
+    """The optimum of a problem: action ``(dim,)``, canonical design ``(3,)`` (L1 >= L2), reward,
+    the evaluations its search took, and where it came from: ``"searched"`` (just now),
+    ``"stored"`` (a paper problem's optimum shipped with the package) or ``"reused"`` (found
+    earlier in this process)."""
 
     action: np.ndarray
     design: np.ndarray
     reward: float
     n_evals: int
+    source: str = "searched"
 
 
 @partial(jax.jit, static_argnums=(2,))
@@ -105,7 +109,7 @@ def _known(key):
             if key == (_fingerprint(prob), _stored_settings(len(prob.space.effective_dims))):
                 _KNOWN[key] = GroundTruth(
                     np.array([float.fromhex(v) for v in action]), np.array([float.fromhex(v) for v in design]),
-                    float.fromhex(reward), n_evals)
+                    float.fromhex(reward), n_evals, "stored")
     gt = _KNOWN.get(key)
     # copies: a caller may write into the arrays it is given
     return None if gt is None else gt._replace(action=gt.action.copy(), design=gt.design.copy())
@@ -170,8 +174,7 @@ def optimum(
     if key is not None:
         if len(_KNOWN) >= _KNOWN_MAX:
             _KNOWN.pop(next(iter(_KNOWN)))
-        _KNOWN[key] = gt
-        return _known(key)
+        _KNOWN[key] = gt._replace(action=gt.action.copy(), design=gt.design.copy(), source="reused")
     return gt
 
 

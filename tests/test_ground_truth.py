@@ -58,6 +58,7 @@ def test_the_stored_paper_optima_are_what_the_search_finds_bit_for_bit(name):
     stored = optimum(jm.problems.paper(name), x64=True)
     found = optimum(jm.problems.paper(name), x64=True, reuse=False)
     assert stored.reward == found.reward and stored.n_evals == found.n_evals
+    assert (stored.source, found.source) == ("stored", "searched")
     np.testing.assert_array_equal(stored.action, found.action)
     np.testing.assert_array_equal(stored.design, found.design)
 
@@ -73,6 +74,7 @@ def test_an_optimum_is_searched_once_per_problem_and_settings(monkeypatch):
     first.design[:] = 0.0  # a caller writing into its arrays changes nothing stored
     again = optimum(jm.problems.paper("ellipse", n_points=90), resolution=41, tol=1e-6)  # an equal problem
     assert len(calls) == 1 and again.reward == first.reward and again.design[0] > 0
+    assert (first.source, again.source) == ("searched", "reused")
     optimum(prob, resolution=41, tol=1e-5)  # other settings
     optimum(jm.problems.paper("ellipse", n_points=91), resolution=41, tol=1e-6)  # another problem
     optimum(prob.replace(task=jm.Ellipse(0.4, 0.26)), resolution=41, tol=1e-6)  # another value
