@@ -229,10 +229,9 @@ def _reproduce(args) -> int:
         print("writing tables, figures and summary.md ...", flush=True)
         paths = report.write_all(out, outcome, command="jaxmorph reproduce " + " ".join(args.argv))
     except KeyboardInterrupt:
-        _second_interrupt_exits()
         print(f"jaxmorph: interrupted after {time.perf_counter() - t0:.1f} s; the {len(written)} finished runs' "
               f"per-seed CSVs{' and ground_truth.csv' if truths else ''} in {out} are complete", file=sys.stderr)
-        return 130
+        return _interrupted()
     except OSError as exc:
         _die(f"{_io_error(exc)}; the {len(written)} finished runs' per-seed CSVs"
              f"{' and ground_truth.csv' if truths else ''} in {out} are complete")
@@ -250,25 +249,19 @@ def _reproduce(args) -> int:
 _IN_PROCESS = threading.local()  # main(argv) called by a program, not from the command line
 
 
-def _second_interrupt_exits() -> None:
-    """After a first Ctrl-C on the command line: a second one ends the process at once with status
-    130 (skipping the interpreter's exit handlers, JAX's among them, which would print a
-    traceback). ``main(argv)`` called by a program leaves the program's own handler alone."""
-    import os
-    import signal
-
+def _interrupted(code: int = 130) -> int:
+    """After Ctrl-C (its message printed): on the command line, end the process at once with
+    ``code``, without waiting for runs in flight (their results are not written; what is on disk
+    is complete) and without the interpreter's exit handlers, JAX's among them, which print a
+    traceback when a second Ctrl-C interrupts them. ``main(argv)`` called by a program returns
+    ``code`` instead."""
     if getattr(_IN_PROCESS, "on", False):
-        return
+        return code
+    import os
 
-    def stop(signum, frame):
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(130)
-
-    try:
-        signal.signal(signal.SIGINT, stop)
-    except ValueError:  # not the main thread: nothing to change
-        pass
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -344,9 +337,8 @@ def main(argv=None) -> int:
         with _cache_scope(args):
             return _command(args, argv)
     except KeyboardInterrupt:
-        _second_interrupt_exits()
         print("jaxmorph: interrupted", file=sys.stderr)
-        return 130
+        return _interrupted()
 
 
 def _command(args, argv) -> int:

@@ -372,19 +372,26 @@ def test_an_out_name_too_long_for_the_filesystem_exits_2_naming_it(tmp_path, cap
     assert "--out" in err and "x" * 300 in err and "too long" in err
 
 
-def test_a_second_ctrl_c_exits_130_at_once_without_a_traceback(tmp_path):
+def test_ctrl_c_on_the_command_line_exits_130_at_once_without_a_traceback(tmp_path):
+    """The runs in flight are not waited for (their results would not be written), and a second
+    Ctrl-C finds nothing left to interrupt: no exit handler prints a traceback."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.Popen([sys.executable, "-m", "jaxmorph.cli", "reproduce", "--out", str(tmp_path / "out"),
-                             "--quick", "--no-cache"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env, cwd=ROOT)
-    assert proc.stdout.readline().startswith("jaxmorph reproduce (quick)")  # running
-    time.sleep(1.0)
-    proc.send_signal(signal.SIGINT)  # the runs in flight keep the process until they finish ...
-    time.sleep(0.5)
-    proc.send_signal(signal.SIGINT)  # ... unless asked again
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err[-2000:]
-    assert "interrupted" in err and "Traceback" not in err and "Exception ignored" not in err
+    for second in (False, True):
+        proc = subprocess.Popen([sys.executable, "-m", "jaxmorph.cli", "reproduce", "--out", str(tmp_path / str(second)),
+                                 "--quick", "--no-cache"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                env=env, cwd=ROOT)
+        assert proc.stdout.readline().startswith("jaxmorph reproduce (quick)")  # running: compiling runs
+        time.sleep(1.0)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        if second:
+            time.sleep(0.2)
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 130, err[-2000:]
+        assert time.monotonic() - t0 < 3  # not after the runs in flight (each compiles for seconds)
+        assert "interrupted" in err and "Traceback" not in err and "Exception ignored" not in err
 
 
 # ----------------------------------------------------------------------------------------------
