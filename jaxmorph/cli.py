@@ -192,6 +192,13 @@ def _reproduce(args) -> int:
         _die(f"--out {str(out)!r}: {exc.strerror or exc}")
     seeds = _seeds(args.seeds) if args.seeds is not None else None
     overrides = {k: v for k, v in (("seeds", seeds), ("episodes", args.episodes)) if v is not None}
+    if args.methods is not None:
+        unknown = [m for m in args.methods if m not in ex.CIRCLE_METHODS + ex.SHAPE_METHODS]
+        if unknown or len(set(args.methods)) != len(args.methods):
+            _die(f"--methods: give distinct names of the protocol's methods ({', '.join(ex.CIRCLE_METHODS)}), "
+                 f"got {args.methods}")
+        overrides["circle_methods"] = tuple(m for m in ex.CIRCLE_METHODS if m in args.methods)
+        overrides["shape_methods"] = tuple(m for m in ex.SHAPE_METHODS if m in args.methods)
     try:
         protocol = ex.quick(**overrides) if args.quick else ex.Protocol(**overrides)
     except (ValueError, TypeError) as exc:
@@ -291,6 +298,8 @@ def _reproduce_parser(sub):
     p.add_argument("--episodes", type=int, default=None, metavar="N",
                    help="RL episodes per seed, also the evaluation budget of CMA-ES/PSO/gradient on the "
                         "ellipse and rectangle (default: 5000; at least 128)")
+    p.add_argument("--methods", nargs="+", default=None, metavar="METHOD",
+                   help="run only these of the protocol's methods, on each task that has them (default: all)")
     p.add_argument("--force", action="store_true", help="write into an existing non-empty --out directory")
     _add_cache(p)
     return p

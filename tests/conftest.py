@@ -184,11 +184,18 @@ def paper_truth():
 # ----------------------------------------------------------------------------------------------
 # The quick reproduction, once per session (test_reproduce.py and test_notebooks.py read it).
 
+#: The methods of the session's quick reproduction: one RL agent, the grid and two searches cover
+#: every kind of run, table and figure; each method is tested on its own in its test module.
+QUICK_METHODS = ("sac", "grid", "cmaes", "gradient")
+
+
 @pytest.fixture(scope="session")
 def quick_reproduce(tmp_path_factory) -> dict:
-    """`jaxmorph reproduce --out DIR --quick`, once per session: ``{out, rc, stdout, stderr, seconds}``
-    (its default compilation cache in a temporary ``XDG_CACHE_HOME``, not the real home)."""
+    """`jaxmorph reproduce --out DIR --quick --methods QUICK_METHODS`, once per session:
+    ``{out, rc, stdout, stderr, seconds, protocol}`` (its default compilation cache in a temporary
+    ``XDG_CACHE_HOME``, not the real home)."""
     from jaxmorph import cli
+    from jaxmorph import experiments as ex
 
     out = tmp_path_factory.mktemp("reproduce") / "quick"
     env = {k: v for k, v in os.environ.items() if k != "JAXMORPH_CACHE_DIR"}
@@ -196,5 +203,8 @@ def quick_reproduce(tmp_path_factory) -> dict:
     buf, err, t0 = io.StringIO(), io.StringIO(), time.perf_counter()
     with mock.patch.dict(os.environ, env, clear=True), contextlib.redirect_stdout(buf), \
             contextlib.redirect_stderr(err):
-        rc = cli.main(["reproduce", "--out", str(out), "--quick"])
-    return dict(out=out, rc=rc, stdout=buf.getvalue(), stderr=err.getvalue(), seconds=time.perf_counter() - t0)
+        rc = cli.main(["reproduce", "--out", str(out), "--quick", "--methods", *QUICK_METHODS])
+    protocol = ex.quick(circle_methods=tuple(m for m in ex.CIRCLE_METHODS if m in QUICK_METHODS),
+                        shape_methods=tuple(m for m in ex.SHAPE_METHODS if m in QUICK_METHODS))
+    return dict(out=out, rc=rc, stdout=buf.getvalue(), stderr=err.getvalue(), seconds=time.perf_counter() - t0,
+                protocol=protocol)

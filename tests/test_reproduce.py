@@ -1,4 +1,5 @@
-"""`jaxmorph reproduce`, end to end: the quick protocol runs once per session (the CLI, in process)
+"""`jaxmorph reproduce`, end to end: the quick protocol runs once per session (the CLI, in process,
+with conftest.py's ``QUICK_METHODS``)
 and every file it writes is checked against numbers computed here, from the per-seed CSVs, from
 the paper's closed-form baselines and from ``jm.reward`` itself.
 
@@ -33,18 +34,23 @@ from jaxmorph import report
 
 ROOT = Path(__file__).resolve().parents[1]
 
-CIRCLE_ROWS = ["SAC", "DDPG", "PPO", "Grid", "PSO", "BO", "CMA-ES", "Gradient"]
-SHAPE_ROWS = ["SAC", "DDPG", "PPO", "CMA-ES", "PSO", "Gradient"]
 NAMES = {"SAC": "sac", "DDPG": "ddpg", "PPO": "ppo", "Grid": "grid", "PSO": "pso", "BO": "bo",
          "CMA-ES": "cmaes", "Gradient": "gradient"}
 #: Evaluations per seed, by hand: 512-episode budget (PPO: 4 rollouts of 128; CMA-ES: 42
 #: generations of 12; PSO: 30 initial + 16 x 30) and, on the circle, the paper's budgets.
-EVALS = {
+_EVALS = {
     "circle": {"sac": 512, "ddpg": 512, "ppo": 512, "grid": 2025, "pso": 3630, "bo": 45, "cmaes": 720,
                "gradient": 60},
     "ellipse": {"sac": 512, "ddpg": 512, "ppo": 512, "cmaes": 504, "pso": 510, "gradient": 512},
 }
-EVALS["rectangle"] = EVALS["ellipse"]
+_EVALS["rectangle"] = _EVALS["ellipse"]
+CIRCLE_ORDER = ["SAC", "DDPG", "PPO", "Grid", "PSO", "BO", "CMA-ES", "Gradient"]  # the paper's tables
+SHAPE_ORDER = ["SAC", "DDPG", "PPO", "CMA-ES", "PSO", "Gradient"]
+
+
+def evals(protocol) -> dict[str, dict[str, int]]:
+    """Evaluations per seed of each run of ``protocol`` (the quick one, or a subset of its methods)."""
+    return {t: {m: _EVALS[t][m] for m in protocol.methods(t)} for t in protocol.tasks}
 FIGURES = ["training_curves_circle.png", "training_curves_ellipse.png", "training_curves_rectangle.png",
            "annulus_ellipse.png", "annulus_rectangle.png", "morphology_ellipse.png",
            "morphology_rectangle.png", "circle_endpoints.png", "circle_abs_error.png",
@@ -83,10 +89,11 @@ def canonical(l1, l2):
 
 def test_quick_run_exits_0_with_progress_and_its_wall_time(quick):
     assert quick["rc"] == 0
+    n_runs = len(ex.plan(quick["protocol"]))
     lines = quick["stdout"].splitlines()
     assert sum(ln.startswith("[ground truth]") for ln in lines) == 3
-    done = [int(m.group(1)) for ln in lines if (m := re.match(r"\[\s*(\d+)/20\] ", ln))]
-    assert done == list(range(1, 21))  # one progress line per run, in order
+    done = [int(m.group(1)) for ln in lines if (m := re.match(rf"\[\s*(\d+)/{n_runs}\] ", ln))]
+    assert done == list(range(1, n_runs + 1))  # one progress line per run, in order
     wall = float(re.search(r"wall time ([0-9.]+) s for the quick protocol", quick["stdout"]).group(1))
     # the printed wall time is the run's own (tests assert no timing targets: README measures them)
     assert 0 < wall <= quick["seconds"]
@@ -94,15 +101,16 @@ def test_quick_run_exits_0_with_progress_and_its_wall_time(quick):
 
 def test_quick_run_says_on_stderr_which_job_starts_and_how_many_there_are(quick):
     started = [ln for ln in quick["stderr"].splitlines() if re.match(r"^\[\d+/\d+\] ", ln)]
-    todo = ex.plan(ex.quick())
-    assert len(todo) == 20
-    assert started == [f"[{i}/20] {p.method} on {p.task} (2 seeds)" for i, p in enumerate(todo, 1)]
+    todo = ex.plan(quick["protocol"])
+    n_runs = len(todo)
+    assert len(ex.plan(ex.quick())) == 20 and [p for p in ex.plan(ex.quick()) if p in todo] == todo
+    assert started == [f"[{i}/{n_runs}] {p.method} on {p.task} (2 seeds)" for i, p in enumerate(todo, 1)]
 
 
 def test_every_file_is_written_and_nothing_half_written(quick):
     out = quick["out"]
     names = {p.name for p in out.iterdir()}
-    expected = {f"{t}_{m}_per_seed.csv" for t in EVALS for m in EVALS[t]}
+    expected = {f"{t}_{m}_per_seed.csv" for t, e in evals(quick["protocol"]).items() for m in e}
     expected |= {"circle_summary_methods.csv", "combined_ellipse_hybrid_algos_L1L2R.csv",
                  "combined_rectangle_hybrid_algos_L1L2R.csv", "ground_truth.csv", "summary.md"}
     expected |= set(FIGURES)
@@ -119,9 +127,9 @@ def test_every_file_is_written_and_nothing_half_written(quick):
 
 def test_per_seed_csvs_have_the_columns_evaluations_and_rewards_of_their_designs(quick, x64):
     out = quick["out"]
-    for task in EVALS:
+    for task, e in evals(quick["protocol"]).items():
         prob = jm.problems.paper(task)
-        for method, n_evals in EVALS[task].items():
+        for method, n_evals in e.items():
             cols, rows = read_csv(out / f"{task}_{method}_per_seed.csv")
             assert cols == ["seed", "best_L1", "best_L2", "best_theta2", "best_reward", "best_reward_f64",
                             "greedy_L1", "greedy_L2", "greedy_theta2", "greedy_reward", "greedy_reward_f64",
@@ -144,7 +152,7 @@ def test_circle_summary_is_the_mean_of_the_canonical_per_seed_designs(quick):
     out = quick["out"]
     cols, rows = read_csv(out / "circle_summary_methods.csv")
     assert cols == ["Method", "phi_deg", "L1_m", "L2_m", "w_norm"]
-    assert [r["Method"] for r in rows] == CIRCLE_ROWS
+    assert [r["Method"] for r in rows] == [r for r in CIRCLE_ORDER if NAMES[r] in quick["protocol"].circle_methods]
     for r in rows:
         t = per_seed(out, "circle", NAMES[r["Method"]])
         l1, l2 = canonical(t["best_L1"], t["best_L2"])
@@ -162,8 +170,7 @@ def test_combined_table_is_mean_and_std_of_the_canonical_per_seed_designs(quick,
     out = quick["out"]
     cols, rows = read_csv(out / f"combined_{task}_hybrid_algos_L1L2R.csv")
     assert cols == ["Algo", "L1_mean", "L1_std", "L2_mean", "L2_std", "R_mean", "R_std"]
-    assert [r["Algo"] for r in rows][:3] == ["SAC", "DDPG", "PPO"]
-    assert [r["Algo"] for r in rows] == SHAPE_ROWS
+    assert [r["Algo"] for r in rows] == [r for r in SHAPE_ORDER if NAMES[r] in quick["protocol"].shape_methods]
     for r in rows:
         t = per_seed(out, task, NAMES[r["Algo"]])
         l1, l2 = canonical(t["best_L1"], t["best_L2"])
@@ -210,7 +217,7 @@ def test_no_method_beats_the_ground_truth_and_the_gaps_are_recomputed(quick):
     _, gt_rows = read_csv(out / "ground_truth.csv")
     opt = {r["task"]: float(r["reward"]) for r in gt_rows}
     cols, rows = read_csv(out / "gaps.csv")
-    assert len(rows) == sum(len(v) for v in EVALS.values())
+    assert len(rows) == len(ex.plan(quick["protocol"]))
     for r in rows:
         t = per_seed(out, r["task"], NAMES[r["method"]])
         gap, ggap = opt[r["task"]] - t["best_reward_f64"], opt[r["task"]] - t["greedy_reward_f64"]
@@ -260,7 +267,7 @@ def run_cli(argv, capsys):
 def test_help_lists_every_flag(capsys):
     code, out, _ = run_cli(["reproduce", "--help"], capsys)
     assert code == 0
-    for flag in ("--out", "--quick", "--seeds", "--episodes", "--force"):
+    for flag in ("--out", "--quick", "--seeds", "--episodes", "--methods", "--force"):
         assert flag in out
     code, out, _ = run_cli(["--help"], capsys)
     assert code == 0 and "reproduce" in out
@@ -277,6 +284,8 @@ def test_help_lists_every_flag(capsys):
         (["--seeds", str(2**64)], "seeds must lie in"),
         (["--seeds", "a"], "--seeds"),
         (["--bogus"], "--bogus"),
+        (["--methods", "random"], "--methods.*random"),
+        (["--methods", "sac", "sac"], "--methods.*distinct"),
     ],
 )
 def test_bad_values_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, args, words):
