@@ -412,11 +412,12 @@ def test_init_has_the_distributions_of_the_modules_own_initialisers():
     assert not np.allclose(k, again["params"]["VmapCritic_0"]["MLP_0"]["Dense_0"]["kernel"])
 
 
-@pytest.mark.parametrize("agent,kw", [("sac", {}), ("sac", {"auto_alpha": True}), ("ddpg", {})])
+@pytest.mark.parametrize("agent,kw", [("sac", {"auto_alpha": True}), ("ddpg", {})])
 def test_dedupe_obs_is_the_every_row_update(agent, kw):
     """On a single task every minibatch row holds the one context, so evaluating the actor on one
     row (``dedupe_obs``, the default) is the every-row update SB3 computes, to float32 rounding (a
-    task pool keeps every row: ``test_policy_rows``)."""
+    task pool keeps every row: ``test_policy_rows``). SAC with its learned temperature: every loss
+    SAC has (actor, critics, temperature) meets the one-row path."""
     prob, key = problem("ellipse"), jax.random.PRNGKey(3)
 
     def method(dedupe):
@@ -496,10 +497,11 @@ def test_step_draws_are_jax_randoms_numbers():
         k_normal, k_bits = jax.random.split(key)
         return jax.random.normal(k_normal, shape, jnp.float32), jax.random.bits(k_bits, (n,), jnp.uint32)
 
+    draws = jax.jit(lambda k: bandit.step_draws(k, (257, 3), 261, jnp.float32))
+    ref = jax.jit(reference, static_argnums=(1, 2))
     for seed in (0, 7, 2**31 + 5):
         for key in (jax.random.PRNGKey(seed), jax.random.key(seed)):
-            got = jax.jit(lambda k: bandit.step_draws(k, (257, 3), 261, jnp.float32))(key)
-            for x, y in zip(got, reference(key, (257, 3), 261)):
+            for x, y in zip(draws(key), ref(key, (257, 3), 261)):
                 np.testing.assert_array_equal(x, y)
             ref_keys = jax.random.split(key)
             if jnp.issubdtype(ref_keys.dtype, jax.dtypes.prng_key):
