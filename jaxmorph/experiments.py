@@ -54,8 +54,7 @@ from jaxmorph import _checks
 __all__ = [
     "TASKS", "RL_METHODS", "CIRCLE_METHODS", "SHAPE_METHODS", "LABELS", "GAP_TOLS",
     "label", "Protocol", "QUICK_SEEDS", "QUICK_EPISODES", "quick", "Planned", "Run", "Truth", "Outcome",
-    "Table", "plan", "min_episodes", "run", "run_one", "ground_truth", "baselines", "rescore",
-    "rescore_actions",
+    "Table", "plan", "min_episodes", "run", "run_one", "ground_truth", "baselines", "rescore_actions",
     "per_seed_table", "circle_summary", "combined_table", "ground_truth_table", "gap_table",
     "phi_deg", "annulus", "environment", "PER_SEED_COLUMNS", "default_workers",
 ]
@@ -262,18 +261,6 @@ def baselines(task_name: str, x64: bool = True) -> dict[str, tuple[np.ndarray, f
         d = jnp.stack(list(designs.values()))
         r = jm.reward(d, problem.task, kind=problem.kind, n_points=problem.n_points, weights=problem.weights)
         return {name: (np.asarray(d[i], np.float64), float(r[i])) for i, name in enumerate(designs)}
-
-
-def rescore(task_name: str, designs) -> np.ndarray:
-    """Float64 rewards of paper problem ``task_name`` at designs ``(..., 3)`` (its task, kind,
-    sample count and weights; the design's theta2 is redundant)."""
-    import jaxmorph as jm
-
-    problem = jm.problems.paper(task_name)
-    with jax.enable_x64(True):
-        d = jnp.asarray(np.asarray(designs, np.float64))
-        r = jm.reward(d, problem.task, kind=problem.kind, n_points=problem.n_points, weights=problem.weights)
-        return np.asarray(r, np.float64)
 
 
 def rescore_actions(task_name: str, actions) -> np.ndarray:

@@ -71,7 +71,6 @@ class Task:
 
     #: Index of the task kind in the context one-hot (see :meth:`context`).
     kind_index: ClassVar[int] = -1
-    KINDS: ClassVar[tuple[str, ...]] = ("circle", "ellipse", "rectangle", "points")
 
     # -- geometry ----------------------------------------------------------------------------
     @property
