@@ -208,6 +208,19 @@ class Result:
         d[..., 0], d[..., 1] = np.maximum(l1, l2), np.minimum(l1, l2)
         return d
 
+    def summary(self, optimum: float | None = None) -> str:
+        d = self.canonical_designs("best")
+        lines = [f"{self.method} on {self.problem}: {self.n_seeds} seed(s), {self.n_evals} evaluations each"]
+        for i in range(self.n_seeds):
+            s = (
+                f"  seed #{i}: BEST L1={d[i, 0]:.5f} L2={d[i, 1]:.5f} reward={float(self.best_reward[i]):.6f}"
+                f"  GREEDY reward={float(self.greedy_reward[i]):.6f}"
+            )
+            if optimum is not None:
+                s += f"  gap={float(optimum) - float(self.best_reward[i]):.2e}"
+            lines.append(s)
+        return "\n".join(lines)
+
 
 def nan_to_neginf(rewards: jax.Array) -> jax.Array:
     """``rewards`` with NaN (an invalid design) replaced by ``-inf``, so that it never wins."""
