@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import time
+from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -39,21 +40,19 @@ import numpy as np
 
 import jaxmorph as jm
 from jaxmorph import contextual as cx
+from jaxmorph.ground_truth import score
 from jaxmorph.spaces import Space
 
 A_RANGE = (0.30, 0.50)
 B_RANGE = (0.15, 0.30)
 
 
+@jm.struct.dataclass(eq=False)
 class OrderedBox(Space):
     """The paper's box with L1 >= L2: ``L_hi = 0.05 + (u0 + 1)/2 * 0.55``,
     ``L_lo = 0.05 + (u1 + 1)/2 * (L_hi - 0.05)``, ``theta2 = (u2 + 1)/2 * pi``."""
 
-    _fields = ()
-    dim = 3
-
-    def __init__(self):
-        pass
+    dim: ClassVar[int] = 3
 
     def to_design(self, action):
         a = self._check_action(action)
@@ -96,7 +95,7 @@ def main(argv=None):
 
     # ground truth on the paper's box (the ordered box has the same optimum value)
     t0 = time.perf_counter()
-    opt = np.array([g.reward for g in cx.ground_truths(base, unseen, resolution=args.gt_resolution)])
+    opt = np.array([g.reward for g in cx.ground_truths(base, unseen, resolution=args.gt_resolution, x64=True)])
     t_gt = time.perf_counter() - t0
 
     # train one policy per space; score its designs on the unseen tasks
@@ -110,8 +109,8 @@ def main(argv=None):
         gaps = []
         for s in range(res.n_seeds):
             params = jax.tree_util.tree_map(lambda x: x[s], res.extras)
-            _, r = cx.evaluate_policy(lambda c: act(params, c), test_prob)
-            gaps.append(opt - np.asarray(r, np.float64))
+            a, _ = cx.evaluate_policy(lambda c: act(params, c), test_prob)
+            gaps.append(opt - score(test_prob, a))  # float64, as the optimum: a gap is never negative
         one = unseen.context()[:1]
         jax.block_until_ready(act(params, one))
         t0 = time.perf_counter()
@@ -119,8 +118,7 @@ def main(argv=None):
             jax.block_until_ready(act(params, one))
         runs[name] = dict(res=res, t_train=t_train, gaps=np.array(gaps), t_act=(time.perf_counter() - t0) / 100)
 
-    heur = {k: opt - np.asarray(base.replace(task=unseen)(a), np.float64)
-            for k, a in cx.heuristic_actions(base, unseen).items()}
+    heur = {k: opt - score(base.replace(task=unseen), a) for k, a in cx.heuristic_actions(base, unseen).items()}
 
     # CMA-ES per task on the paper's box; evaluations to reach each policy's (median) gap
     t0 = time.perf_counter()
@@ -134,7 +132,8 @@ def main(argv=None):
 
     for r in runs.values():
         r["cma"] = cma_evals(np.median(r["gaps"], axis=0))
-    cma_gap = np.array([np.median(opt[i] - np.asarray(c.best_reward, np.float64)) for i, c in enumerate(cma)])
+    cma_gap = np.array([np.median(opt[i] - score(base.replace(task=cx.task_at(unseen, i)), c.best_action))
+                        for i, c in enumerate(cma)])
 
     # report
     n_ep = next(iter(runs.values()))["res"].n_evals
@@ -144,11 +143,11 @@ def main(argv=None):
     print(f"config: {method.config}")
     for name, r in runs.items():
         print(f"  space {name!r}: trained in {r['t_train']:.1f} s (all seeds, incl. compile)")
-    print(f"{args.tasks} unseen ellipses; optimum by jaxmorph.ground_truth.optimum (resolution {args.gt_resolution}) in "
+    print(f"{args.tasks} unseen ellipses; optimum by jaxmorph.ground_truth.optimum (resolution {args.gt_resolution}, float64) in "
           f"{t_gt:.1f} s; CMA-ES: paper settings, {args.cmaes_seeds} seeds x {args.cmaes_budget} evaluations per task "
           f"({t_cma / args.tasks:.2f} s per task)")
     print()
-    print("gap = optimum - reward (r_hyb). policy: median and max over training seeds, 0 evaluations per task. "
+    print("gap = optimum - reward (r_hyb, every returned design scored in float64). policy: median and max over training seeds, 0 evaluations per task. "
           "CMA-ES evals: evaluations until CMA-ES's best-so-far reaches that policy's median gap, median over CMA-ES seeds.")
     cols = "".join(f" | {'policy[' + n + ']':>13} {'max':>8} {'CMA-ES':>6}" for n in runs)
     hdr = f"{'task':>4} {'a':>6} {'b':>6} {'optimum':>9}{cols} | {'eq-dex':>6} {'band':>6} | {'CMA@B':>8}"

@@ -10,9 +10,12 @@ Public API:
 * methods: :func:`optimize`, :func:`sweep`, :func:`available`, :func:`get_method`, :class:`Result`;
 * n-link planar arms (kinematics, DLS IK, reward, :class:`NLinkSpace`): :mod:`jaxmorph.arms`;
 * the CPU thread layout (call before JAX starts): :func:`configure_cpu`, :func:`cpu_runtime_info`;
-* JAX's persistent compilation cache: :func:`enable_cache`, :func:`disable_cache`, :func:`cache_info`.
+* JAX's persistent compilation cache: :func:`enable_cache`, :func:`disable_cache`, :func:`cache_info`;
+* pytree dataclasses for a space, task or problem of your own: :mod:`jaxmorph.struct`
+  (``@jm.struct.dataclass``; the library's own classes are made with it).
 """
 
+from jaxmorph import _struct as struct
 from jaxmorph import kinematics
 from jaxmorph import problem as problems
 from jaxmorph.problem import Problem
@@ -40,6 +43,7 @@ __all__ = [
     "reward",
     "reward_checked",
     "reward_terms",
+    "struct",
 ]
 
 from jaxmorph.methods import Result, available, get_method, optimize, sweep  # noqa: E402

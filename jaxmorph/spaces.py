@@ -36,7 +36,7 @@ def _f64(x: Any) -> Any:
 class Space:
     """Base class: ``dim`` action components, each in ``[-1, 1]``.
 
-    Subclasses are pytree dataclasses (:mod:`jaxmorph._struct`) (their numeric fields are pytree leaves). Besides
+    Subclasses are pytree dataclasses (``@jaxmorph.struct.dataclass``: their numeric fields are pytree leaves). Besides
     the maps between actions and designs, a space says what a method needs to know about it, with
     defaults that suit any space: :attr:`effective_dims`, :meth:`units_per_action` and
     :meth:`length_scale`.

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -9,6 +11,7 @@ import numpy as np
 import pytest
 
 import jaxmorph as jm
+from jaxmorph.ground_truth import optimum
 
 PAPER_LOW = np.array([0.05, 0.05, 0.0])  # Table 7: L_i in [0.05, 0.60] m; theta2 in [0, pi]
 PAPER_HIGH = np.array([0.60, 0.60, np.pi])
@@ -273,3 +276,28 @@ def test_a_problem_subclass_is_a_pytree_and_replace_keeps_it(rng):
     # a bad replacement is refused like a bad constructor argument
     with pytest.raises(ValueError, match=r"kind.*'best'"):
         prob.replace(kind="best")
+
+
+def test_a_users_space_made_with_jm_struct_runs_every_way():
+    """A space of one's own, made with the public ``jm.struct.dataclass``: a pytree that jit, the
+    driver and the ground truth take (designs with L1 >= L2 by construction)."""
+    @jm.struct.dataclass(eq=False)
+    class Ordered(jm.spaces.Space):
+        top: float = 0.6
+        dim: ClassVar[int] = 2
+
+        def to_design(self, action):
+            a = self._check_action(action)
+            hi = 0.05 + 0.5 * (a[..., 0] + 1.0) * (self.top - 0.05)
+            lo = 0.05 + 0.5 * (a[..., 1] + 1.0) * (hi - 0.05)
+            return jnp.stack([hi, lo, jnp.full_like(hi, jnp.pi / 2)], axis=-1)
+
+    prob = jm.problems.paper("ellipse").replace(space=Ordered())
+    res = jm.optimize("random", prob, seeds=(1, 2), budget=64)
+    d = np.asarray(res.best_design)
+    assert np.all(d[:, 0] >= d[:, 1])
+    np.testing.assert_allclose(res.best_reward, jm.reward(jnp.asarray(d), prob.task), rtol=0, atol=1e-6)
+    assert [float(x) for x in jax.tree_util.tree_leaves(Ordered(top=0.5))] == [0.5]
+    # its optimum is the paper box's (the ordered box holds one of the two mirror optima)
+    gt = optimum(prob, x64=True)
+    assert gt.reward == pytest.approx(optimum(jm.problems.paper("ellipse"), x64=True).reward, abs=1e-9)
