@@ -1,6 +1,5 @@
 """`jaxmorph reproduce`, end to end: the quick protocol runs once per session (the CLI, in process,
-with conftest.py's ``QUICK_METHODS``)
-and every file it writes is checked against numbers computed here, from the per-seed CSVs, from
+with conftest.py's ``QUICK_METHODS``) and every file it writes is checked against numbers computed here, from the per-seed CSVs, from
 the paper's closed-form baselines and from ``jm.reward`` itself.
 
 The quick run is conftest.py's session fixture ``quick_reproduce`` (``test_notebooks.py`` shows the
@@ -51,6 +50,8 @@ SHAPE_ORDER = ["SAC", "DDPG", "PPO", "CMA-ES", "PSO", "Gradient"]
 def evals(protocol) -> dict[str, dict[str, int]]:
     """Evaluations per seed of each run of ``protocol`` (the quick one, or a subset of its methods)."""
     return {t: {m: _EVALS[t][m] for m in protocol.methods(t)} for t in protocol.tasks}
+
+
 FIGURES = ["training_curves_circle.png", "training_curves_ellipse.png", "training_curves_rectangle.png",
            "annulus_ellipse.png", "annulus_rectangle.png", "morphology_ellipse.png",
            "morphology_rectangle.png", "circle_endpoints.png", "circle_abs_error.png",
