@@ -1,6 +1,6 @@
 """`jaxmorph reproduce`, end to end: the quick protocol runs once per session (the CLI, in process,
-with conftest.py's ``QUICK_METHODS``) and every file it writes is checked against numbers computed here, from the per-seed CSVs, from
-the paper's closed-form baselines and from ``jm.reward`` itself.
+with conftest.py's ``QUICK_METHODS``) and every file it writes is checked against numbers computed
+here, from the per-seed CSVs, from the paper's closed-form baselines and from ``jm.reward`` itself.
 
 The quick run is conftest.py's session fixture ``quick_reproduce`` (``test_notebooks.py`` shows the
 same output directory in the reproduction notebook instead of running the protocol again).
