@@ -14,8 +14,7 @@ import csv
 import io
 import math
 import os
-import tempfile
-import threading
+import secrets
 from pathlib import Path
 from typing import Iterable
 
@@ -57,12 +56,12 @@ def atomic_write(path: str | os.PathLike, data: str | bytes) -> Path:
     ``path`` keeps its previous content (or stays absent)."""
     path = Path(path)
     raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
-    try:  # the temporary name is short, so that any name the filesystem accepts can be written
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name[:64]}.", suffix=".tmp")
+    tmp = path.parent / f".{path.name[:64]}.{secrets.token_hex(8)}.tmp"  # short: any accepted name fits
+    try:  # created with mode 0666, which the kernel narrows by the umask: the usual mode of a new file
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
     except OSError as exc:
         raise OSError(exc.errno, exc.strerror, str(path)) from exc
     try:
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual mode
         with os.fdopen(fd, "wb") as f:
             f.write(raw)
             f.flush()
@@ -75,25 +74,6 @@ def atomic_write(path: str | os.PathLike, data: str | bytes) -> Path:
             raise OSError(exc.errno, exc.strerror, str(path)) from exc
         raise
     return path
-
-
-_umask_lock = threading.Lock()
-
-
-def _umask() -> int:
-    """The process's umask, read when a file is written: from ``/proc/self/status`` where Linux
-    gives it, else by setting it and putting it back (under a lock; the only portable way)."""
-    try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith("Umask:"):
-                    return int(line.split()[1], 8)
-    except (OSError, ValueError, IndexError):
-        pass
-    with _umask_lock:
-        mask = os.umask(0o022)
-        os.umask(mask)
-    return mask
 
 
 def _cell(v) -> str:
