@@ -317,8 +317,7 @@ def fig_training_curves(outcome: ex.Outcome, task: str, path) -> Path:
     window = max(1, outcome.protocol.episodes // 100)
     for r in ex.runs_of(outcome, task, ex.RL_METHODS):
         rw = np.asarray(r.result.rewards, np.float64)
-        rw = np.where(np.isfinite(rw), rw, np.nan)
-        sm = _smooth(np.nan_to_num(rw, nan=0.0), window)
+        sm = _smooth(np.where(np.isfinite(rw), rw, 0.0), window)  # a NaN or inf episode counts as 0
         keep = np.unique(np.linspace(0, sm.shape[1] - 1, min(sm.shape[1], 600)).astype(int))
         sm = sm[:, keep]  # at most 600 points per curve (the moving average is already smooth)
         mu, sd = sm.mean(0), _sd(sm, 0)
