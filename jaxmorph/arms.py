@@ -75,7 +75,7 @@ import numpy as np
 
 from jaxmorph import _checks
 from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH, safe_sqrt
-from jaxmorph.reward import Terms, penalties, reach_indicator
+from jaxmorph.reward import Terms, guarded_terms, penalties, reach_indicator
 from jaxmorph.spaces import Space
 
 __all__ = [
@@ -404,19 +404,8 @@ def _terms1(lengths, start, extra_ok, r2, weight, lo, hi, msr, weights, temperat
     coverage = n_reach / jnp.sum(weight)
     # The 2R reward's band, unreachable and length penalties, on the n-link annulus; NaN if invalid.
     band_pen, unr, length = penalties(rmin, rmax, (lo, hi), coverage, weights)
-    values = {
-        "coverage": coverage,
-        "w_bar": w_bar,
-        "wn_bar": wn_bar,
-        "band_penalty": band_pen,
-        "unreach_penalty": unr,
-        "length_penalty": length,
-        "n_reach": n_reach,
-        "r_min": rmin,
-        "r_max": rmax,
-    }
-    guarded = {k: jnp.where(valid, v, jnp.asarray(jnp.nan, dtype)) for k, v in values.items()}
-    return Terms(**guarded, mean_sq_radius=jnp.asarray(msr, dtype))
+    values = (coverage, w_bar, wn_bar, band_pen, unr, length, n_reach, rmin, rmax)
+    return guarded_terms(valid, values, jnp.asarray(msr, dtype), dtype)
 
 
 def nlink_terms(design, n, offsets, task, weights, temperature, r2, weight, config: IKConfig = IKConfig()) -> Terms:

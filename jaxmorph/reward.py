@@ -201,23 +201,16 @@ def terms_from_radii(
     r_min = jnp.abs(l1 - l2)
     r_max = l1 + l2
     band_pen, unr, length = penalties(r_min, r_max, band, coverage, weights)
+    msr = jnp.broadcast_to(jnp.asarray(mean_sq_radius, dtype), jnp.shape(coverage))
+    values = (coverage, w_bar, wn_bar, band_pen, unr, length, n_reach, r_min, r_max)
+    return guarded_terms(valid, values, msr, dtype)
+
+
+def guarded_terms(valid, values, mean_sq_radius, dtype) -> Terms:
+    """:class:`Terms` from ``values`` (every field but the last, in order), each NaN (of ``dtype``)
+    where ``valid`` is false, and the task's ``mean_sq_radius`` as given."""
     nan = jnp.asarray(jnp.nan, dtype)
-
-    def guard(x):
-        return jnp.where(valid, x, nan)
-
-    return Terms(
-        coverage=guard(coverage),
-        w_bar=guard(w_bar),
-        wn_bar=guard(wn_bar),
-        band_penalty=guard(band_pen),
-        unreach_penalty=guard(unr),
-        length_penalty=guard(length),
-        n_reach=guard(n_reach),
-        r_min=guard(r_min),
-        r_max=guard(r_max),
-        mean_sq_radius=jnp.broadcast_to(jnp.asarray(mean_sq_radius, dtype), jnp.shape(coverage)),
-    )
+    return Terms(*(jnp.where(valid, v, nan) for v in values), mean_sq_radius=mean_sq_radius)
 
 
 #: Above this many distinct squared radii, the two sums over samples are pairwise sums (error
