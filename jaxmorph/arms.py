@@ -269,6 +269,16 @@ def _grad_det(lengths, q, j):
     return -2.0 * jnp.einsum("ai,kia->k", g, r[idx])
 
 
+def _dls_inverse(j, e, floor):
+    """``A^-1`` for the SPD ``A = J J^T + lambda^2 I``, ``lambda^2 = |e|^2 / 2 + floor`` (so a far
+    miss takes a short step)."""
+    lam2 = 0.5 * jnp.sum(e * e) + floor
+    a = jnp.sum(j[0] ** 2) + lam2
+    d = jnp.sum(j[1] ** 2) + lam2
+    b = jnp.sum(j[0] * j[1])
+    return jnp.stack([jnp.stack([d, -b]), jnp.stack([-b, a])]) / (a * d - b * b)
+
+
 def _dls_solve(lengths, q, target, n_iter, cfg: IKConfig, scale):
     """``n_iter`` DLS iterations from ``q`` toward ``target`` (see the module doc)."""
     dtype = q.dtype
@@ -278,12 +288,7 @@ def _dls_solve(lengths, q, target, n_iter, cfg: IKConfig, scale):
     def body(t, q):
         j = _jac1(lengths, q)
         e = target - _fk1(lengths, q)
-        lam2 = 0.5 * jnp.sum(e * e) + floor
-        a = jnp.sum(j[0] ** 2) + lam2
-        d = jnp.sum(j[1] ** 2) + lam2
-        b = jnp.sum(j[0] * j[1])
-        det = a * d - b * b  # >= lam2^2 > 0: A is SPD
-        inv = jnp.stack([jnp.stack([d, -b]), jnp.stack([-b, a])]) / det
+        inv = _dls_inverse(j, e, floor)
         dq = j.T @ (inv @ e)
         if cfg.null_gain:
             g = _grad_det(lengths, q, j) / p2  # gradient of h = det(J J^T) / P^2
@@ -321,28 +326,17 @@ def _ik_path(lengths, points, start, cfg: IKConfig):
         _, qs = jax.lax.scan(step, fs, targets)
         return qs[reps - 1 :]
 
-    # The solve itself carries no derivative; one differentiable damped Gauss-Newton step from its
-    # solution does: q + J^+ (p - fk(q)) has the value of the solution (to the IK tolerance) and the
-    # derivative of the minimum-norm posture correction that keeps the tip on the target,
-    # dq/dL = -J^+ dfk/dL (for n = 2, exactly the implicit-function derivative of the closed form).
+    # The solve carries no derivative; one damped Gauss-Newton step from its solution does (module doc).
     fixed = jax.lax.stop_gradient((lengths, pts, start))
     q = jax.vmap(segment)(fixed[1]).reshape(g * s, -1)[:m]
     return jax.vmap(_gauss_newton, (None, 0, 0, None))(lengths, q, points, (cfg.damping * scale) ** 2)
 
 
 def _gauss_newton(lengths, q, target, floor):
+    """One damped Gauss-Newton step toward ``target``, with the solve's damping."""
     j = _jac1(lengths, q)
     e = target - _fk1(lengths, q)
-    lam2 = 0.5 * jnp.sum(e * e) + floor  # the solve's damping: a far miss takes a short step
-    a = jnp.sum(j[0] ** 2) + lam2
-    d = jnp.sum(j[1] ** 2) + lam2
-    b = jnp.sum(j[0] * j[1])
-    inv = jnp.stack([jnp.stack([d, -b]), jnp.stack([-b, a])]) / (a * d - b * b)
-    return q + j.T @ (inv @ e)
-
-
-def _in_annulus(r2, rmin, rmax):
-    return reach_indicator(r2, rmin, rmax) > 0
+    return q + j.T @ (_dls_inverse(j, e, floor) @ e)
 
 
 def inverse_kinematics(lengths, points, start=None, offsets=None, config: IKConfig = IKConfig()) -> IKResult:
@@ -372,7 +366,7 @@ def inverse_kinematics(lengths, points, start=None, offsets=None, config: IKConf
     q = _ik_path(lengths, points, jnp.asarray(start, lengths.dtype), config)
     err = safe_sqrt(jnp.sum((points - jax.vmap(_fk1, (None, 0))(lengths, q)) ** 2, -1))
     rmin, rmax = annulus(lengths)
-    reachable = _in_annulus(jnp.sum(points * points, -1), rmin, rmax) & (err <= config.tol * rmax)
+    reachable = (reach_indicator(jnp.sum(points * points, -1), rmin, rmax) > 0) & (err <= config.tol * rmax)
     if offsets is not None:
         q = q - offsets
     return IKResult(q, err, reachable)
