@@ -57,9 +57,7 @@ their multiplicities, exactly like the 2R reward. The terms are the 2R reward's
   ``log det(J J^T)``: the manipulability of a posture the ascent reached, so never above the true
   maximum (its accuracy: docs/nlink.md). So ``wn`` is scale free and in ``[0, 1]`` up to the
   ascent's shortfall, like ``|sin theta2|``: the fraction of the arm's best manipulability used
-  along the path. (A closed form such as ``sum_{i<j} L_i L_j``, also ``L1 L2`` for n = 2, is not a
-  bound for n >= 3: a posture can exceed it, so ``wn`` could exceed 1 and an optimiser would
-  seek that out.)
+  along the path. (The closed form ``sum_{i<j} L_i L_j`` is not a bound for n >= 3: docs/nlink.md.)
 * ``B = W_in [b - r_min]_+^2 + W_out [r_max - a]_+^2`` on the reachable annulus above;
 * ``D_unr = W_unr (1 - cov)``, ``D_len = W_len sum L``.
 """
@@ -76,7 +74,7 @@ import numpy as np
 from jaxmorph import _checks
 from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH, safe_sqrt
 from jaxmorph.reward import Terms, guarded_terms, penalties, reach_indicator
-from jaxmorph.spaces import Space
+from jaxmorph.spaces import BoxSpace, Space
 
 __all__ = [
     "IKConfig",
@@ -511,12 +509,8 @@ class NLinkSpace(Space):
     def dim(self) -> int:
         return 2 * self.n - 1 if self.offsets else self.n
 
-    def to_design(self, action):
-        a = self._check_action(action)
-        return self.low + 0.5 * (a + 1.0) * (self.high - self.low)
-
-    def from_design(self, design):
-        return 2.0 * (jnp.asarray(design) - self.low) / (self.high - self.low) - 1.0
+    # the tanh box's linear maps between actions and designs, component-wise
+    to_design, from_design = BoxSpace.to_design, BoxSpace.from_design
 
     def terms(self, design, task, weights, temperature, r2, weight):
         return nlink_terms(design, self.n, self.offsets, task, weights, temperature, r2, weight, self.ik)
