@@ -247,7 +247,7 @@ def reward_from_terms(terms: Terms, kind: str = "hybrid") -> jax.Array:
     return terms.w_bar / (0.5 * terms.mean_sq_radius)  # "relative"
 
 
-def _resolve(task: Any, n_points: Any, weights: Any) -> tuple[int | None, Weights]:
+def _resolve(task: Any, n_points: Any, weights: Any, temperature: Any) -> tuple[int | None, Weights]:
     if not isinstance(task, Task):
         raise TypeError(
             f"task must be a jaxmorph task (Circle, Ellipse, Rectangle, Points), got {type(task).__name__}"
@@ -257,6 +257,8 @@ def _resolve(task: Any, n_points: Any, weights: Any) -> tuple[int | None, Weight
         weights = Weights()
     elif not isinstance(weights, Weights):
         raise TypeError(f"weights must be a jaxmorph.Weights or None, got {weights!r}")
+    if temperature is not None:
+        _checks.check_positive_finite("temperature", temperature)
     return n, weights
 
 
@@ -270,11 +272,6 @@ def check_relative(task: Task, kind: str) -> None:
         if np.any(np.mean(np.sum(xy * xy, axis=-1), axis=-1) == 0):
             raise ValueError("kind='relative' divides by E[r^2] / 2, and every point of this Points path is at "
                              "the origin (E[r^2] = 0): use another reward kind or a path away from the base")
-
-
-def _check_temperature(temperature: Any) -> None:
-    if temperature is not None:
-        _checks.check_positive_finite("temperature", temperature)
 
 
 #: Designs per block when a large batch is evaluated against one task, so that the blocks of
@@ -334,8 +331,7 @@ def reward_terms(
       :class:`Terms` whose arrays have the broadcast of the design and task batch shapes.
     """
     _split_design(design)
-    n, weights = _resolve(task, n_points, weights)
-    _check_temperature(temperature)
+    n, weights = _resolve(task, n_points, weights, temperature)
     return _terms_jit(design, task, n, weights, temperature)
 
 
@@ -397,8 +393,7 @@ def reward_checked(
     _split_design(design)  # a host design's type and shape, before JAX converts it
     _checks.check_choice("reward kind", kind, REWARD_KINDS)
     check_relative(task, kind)
-    n, weights = _resolve(task, n_points, weights)
-    _check_temperature(temperature)
+    n, weights = _resolve(task, n_points, weights, temperature)
     err, out = _checked_jit(jnp.asarray(design), task, kind, n, weights, temperature)
     err.throw()
     return out
