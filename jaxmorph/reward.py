@@ -180,10 +180,9 @@ def terms_from_radii(
     # 2 L1 L2 |sin theta2_k| = sqrt((rmax^2 - r^2)(r^2 - rmin^2)); zero outside the annulus.
     two_w = safe_sqrt(gap_in * gap_out)
     n_total = jnp.sum(weight)
-    # The two weighted sums over samples as one vector-matrix product ``weight @ X^T`` with X the
-    # (rows, m) stack of both summands: XLA's CPU backend runs it faster than row reductions (or
-    # ``X @ weight``) of the same fused elementwise work (docs/benchmarks.md). HIGHEST keeps float32
-    # accumulation on GPUs/TPUs, whose default dot precision is lower.
+    # The two weighted sums over samples as one vector-matrix product ``weight @ X^T`` (X: the stack
+    # of both summands; faster on XLA:CPU than row reductions: docs/benchmarks.md). HIGHEST keeps
+    # float32 accumulation on GPUs/TPUs, whose default dot precision is lower.
     # With the exact indicator, two_w is already 0 wherever ind is (sqrt of a product <= 0).
     w_terms = two_w if temperature is None else ind * two_w
     stacked = jnp.stack([ind, w_terms], axis=-2)  # batch + (2, m)
