@@ -131,6 +131,10 @@ class Task:
         """``E[r^2]`` along the path (closed forms of the paper's Appendix A)."""
         raise NotImplementedError
 
+    def _plus_center_sq(self, m):
+        """``E[r^2]`` of the shifted path from ``m``, that of the centred one: ``m + |center|^2``."""
+        return m if self.center is None else m + jnp.sum(jnp.asarray(self.center) ** 2, axis=-1)
+
     def params(self) -> jax.Array:
         """Size parameters as an array of shape ``batch_shape + (k,)``."""
         vals = [jnp.broadcast_to(getattr(self, f), self.batch_shape) for f in self._size_fields]
@@ -194,10 +198,7 @@ class Circle(Task):
         return jnp.abs(r - d), r + d
 
     def mean_sq_radius(self):
-        r2 = jnp.asarray(self.radius) ** 2
-        if self.center is None:
-            return r2
-        return r2 + jnp.sum(jnp.asarray(self.center) ** 2, axis=-1)
+        return self._plus_center_sq(jnp.asarray(self.radius) ** 2)
 
 
 @struct.dataclass(eq=False)
@@ -214,9 +215,7 @@ class Ellipse(Task):
         t = 2 * jnp.pi * jnp.arange(n) / n
         a = jnp.asarray(self.a)[..., None]
         b = jnp.asarray(self.b)[..., None]
-        x = a * jnp.cos(t)
-        y = b * jnp.sin(t)
-        x, y = jnp.broadcast_arrays(x, y)
+        x, y = jnp.broadcast_arrays(a * jnp.cos(t), b * jnp.sin(t))
         return jnp.stack([x, y], axis=-1)
 
     def radii_sq(self, n=DEFAULT_N_POINTS):
@@ -246,10 +245,7 @@ class Ellipse(Task):
         return _ellipse_extent(a, b, jnp.asarray(self.center))
 
     def mean_sq_radius(self):
-        m = 0.5 * (jnp.asarray(self.a) ** 2 + jnp.asarray(self.b) ** 2)
-        if self.center is None:
-            return m
-        return m + jnp.sum(jnp.asarray(self.center) ** 2, axis=-1)
+        return self._plus_center_sq(0.5 * (jnp.asarray(self.a) ** 2 + jnp.asarray(self.b) ** 2))
 
 
 def _ellipse_extent(a, b, center, n_dense: int = 4096, newton: int = 4):
@@ -339,10 +335,7 @@ class Rectangle(Task):
     def mean_sq_radius(self):
         w = jnp.asarray(self.width)
         h = jnp.asarray(self.height)
-        m = (w**3 + 3 * w * h**2 + 3 * h * w**2 + h**3) / (12 * (w + h))
-        if self.center is None:
-            return m
-        return m + jnp.sum(jnp.asarray(self.center) ** 2, axis=-1)
+        return self._plus_center_sq((w**3 + 3 * w * h**2 + 3 * h * w**2 + h**3) / (12 * (w + h)))
 
 
 @struct.dataclass(eq=False)
@@ -396,8 +389,7 @@ class Points(Task):
         return jnp.mean(jnp.sum(jnp.asarray(self.xy) ** 2, axis=-1), -1)
 
     def params(self):
-        lo, hi = self.band()
-        return jnp.stack([lo, hi], -1)
+        return jnp.stack(self.band(), -1)
 
 
 def default_n_points(task: Task, n_points: int | None) -> int | None:
