@@ -51,10 +51,9 @@ standardised improvement ``(mu - y_best - xi) / sigma`` is taken instead.
 Targets. Rewards are standardised (mean 0, standard deviation 1 over the observations) before the
 fit, and ``xi`` is in those standardised units.
 
-* ``xi``. On the circle the reward ``sin(2 phi)`` is flat at the top: the grid points nearest to
-  45 deg (0.0225 deg away) and the next ones (0.067 deg) differ by 2.4e-6 in reward, while
-  ``xi = 0.01`` asks for an improvement of about 3e-3. With it, EI keeps exploring once the top
-  is found instead of refining it, which is why the default is 0.
+* ``xi``. On the circle the reward ``sin(2 phi)`` is flat at the top (neighbouring grid points near
+  45 deg differ by 2.4e-6), while ``xi = 0.01`` asks for an improvement of about 3e-3: EI then
+  keeps exploring once the top is found instead of refining it, which is why the default is 0.
 * ``floor_quantile``. The ellipse and rectangle rewards span a large range (an arm that reaches
   nothing scores about -5, the optimum about 0.65) with cliffs where coverage is lost; a
   stationary GP fitted to all of it rings around the cliffs, and after standardisation the
@@ -67,11 +66,10 @@ fit, and ``xi`` is in those standardised units.
 
 Numerics. ``noise`` (1e-10, the paper's) is added to the kernel diagonal. In float32 that is far
 below rounding: the kernel matrix of clustered points (BO clusters them near the optimum) is
-numerically singular, and its factorisation would amplify rounding errors into the posterior by
-the condition number. ``jitter=None`` therefore adds 1e-5 in float32 (where clustered points make
-the kernel matrix singular to working precision) and nothing in float64 (the
-diagonal is ``1 + noise + jitter`` with unit signal variance on standardised targets). The kernel
-matrix is factorised with ``eigh`` (see :func:`fit_gp`).
+singular to working precision, and its factorisation would amplify rounding errors into the
+posterior by the condition number. ``jitter=None`` therefore adds 1e-5 in float32 and nothing in
+float64 (the diagonal is ``1 + noise + jitter`` with unit signal variance on standardised
+targets). The kernel matrix is factorised with ``eigh`` (see :func:`fit_gp`).
 
 Recommendation (GREEDY): the best observed point (equal to BEST); not the posterior-mean maximum,
 which would need one more evaluation to score and can lie off the observed data.
