@@ -262,17 +262,13 @@ def floor_quantile(config: BOConfig, k: int) -> float | None:
     return config.floor_quantile
 
 
-def _search_dims(config: BOConfig, problem) -> tuple[int, ...]:
-    return tuple(range(problem.dim)) if config.dims == "all" else problem.space.effective_dims
-
-
 def build(config: BOConfig) -> Method:
     """The :class:`~jaxmorph.methods.core.Method` for ``config``."""
     capacity = config.n_init + config.n_iter
     n_scales = 8
 
     def setup(problem):
-        dims = _search_dims(config, problem)
+        dims = tuple(range(problem.dim)) if config.dims == "all" else problem.space.effective_dims
         dtype = jnp.result_type(float)
         ls = problem.space.length_scale() if config.lengthscale is None else config.lengthscale
         jitter = default_jitter(dtype) if config.jitter is None else config.jitter
