@@ -222,10 +222,6 @@ class CMAESState(NamedTuple):
     samples: jax.Array  #: ``(lambda, n)`` the last generation's unrepaired samples
 
 
-def _default_max_condition(dtype) -> float:
-    return 1e6 if jnp.finfo(dtype).bits <= 32 else 1e14
-
-
 class AskTell(NamedTuple):
     """The strategy as ask/tell functions (see :func:`~jaxmorph.methods.core.from_ask_tell`)."""
 
@@ -332,7 +328,9 @@ def ask_tell(config: CMAESConfig) -> AskTell:
         eigvals = jnp.maximum(eigvals, jnp.max(eigvals) * eps)  # positive despite round-off
         # principal standard deviations sigma * sqrt(eigval) stay in [eps x range, sigma_max x range]
         eigvals = jnp.clip(eigvals, (eps * ACTION_RANGE / sigma) ** 2, (s_hi / sigma) ** 2)
-        max_cond = _default_max_condition(dtype) if config.max_condition is None else config.max_condition
+        max_cond = config.max_condition
+        if max_cond is None:  # the default: 1e6 in float32, 1e14 in float64
+            max_cond = 1e6 if jnp.finfo(dtype).bits <= 32 else 1e14
         eigvals = jnp.minimum(eigvals, jnp.min(eigvals) * max_cond)  # cap the largest
         cov = (eigvecs * eigvals) @ eigvecs.T
         cov = 0.5 * (cov + cov.T)
