@@ -317,16 +317,14 @@ def solve(method: Method, problem: Problem, key: jax.Array, n_steps: int, report
     state, ev0 = method.init(k_init, problem)
     dtype = jnp.result_type(float)
 
-    def best_of(ev: Evals, best_a, best_r):
-        return keep_best(ev.actions, ev.rewards, best_a, best_r)
-
-    best_a, best_r = best_of(ev0, jnp.zeros((problem.dim,), dtype), jnp.asarray(-jnp.inf, dtype))
+    none_yet = jnp.zeros((problem.dim,), dtype), jnp.asarray(-jnp.inf, dtype)
+    best_a, best_r = keep_best(ev0.actions, ev0.rewards, *none_yet)
 
     def body(carry, xs):
         state, best_a, best_r = carry
         k, i = xs
         state, ev = method.step(state, k, problem)
-        best_a, best_r = best_of(ev, best_a, best_r)
+        best_a, best_r = keep_best(ev.actions, ev.rewards, best_a, best_r)
         if report is not None:
             report(i, best_r)
         return (state, best_a, best_r), ev.rewards
@@ -528,10 +526,7 @@ def numeric_fields(config_cls: type) -> tuple[str, ...]:
 
 
 def _sweep_impl(build, config, n_steps, problem, keys, values):
-    def one(v):
-        return _solve_seeds(build(config.replace(**v)), n_steps, problem, keys)
-
-    return jax.vmap(one)(values)
+    return jax.vmap(lambda v: _solve_seeds(build(config.replace(**v)), n_steps, problem, keys))(values)
 
 
 _sweep_jit = jax.jit(_sweep_impl, static_argnums=(0, 1, 2))
