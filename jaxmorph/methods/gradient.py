@@ -185,9 +185,6 @@ def _lbfgs_fns(config: GradientConfig):
         d, memory = fresh(p.grad, z)
         return _LBFGSState(z, p.loss, p.grad, d, jnp.ones((), z.dtype), memory)
 
-    def trial(s: _LBFGSState):
-        return s.z + s.alpha * s.direction
-
     def tell(s: _LBFGSState, zt, p: _Point) -> _LBFGSState:
         slope = jnp.vdot(s.grad, s.direction)  # < 0
         accept = jnp.isfinite(p.loss) & (p.loss <= s.loss + config.armijo * s.alpha * slope)
@@ -223,7 +220,7 @@ def _lbfgs_fns(config: GradientConfig):
             memory=jax.tree.map(lambda a, b: jnp.where(moved, a, b), memory_new, s.memory),
         )
 
-    return init, trial, tell
+    return init, tell
 
 
 # ----------------------------------------------------------------------------------------------
@@ -233,7 +230,7 @@ def _lbfgs_fns(config: GradientConfig):
 
 def build(config: GradientConfig) -> Method:
     """The :class:`~jaxmorph.methods.core.Method` for ``config``."""
-    lb_init, lb_trial, lb_tell = _lbfgs_fns(config)
+    lb_init, lb_tell = _lbfgs_fns(config)
     adam = optax.adam(config.learning_rate)
 
     def init(key, problem):
@@ -258,7 +255,7 @@ def build(config: GradientConfig) -> Method:
             return {"z": z, "opt": opt}, Evals(p.action, p.reward)
 
         def one(s):
-            zt = lb_trial(s)
+            zt = s.z + s.alpha * s.direction  # the line search's trial point
             p = evaluate(zt)
             return lb_tell(s, zt, p), p
 
