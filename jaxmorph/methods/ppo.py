@@ -217,8 +217,7 @@ def build(config: PPOConfig) -> Method:
         # keep parameters in the active precision (float64 under x64)
         params = jax.tree_util.tree_map(lambda x: x.astype(jnp.result_type(float)), params)
         state = PPOState(params, optimizer.init(params), shift, scale)
-        empty = Evals(jnp.zeros((0, problem.dim), obs0.dtype), jnp.zeros((0,), obs0.dtype))
-        return state, empty
+        return state, Evals(jnp.zeros((0, problem.dim), obs0.dtype), jnp.zeros((0,), obs0.dtype))
 
     # -- loss: clipped surrogate + value regression - entropy bonus ----------------------------
     def loss_fn(params, batch, problem):
@@ -289,12 +288,7 @@ def build(config: PPOConfig) -> Method:
         return jnp.tanh(mean)
 
     def extras(state, problem):
-        return {
-            "actor": state.params["actor"],
-            "critic": state.params["critic"],
-            "obs_shift": state.obs_shift,
-            "obs_scale": state.obs_scale,
-        }
+        return {**state.params, "obs_shift": state.obs_shift, "obs_scale": state.obs_scale}  # actor, critic
 
     return Method("ppo", init, step, recommend, config.rollout, 0, config.episodes, config, extras, pools=True)
 
