@@ -41,7 +41,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxmorph import _checks
-from jaxmorph.methods.core import Evals, Method, nan_to_neginf
+from jaxmorph.methods.core import Evals, Method, keep_best, nan_to_neginf
 from jaxmorph.methods.registry import register
 
 __all__ = ["PSOConfig", "PSOState", "build"]
@@ -132,10 +132,7 @@ def build(config: PSOConfig) -> Method:
         improved = r > state.p_r
         p_x = jnp.where(improved[:, None], x, state.p_x)
         p_r = jnp.where(improved, r, state.p_r)
-        i = jnp.argmax(p_r)
-        better = p_r[i] > state.g_r
-        g_x = jnp.where(better, p_x[i], state.g_x)
-        g_r = jnp.where(better, p_r[i], state.g_r)
+        g_x, g_r = keep_best(p_x, p_r, state.g_x, state.g_r)  # the best personal best, if better
         return PSOState(x, v, p_x, p_r, g_x, g_r), Evals(x, rewards)
 
     def recommend(state, problem):
