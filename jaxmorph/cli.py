@@ -91,15 +91,15 @@ def _size(n: int) -> str:
     return f"{n} bytes ({n / 2**20:.1f} MiB)"
 
 
-def _cache_line() -> str | None:
+def _print_cache_line() -> None:
+    """A line on the compilation cache in use (none when it is off)."""
     import jax
 
     from jaxmorph import cache
 
-    if not jax.config.jax_compilation_cache_dir:  # off
-        return None
-    info = cache.cache_info(jax.config.jax_compilation_cache_dir)
-    return f"compilation cache {info['dir']}: {info['entries']} entries, {_size(info['bytes'])}"
+    if jax.config.jax_compilation_cache_dir:
+        info = cache.cache_info(jax.config.jax_compilation_cache_dir)
+        print(f"compilation cache {info['dir']}: {info['entries']} entries, {_size(info['bytes'])}")
 
 
 def _cache_command(args) -> int:
@@ -159,9 +159,7 @@ def _run(method: str, problem_name: str, seeds, budget, x64: bool) -> int:
         b, g = float(best[i]), float(greedy[i])
         print(f"{s:>6} {d[i, 0]:9.5f} {d[i, 1]:9.5f} {b:10.6f} {gt.reward - b:10.2e} {g:10.6f} {gt.reward - g:10.2e}")
     print(f"jax {jax.__version__} on {jax.devices()[0].platform}")
-    line = _cache_line()
-    if line:
-        print(line)
+    _print_cache_line()
     return 0
 
 
@@ -247,9 +245,7 @@ def _reproduce(args) -> int:
           f"(jax {outcome.env['jax']} on {outcome.env['device']}; load {outcome.env['load']} at start, "
           f"{outcome.env['load_end']} at end)")
     print(f"summary: {out / report.SUMMARY}")
-    line = _cache_line()
-    if line:
-        print(line)
+    _print_cache_line()
     return 0
 
 
