@@ -62,13 +62,8 @@ def task_at(task: Task, index) -> Task:
         x = getattr(task, f.name)
         if x is None:
             continue
-        x = jnp.asarray(x)
-        if isinstance(task, Points):
-            tail = x.shape[-2:]
-        elif f.name == "center":
-            tail = (2,)
-        else:
-            tail = ()
+        x = jnp.asarray(x)  # the trailing axes of one task's leaf: a path's (n, 2), a centre's (2,)
+        tail = x.shape[-2:] if isinstance(task, Points) else (2,) if f.name == "center" else ()
         picked[f.name] = jnp.broadcast_to(x, shape + tail)[index]
     return task.replace(**picked)
 
