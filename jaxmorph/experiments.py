@@ -147,9 +147,7 @@ class Protocol:
 
 def quick(**overrides: Any) -> Protocol:
     """The reduced protocol of ``jaxmorph reproduce --quick`` (what CI runs end to end)."""
-    args = dict(seeds=QUICK_SEEDS, episodes=QUICK_EPISODES, label="quick")
-    args.update(overrides)
-    return Protocol(**args)
+    return Protocol(**{"seeds": QUICK_SEEDS, "episodes": QUICK_EPISODES, "label": "quick", **overrides})
 
 
 class Planned(NamedTuple):
@@ -291,10 +289,6 @@ def ground_truth(task_name: str, x64: bool = True) -> Truth:
     )
 
 
-def _host(result):
-    return jax.tree_util.tree_map(np.asarray, result)
-
-
 def run_one(protocol: Protocol, planned: Planned) -> Run:
     """Run one planned (task, method) over all seeds of ``protocol``."""
     import jaxmorph as jm
@@ -302,7 +296,7 @@ def run_one(protocol: Protocol, planned: Planned) -> Run:
     problem = jm.problems.paper(planned.task)
     t0 = time.perf_counter()
     res = jm.optimize(planned.method, problem, seeds=protocol.seeds, budget=planned.budget)
-    res = _host(jax.block_until_ready(res))
+    res = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(res))  # host arrays
     seconds = time.perf_counter() - t0
     r64 = rescore_actions(planned.task, np.stack([np.asarray(res.best_action), np.asarray(res.greedy_action)]))
     return Run(planned.task, planned.method, protocol.seeds, res, seconds, r64[0], r64[1])
@@ -434,13 +428,10 @@ def per_seed_table(r: Run) -> Table:
     the run's own (float32) reward and the design's float64 reward, and the evaluations made."""
     res = r.result
     b, g = r.designs("best"), r.designs("greedy")
-    rows = []
-    for i, s in enumerate(r.seeds):
-        rows.append((
-            int(s), float(b[i, 0]), float(b[i, 1]), float(b[i, 2]), float(res.best_reward[i]),
-            float(r.best_reward64[i]), float(g[i, 0]), float(g[i, 1]), float(g[i, 2]),
-            float(res.greedy_reward[i]), float(r.greedy_reward64[i]), int(res.n_evals),
-        ))
+    rows = [(int(s), float(b[i, 0]), float(b[i, 1]), float(b[i, 2]), float(res.best_reward[i]),
+             float(r.best_reward64[i]), float(g[i, 0]), float(g[i, 1]), float(g[i, 2]),
+             float(res.greedy_reward[i]), float(r.greedy_reward64[i]), int(res.n_evals))
+            for i, s in enumerate(r.seeds)]
     return Table(PER_SEED_COLUMNS, rows)
 
 
