@@ -187,12 +187,7 @@ def _stored_settings(k: int) -> tuple:
 def _search(problem, dims, resolution, n_starts, zoom, window, tol, x64, chunk) -> GroundTruth:
     k = len(dims)
     with jax.enable_x64(x64):
-        prob = problem
         dtype = np.float64 if x64 else np.float32
-
-        def evaluate(points):
-            return _evaluate(prob, points, dims)
-
         n_evals = 0
 
         def f(points):
@@ -202,7 +197,7 @@ def _search(problem, dims, resolution, n_starts, zoom, window, tol, x64, chunk) 
                 block = points[i : i + chunk]
                 pad = chunk - len(block) if len(points) > chunk else 0
                 padded = np.concatenate([block, np.zeros((pad, k))]) if pad else block
-                out.append(np.asarray(evaluate(jnp.asarray(padded, dtype)))[: len(block)])
+                out.append(np.asarray(_evaluate(problem, jnp.asarray(padded, dtype), dims))[: len(block)])
             n_evals += len(points)
             r = np.concatenate(out).astype(np.float64)
             return np.where(np.isnan(r), -np.inf, r)
@@ -232,7 +227,7 @@ def _search(problem, dims, resolution, n_starts, zoom, window, tol, x64, chunk) 
                 best_x, best_v = x, v
         action = np.zeros(problem.dim)
         action[list(dims)] = best_x
-        design = np.array(prob.design(jnp.asarray(action, dtype)), np.float64)
+        design = np.array(problem.design(jnp.asarray(action, dtype)), np.float64)
         if design[1] > design[0]:
             design[[0, 1]] = design[[1, 0]]
         return GroundTruth(action=action, design=design, reward=float(best_v), n_evals=n_evals)
