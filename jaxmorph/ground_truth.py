@@ -36,8 +36,9 @@ __all__ = ["GroundTruth", "optimum", "score"]
 
 
 class GroundTruth(NamedTuple):
-    """The optimum of a problem: action ``(dim,)``, canonical design ``(3,)`` (L1 >= L2), reward,
-    the evaluations its search took, and where it came from: ``"searched"`` (just now),
+    """The optimum of a problem: action ``(dim,)``, design (as the space's
+    :meth:`~jaxmorph.spaces.Space.canonical` shows it: L1 >= L2 for the 2R spaces), reward, the
+    evaluations its search took, and where it came from: ``"searched"`` (just now),
     ``"stored"`` (a paper problem's optimum shipped with the package) or ``"reused"`` (found
     earlier in this process)."""
 
@@ -227,7 +228,5 @@ def _search(problem, dims, resolution, n_starts, zoom, window, tol, x64, chunk) 
                 best_x, best_v = x, v
         action = np.zeros(problem.dim)
         action[list(dims)] = best_x
-        design = np.array(problem.design(jnp.asarray(action, dtype)), np.float64)
-        if design[1] > design[0]:
-            design[[0, 1]] = design[[1, 0]]
+        design = problem.space.canonical(problem.design(jnp.asarray(action, dtype)))
         return GroundTruth(action=action, design=design, reward=float(best_v), n_evals=n_evals)

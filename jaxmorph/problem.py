@@ -88,8 +88,7 @@ class Problem:
 
     def terms(self, action: jax.Array):
         """Named reward terms of actions ``(..., dim)`` (a NaN action gives NaN terms)."""
-        r2, weight = self.task.radii_sq(self.n_points)
-        return self.space.terms(self.design(action), self.task, self.weights, self.temperature, r2, weight)
+        return self.space.problem_terms(self.design(action), self)
 
     def __call__(self, action: jax.Array) -> jax.Array:
         """Rewards of actions ``(..., dim)`` -> ``(...)``."""

@@ -54,6 +54,20 @@ class Space:
         """Reward terms of ``design`` (the 2R kernel; :class:`~jaxmorph.arms.NLinkSpace` overrides it)."""
         return design_terms(design, task, weights, temperature, r2, weight)
 
+    def problem_terms(self, design, problem):
+        """Reward terms of designs ``(..., d)`` for ``problem`` (its task, sample count, weights,
+        temperature; the default scores the task's squared radii with :meth:`terms`)."""
+        r2, weight = problem.task.radii_sq(problem.n_points)
+        return self.terms(design, problem.task, problem.weights, problem.temperature, r2, weight)
+
+    def canonical(self, design):
+        """The design a report shows for ``design`` ``(d,)``, a float64 NumPy array: for the 2R
+        spaces the links ordered ``L1 >= L2`` (the reward is symmetric in them)."""
+        design = np.array(design, np.float64)
+        if design[1] > design[0]:
+            design[[0, 1]] = design[[1, 0]]
+        return design
+
     @property
     def effective_dims(self) -> tuple[int, ...]:
         """The action coordinates the reward depends on (default: all of them). Grid search and

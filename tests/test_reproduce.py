@@ -120,7 +120,7 @@ def test_every_file_is_written_and_nothing_half_written(quick):
     umask = os.umask(0o022)
     os.umask(umask)
     for n in names:
-        assert (out / n).stat().st_mode & 0o777 == 0o666 & ~umask  # the usual mode, not mkstemp's 0600
+        assert (out / n).stat().st_mode & 0o777 == 0o666 & ~umask  # the usual mode
     for n in FIGURES:
         img = matplotlib.image.imread(out / n)
         assert img.ndim == 3 and min(img.shape[:2]) >= 300
