@@ -9,6 +9,9 @@ Public API:
   :mod:`jaxmorph.problems`;
 * methods: :func:`optimize`, :func:`sweep`, :func:`available`, :func:`get_method`, :class:`Result`;
 * n-link planar arms (kinematics, DLS IK, reward, :class:`NLinkSpace`): :mod:`jaxmorph.arms`;
+* a 2R arm in a work cell (joint limits, elbow branch, base placement, obstacles):
+  :class:`ArmSpace` (:mod:`jaxmorph.cell`), :class:`Scene` of :class:`Disc`, :class:`Polygon`,
+  :class:`HalfPlane` (:mod:`jaxmorph.scene`);
 * the CPU thread layout (call before JAX starts): :func:`configure_cpu`, :func:`cpu_runtime_info`;
 * JAX's persistent compilation cache: :func:`enable_cache`, :func:`disable_cache`, :func:`cache_info`;
 * pytree dataclasses for a space, task or problem of your own: :mod:`jaxmorph.struct`
@@ -54,6 +57,12 @@ from jaxmorph import arms  # noqa: E402
 from jaxmorph.arms import NLinkSpace  # noqa: E402
 
 __all__ += ["NLinkSpace", "arms"]
+
+from jaxmorph import cell, scene  # noqa: E402
+from jaxmorph.cell import ArmSpace  # noqa: E402
+from jaxmorph.scene import Disc, HalfPlane, Polygon, Scene  # noqa: E402
+
+__all__ += ["ArmSpace", "Disc", "HalfPlane", "Polygon", "Scene", "cell", "scene"]
 
 from jaxmorph.runtime import configure_cpu, cpu_runtime_info  # noqa: E402
 

@@ -1,0 +1,382 @@
+"""A 2R arm in a real cell: joint limits, the elbow branch, base placement, joint offsets, link
+capsules and obstacles, as a design space every method optimises unchanged.
+
+:class:`ArmSpace` is a :class:`~jaxmorph.spaces.Space`. Its design is the vector
+``(L1, L2, base_x, base_y, base_angle, offset1, offset2)``; each entry is fixed (a number) or a
+design variable with bounds (a ``(low, high)`` pair), and the action has one component per design
+variable, mapped linearly from ``[-1, 1]`` to its bounds (the tanh box of the paper). The arm's
+joint ``i`` turns link ``i`` by ``theta_i = q_i + offset_i`` relative to link ``i - 1`` (link 1
+relative to the base's x axis, which the base angle turns); the joint variable ``q_i`` is what a
+joint limit ``[q_min, q_max]`` bounds. Links are capsules of ``radius`` metres around the segments
+base-elbow and elbow-tip, kept ``scene.clearance`` metres from every obstacle of the
+:class:`~jaxmorph.scene.Scene`.
+
+**Per sample** of the task path (points in the world frame, turned into the base frame):
+
+1. *reachable*: ``|L1 - L2| <= |p| <= L1 + L2`` (the 2R reward's test, with its few-ulp tolerance);
+2. *posture*: closed-form IK on the chosen branch, elbow up (``theta2 <= 0``, the paper's) or down;
+   *within limits* when every limited joint's ``q_i``, taken modulo a turn, lies in its range (a
+   range of a full turn or more never binds);
+3. *collision free* when both link capsules keep the clearance from every obstacle
+   (:func:`~jaxmorph.scene.segment_distance` >= ``radius + clearance``).
+
+A sample is feasible when all three hold; ``coverage`` is the feasible share, and the terms report
+the share lost to each cause, in that order (a sample counts against the first test it fails):
+``lost_unreachable + lost_joint_limit + lost_collision = 1 - coverage``. ``w_bar`` and ``wn_bar``
+are the mean manipulability ``L1 L2 |sin theta2|`` and ``|sin theta2|`` over the feasible samples,
+and the band, unreachability and length penalties are the paper's (the band is the task's radial
+extent about the base), so every reward kind means what it means for the paper's problems.
+
+**The branch is chosen per path**, not per sample: a real arm cannot switch elbow mid-path without
+passing a singularity. ``branch="up"`` or ``"down"`` fixes it; ``"best"`` scores both and keeps the
+better reward (of the problem's kind) for each design.
+
+**Smooth feasibility.** With the problem's ``temperature`` ``T`` (metres), each test becomes a
+sigmoid of a signed margin: the reachability margins of the 2R reward, each limited joint's angle
+margin times ``L1 + L2`` (an arc length at full reach), and each capsule's distance margin; a
+sample's feasibility is their product, which tends to the exact 0/1 tests as ``T -> 0``.
+
+**Fast path.** When the problem is rotation invariant (the base fixed at the origin, joint 1 free
+and no obstacles), a sample's feasibility and manipulability depend on its radius only, so the
+task's symmetry-compressed radii are scored, as in the paper's reward; otherwise every point is
+solved. Both give the same terms to float32 rounding where both apply; the choice is automatic.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxmorph import _checks
+from jaxmorph import _struct as struct
+from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH, safe_sqrt
+from jaxmorph.reward import penalties, reach_indicator, reward_from_terms
+from jaxmorph.scene import Scene
+from jaxmorph.spaces import Space
+from jaxmorph.tasks import Points, Task
+
+__all__ = ["ArmSpace", "CellTerms", "BRANCHES", "DESIGN_NAMES", "ik_2r", "postures", "sample_feasibility"]
+
+#: The entries of an :class:`ArmSpace` design, in order.
+DESIGN_NAMES = ("L1", "L2", "base_x", "base_y", "base_angle", "offset1", "offset2")
+#: Accepted values of ``branch``.
+BRANCHES = ("up", "down", "best")
+
+
+class CellTerms(NamedTuple):
+    """:class:`~jaxmorph.reward.Terms` (same names and meaning, feasibility in place of
+    reachability) and the share of samples lost to each cause."""
+
+    coverage: jax.Array  #: feasible share of the samples
+    w_bar: jax.Array  #: mean ``L1 L2 |sin theta2|`` over the feasible samples [m^2]
+    wn_bar: jax.Array  #: mean ``|sin theta2|`` over the feasible samples
+    band_penalty: jax.Array
+    unreach_penalty: jax.Array  #: ``W_unr (1 - coverage)``
+    length_penalty: jax.Array
+    n_reach: jax.Array  #: number of feasible samples
+    r_min: jax.Array
+    r_max: jax.Array
+    mean_sq_radius: jax.Array  #: ``E[r^2]`` about the base
+    lost_unreachable: jax.Array  #: share outside the reachable annulus
+    lost_joint_limit: jax.Array  #: share reachable, but only past a joint limit
+    lost_collision: jax.Array  #: share reachable within the limits, but a link collides
+    branch_down: jax.Array  #: 1.0 where the elbow-down branch was scored, else 0.0
+
+
+def _safe_atan2(y, x):
+    ok = (x != 0) | (y != 0)
+    return jnp.where(ok, jnp.arctan2(jnp.where(ok, y, 0.0), jnp.where(ok, x, 1.0)), 0.0)
+
+
+def ik_2r(l1, l2, points, down: bool = False) -> tuple[jax.Array, jax.Array]:
+    """Closed-form IK of a 2R arm at the origin: ``(theta1, theta2)`` for points ``(..., 2)``.
+
+    ``down=False`` is the elbow-up branch of :func:`jaxmorph.kinematics.inverse_kinematics`
+    (``theta2 in [-pi, 0]``), ``down=True`` its mirror (``theta2 in [0, pi]``). Unreachable points
+    get the nearest boundary posture (stretched or folded, pointing at the target). Gradients are
+    finite everywhere, including at the base and at singular postures.
+    """
+    x, y = points[..., 0], points[..., 1]
+    r2 = x * x + y * y
+    den = 2 * l1 * l2
+    c = jnp.clip((r2 - l1 * l1 - l2 * l2) / den, -1.0, 1.0)
+    s = safe_sqrt(((l1 + l2) ** 2 - r2) * (r2 - (l1 - l2) ** 2)) / den
+    t2 = jnp.arctan2(s, c) if down else -jnp.arctan2(s, c)
+    t1 = _safe_atan2(y, x) - _safe_atan2(l2 * jnp.sin(t2), l1 + l2 * jnp.cos(t2))
+    return jnp.mod(t1 + jnp.pi, 2 * jnp.pi) - jnp.pi, t2
+
+
+def postures(design, points, down: bool = False):
+    """Joint angles and joint positions of designs ``(7,)`` at world points ``(m, 2)``.
+
+    Returns:
+      ``(theta, joints)``: relative joint angles ``(m, 2)`` and the positions of the base, the elbow
+      and the tip ``(m, 3, 2)`` in the world frame.
+    """
+    l1, l2, bx, by, beta = design[0], design[1], design[2], design[3], design[4]
+    base = jnp.stack([bx, by])
+    d = points - base
+    cb, sb = jnp.cos(beta), jnp.sin(beta)
+    local = jnp.stack([cb * d[..., 0] + sb * d[..., 1], -sb * d[..., 0] + cb * d[..., 1]], -1)
+    t1, t2 = ik_2r(l1, l2, local, down)
+    a1, a2 = beta + t1, beta + t1 + t2
+    elbow = base + l1 * jnp.stack([jnp.cos(a1), jnp.sin(a1)], -1)
+    tip = elbow + l2 * jnp.stack([jnp.cos(a2), jnp.sin(a2)], -1)
+    joints = jnp.stack([jnp.broadcast_to(base, elbow.shape), elbow, tip], -2)
+    return jnp.stack([t1, t2], -1), joints
+
+
+def _limit_margin(q, lo, hi):
+    """Signed angular margin of ``q`` to the range ``[lo, hi]`` taken modulo a turn (> 0 inside)."""
+    turn = 2 * jnp.pi
+    w = lo + jnp.mod(q - lo, turn)  # in [lo, lo + 2 pi)
+    inside = jnp.minimum(w - lo, hi - w)
+    outside = -jnp.minimum(w - hi, lo + turn - w)
+    return jnp.where(w <= hi, inside, outside)
+
+
+def _indicator(margin, temperature, scale=1.0):
+    if temperature is None:
+        return (margin >= 0).astype(margin.dtype)
+    return jax.nn.sigmoid(margin * scale / temperature)
+
+
+def sample_feasibility(space: "ArmSpace", design, points, r2, temperature=None, down: bool = False):
+    """Per-sample indicators ``(reach, limits, collision_free)`` and ``|sin theta2|`` of one
+    design ``(7,)``: at world ``points`` ``(m, 2)`` (the general pipeline), or, with ``points=None``,
+    at squared radii ``r2`` ``(m,)`` about a base at the origin (the fast path: joint 1 free, no
+    obstacles)."""
+    l1, l2 = design[0], design[1]
+    if points is not None:
+        theta, joints = postures(design, points, down)
+        d = points - design[2:4]
+        r2 = jnp.sum(d * d, -1)
+    else:
+        theta, joints = None, None
+    rmin, rmax = jnp.abs(l1 - l2), l1 + l2
+    gap_in, gap_out = r2 - (l1 - l2) ** 2, (l1 + l2) ** 2 - r2
+    reach = reach_indicator(r2, rmin, rmax, temperature, gap_in, gap_out)
+    sin2 = safe_sqrt(gap_in * gap_out) / (2 * l1 * l2)
+    limits = jnp.ones_like(r2)
+    for j in range(2):
+        if not space.limited[j]:
+            continue
+        if theta is None:  # joint 2 on the fast path: theta2 from the radius alone
+            c = jnp.clip((r2 - l1 * l1 - l2 * l2) / (2 * l1 * l2), -1.0, 1.0)
+            t = jnp.arctan2(sin2, c)
+            t = t if down else -t
+        else:
+            t = theta[:, j]
+        q = t - design[5 + j]
+        margin = _limit_margin(q, space.limits[j][0], space.limits[j][1])
+        limits = limits * _indicator(margin, temperature, rmax)
+    free = jnp.ones_like(r2)
+    if joints is not None and space.scene.obstacles:
+        dist = space.scene.distances(joints[:, :-1], joints[:, 1:])  # (m, 2 links, k)
+        margin = dist - space.radius - space.scene.clearance
+        free = jnp.prod(_indicator(margin, temperature), axis=(-2, -1))
+    return reach, limits, free, sin2
+
+
+def _seen_from(task: Task, base) -> Task:
+    """The task in coordinates centred on a base at ``base`` (for its band and ``E[r^2]``)."""
+    if isinstance(task, Points):
+        return task.replace(xy=jnp.asarray(task.xy) - base)
+    center = jnp.zeros(2) if task.center is None else jnp.asarray(task.center)
+    return task.replace(center=center - base)
+
+
+def _terms1(space, design, points, r2, weight, band, msr, weights, temperature, down):
+    dtype = design.dtype
+    l1, l2 = design[0], design[1]
+    valid = (
+        (l1 >= MIN_LENGTH) & (l1 <= MAX_LENGTH) & (l2 >= MIN_LENGTH) & (l2 <= MAX_LENGTH)
+        & jnp.all(jnp.isfinite(design))
+    )
+    safe = jnp.where(valid, design, jnp.asarray([0.1, 0.1, 0, 0, 0, 0, 0], dtype))  # NaN-free kernels
+    reach, limits, free, sin2 = sample_feasibility(space, safe, points, r2, temperature, down)
+    feasible = reach * limits * free
+    n_total = jnp.sum(weight)
+
+    def share(x):
+        return jnp.sum(weight * x) / n_total
+
+    n_feas = jnp.sum(weight * feasible)
+    wn_bar = jnp.sum(weight * feasible * sin2) / jnp.maximum(n_feas, 1.0)
+    sl1, sl2 = safe[0], safe[1]
+    coverage = n_feas / n_total
+    r_min, r_max = jnp.abs(sl1 - sl2), sl1 + sl2
+    band_pen, unr, length = penalties(r_min, r_max, band, coverage, weights)
+    values = dict(
+        coverage=coverage, w_bar=wn_bar * sl1 * sl2, wn_bar=wn_bar, band_penalty=band_pen,
+        unreach_penalty=unr, length_penalty=length, n_reach=n_feas, r_min=r_min, r_max=r_max,
+        mean_sq_radius=jnp.asarray(msr, dtype), lost_unreachable=share(1 - reach),
+        lost_joint_limit=share(reach * (1 - limits)), lost_collision=share(reach * limits * (1 - free)),
+        branch_down=jnp.asarray(float(down), dtype),
+    )
+    nan = jnp.asarray(jnp.nan, dtype)
+    return CellTerms(**{k: jnp.where(valid, v, nan) for k, v in values.items()})
+
+
+def _bounds(name: str, value: Any, default: Any, count: int) -> np.ndarray:
+    """``(count, 2)`` rows (low, high): ``value`` has one entry per component (a single entry when
+    ``count`` is 1, or one number for all), each a number (fixed: low = high) or a (low, high) pair."""
+    value = default if value is None else value
+    scalar = not isinstance(value, (tuple, list, np.ndarray)) or (isinstance(value, np.ndarray) and value.ndim == 0)
+    entries = [value] * count if scalar else [value] if count == 1 else list(value)
+    if not isinstance(entries, (list, tuple)) or len(entries) != count:
+        raise ValueError(f"{name} must have {count} entries, each a number or a (low, high) pair, got {value!r}")
+    rows = []
+    for e in entries:
+        arr = _checks.as_float_array(name, e)
+        if arr.shape not in ((), (2,)):
+            raise ValueError(f"{name}: each entry must be a number or a (low, high) pair, got {value!r}")
+        rows.append(np.broadcast_to(arr, (2,)))
+    arr = np.array(rows, np.float64)
+    _checks.check_finite(name, arr)
+    if np.any(arr[:, 0] > arr[:, 1]):
+        raise ValueError(f"{name}: low must not exceed high, got {arr.tolist()}")
+    return arr
+
+
+@struct.dataclass(eq=False)
+class ArmSpace(Space):
+    """A 2R arm with optional base placement, joint offsets, joint limits, link capsules and a scene.
+
+    Args:
+      lengths: ``(L1, L2)``, each a number (fixed) or ``(low, high)`` (a design variable). Default:
+        the paper's box, ``((0.05, 0.60), (0.05, 0.60))`` m.
+      base: the base position ``(x, y)``, each coordinate a number or ``(low, high)``; default the
+        origin. ``base_angle``: the base's rotation (radians), fixed or bounded; default 0.
+      offsets: each joint's offset (radians: ``theta_i = q_i + offset_i``), fixed or bounded;
+        default 0.
+      limits: joint limits ``[q_min, q_max]`` (radians) per joint, ``None`` for a free joint:
+        ``None`` (both free) or a sequence of two entries, each ``None`` or ``(q_min, q_max)``.
+      radius: the links' capsule radius in metres (>= 0).
+      scene: a :class:`~jaxmorph.scene.Scene` of obstacles and the clearance; default none.
+      branch: ``"up"`` (the paper's), ``"down"`` or ``"best"`` (see the module doc).
+
+    Bad values raise ValueError naming the argument.
+    """
+
+    low: Any
+    high: Any
+    limits: Any
+    radius: Any
+    scene: Scene
+    free: tuple = struct.field(pytree_node=False)
+    limited: tuple = struct.field(pytree_node=False)
+    branch: str = struct.field(pytree_node=False)
+    rotation_invariant: bool = struct.field(pytree_node=False)
+
+    def __init__(self, lengths=None, base=None, base_angle=None, offsets=None, limits=None, radius=0.0,
+                 scene: Scene | None = None, branch: str = "up"):
+        rows = np.concatenate([
+            _bounds("lengths", lengths, ((0.05, 0.60), (0.05, 0.60)), 2),
+            _bounds("base", base, 0.0, 2),
+            _bounds("base_angle", base_angle, 0.0, 1),
+            _bounds("offsets", offsets, 0.0, 2),
+        ])
+        if np.any(rows[:2, 0] < MIN_LENGTH) or np.any(rows[:2, 1] > MAX_LENGTH):
+            raise ValueError(f"lengths must lie in [{MIN_LENGTH:g}, {MAX_LENGTH:g}] m, got {rows[:2].tolist()}")
+        lim, limited = _limits(limits)
+        _checks.check_nonnegative_finite("radius", radius)
+        scene = Scene() if scene is None else scene
+        if not isinstance(scene, Scene):
+            raise TypeError(f"scene must be a jaxmorph.scene.Scene or None, got {scene!r}")
+        _checks.check_choice("branch", branch, BRANCHES)
+        free = tuple(int(i) for i in np.flatnonzero(rows[:, 1] > rows[:, 0]))
+        if not free:
+            raise ValueError("an ArmSpace needs at least one design variable (a (low, high) pair), got none")
+        # the fast path: base fixed at the origin, joint 1 free, no obstacles (decided here, statically)
+        invariant = bool(np.all(rows[2:4] == 0)) and not limited[0] and not scene.obstacles
+        values = dict(low=rows[:, 0], high=rows[:, 1], limits=lim, radius=np.float64(radius), scene=scene,
+                      free=free, limited=limited, branch=branch, rotation_invariant=invariant)
+        for k, v in values.items():
+            object.__setattr__(self, k, v)
+
+    def __repr__(self):
+        names = [DESIGN_NAMES[i] for i in self.free]
+        return f"ArmSpace(variables={names}, limited={self.limited}, branch={self.branch!r}, scene={len(self.scene.obstacles)} obstacles)"
+
+    @property
+    def dim(self) -> int:
+        return len(self.free)
+
+    def _full(self, action):
+        a = jnp.zeros(jnp.shape(action)[:-1] + (len(DESIGN_NAMES),), jnp.result_type(action, float))
+        return a.at[..., np.array(self.free)].set(action)
+
+    def to_design(self, action):
+        a = self._full(self._check_action(action))
+        return self.low + 0.5 * (a + 1.0) * (self.high - self.low)
+
+    def from_design(self, design):
+        d = jnp.asarray(design)[..., np.array(self.free)]
+        lo, hi = jnp.asarray(self.low)[np.array(self.free)], jnp.asarray(self.high)[np.array(self.free)]
+        return 2.0 * (d - lo) / (hi - lo) - 1.0
+
+    def units_per_action(self, dtype):
+        span = jnp.asarray(self.high, dtype) - jnp.asarray(self.low, dtype)
+        return 0.5 * span[np.array(self.free)]
+
+    def canonical(self, design):
+        return np.array(design, np.float64)  # swapping the links is no symmetry here (limits, base, obstacles)
+
+    def problem_terms(self, design, problem) -> CellTerms:
+        task = problem.task
+        if tuple(task.batch_shape) != ():
+            raise ValueError(f"an ArmSpace problem scores one task, but the task is a batch (shape {task.batch_shape})")
+        design = jnp.asarray(design)
+        dtype = jnp.result_type(design, float)
+        design = design.astype(dtype)
+        batch = design.shape[:-1]
+        flat = design.reshape((-1, design.shape[-1]))
+        if self.rotation_invariant:
+            r2, weight = task.radii_sq(problem.n_points)
+            points, seen = None, task
+        else:
+            points = jnp.asarray(task.sample(problem.n_points), dtype)
+            weight = jnp.ones(points.shape[:1], dtype)
+            r2, seen = None, None
+        if seen is None and not {2, 3} & set(self.free):  # a fixed base: one view for every design
+            seen = _seen_from(task, jnp.asarray(self.low[2:4], dtype))
+        downs = {"up": (False,), "down": (True,), "best": (False, True)}[self.branch]
+        results = []
+        for down in downs:
+            def one(d, down=down):
+                view = seen if seen is not None else _seen_from(task, d[2:4])
+                return _terms1(self, d, points, r2, weight, view.band(), view.mean_sq_radius(), problem.weights,
+                               problem.temperature, down)
+            results.append(jax.vmap(one)(flat))
+        out = results[0]
+        if len(results) == 2:
+            r_up, r_down = (jnp.nan_to_num(reward_from_terms(t, problem.kind), nan=-jnp.inf) for t in results)
+            pick = r_down > r_up
+            out = jax.tree_util.tree_map(lambda u, v: jnp.where(pick, v, u), results[0], results[1])
+        return jax.tree_util.tree_map(lambda x: x.reshape(batch), out)
+
+
+def _limits(limits) -> tuple[np.ndarray, tuple[bool, bool]]:
+    if limits is None:
+        limits = (None, None)
+    if not isinstance(limits, (tuple, list)) or len(limits) != 2:
+        raise ValueError(f"limits must be None or two entries (one per joint), each None or (q_min, q_max), got {limits!r}")
+    rows, limited = [], []
+    for i, row in enumerate(limits):
+        if row is None:
+            rows.append((-np.pi, np.pi))
+            limited.append(False)
+            continue
+        arr = _checks.as_float_array(f"limits[{i}]", row)
+        if arr.shape != (2,):
+            raise ValueError(f"limits[{i}] must be (q_min, q_max) or None, got {row!r}")
+        _checks.check_finite(f"limits[{i}]", arr)
+        if arr[0] > arr[1]:
+            raise ValueError(f"limits[{i}]: q_min must not exceed q_max, got {arr.tolist()}")
+        rows.append(tuple(arr))
+        limited.append(bool(arr[1] - arr[0] < 2 * np.pi))  # a full turn or more never binds
+    return np.array(rows, np.float64), tuple(limited)
