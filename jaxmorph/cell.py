@@ -58,7 +58,7 @@ from jaxmorph.scene import Scene
 from jaxmorph.spaces import Space
 from jaxmorph.tasks import Points, Task
 
-__all__ = ["ArmSpace", "CellTerms", "BRANCHES", "DESIGN_NAMES", "ik_2r", "postures", "sample_feasibility"]
+__all__ = ["ArmSpace", "CellTerms", "BRANCHES", "DESIGN_NAMES", "postures", "sample_feasibility"]
 
 #: The entries of an :class:`ArmSpace` design, in order.
 DESIGN_NAMES = ("L1", "L2", "base_x", "base_y", "base_angle", "offset1", "offset2")
@@ -91,41 +91,50 @@ def _safe_atan2(y, x):
     return jnp.where(ok, jnp.arctan2(jnp.where(ok, y, 0.0), jnp.where(ok, x, 1.0)), 0.0)
 
 
-def ik_2r(l1, l2, points, down: bool = False) -> tuple[jax.Array, jax.Array]:
-    """Closed-form IK of a 2R arm at the origin: ``(theta1, theta2)`` for points ``(..., 2)``.
+def _elbow_and_tip(design, points, down):
+    """World positions of the elbow and the tip ``(m, 2)`` of the IK posture for world ``points``,
+    and the squared radii about the base, with no trigonometry: the elbow is ``L1`` along the
+    base-to-target direction ``u`` turned by ``-delta``, ``(cos delta, sin delta) = (L1 + L2 cos
+    theta2, L2 sin theta2) / rho``, and the tip is ``rho u``, ``rho`` the tip's distance from the
+    base in that posture (``|p - base|`` when reachable; stretched or folded when not)."""
+    l1, l2, base = design[0], design[1], design[2:4]
+    d = points - base
+    r2 = jnp.sum(d * d, -1)
+    r = safe_sqrt(r2)
+    u = jnp.where((r > 0)[..., None], d / jnp.where(r > 0, r, 1.0)[..., None], jnp.asarray([1.0, 0.0], d.dtype))
+    c = jnp.clip((r2 - l1 * l1 - l2 * l2) / (2 * l1 * l2), -1.0, 1.0)
+    s = safe_sqrt(((l1 + l2) ** 2 - r2) * (r2 - (l1 - l2) ** 2)) / (2 * l1 * l2)
+    s = s if down else -s  # sin theta2: elbow up is theta2 <= 0
+    x, y = l1 + l2 * c, l2 * s
+    rho = safe_sqrt(x * x + y * y)
+    inv = jnp.where(rho > 0, 1.0 / jnp.where(rho > 0, rho, 1.0), 0.0)
+    cd, sd = jnp.where(rho > 0, x * inv, 1.0), y * inv
+    n = jnp.stack([-u[..., 1], u[..., 0]], -1)
+    elbow = base + l1 * (cd[..., None] * u - sd[..., None] * n)
+    return elbow, base + rho[..., None] * u, r2
 
-    ``down=False`` is the elbow-up branch of :func:`jaxmorph.kinematics.inverse_kinematics`
-    (``theta2 in [-pi, 0]``), ``down=True`` its mirror (``theta2 in [0, pi]``). Unreachable points
-    get the nearest boundary posture (stretched or folded, pointing at the target). Gradients are
-    finite everywhere, including at the base and at singular postures.
-    """
-    x, y = points[..., 0], points[..., 1]
-    r2 = x * x + y * y
-    den = 2 * l1 * l2
-    c = jnp.clip((r2 - l1 * l1 - l2 * l2) / den, -1.0, 1.0)
-    s = safe_sqrt(((l1 + l2) ** 2 - r2) * (r2 - (l1 - l2) ** 2)) / den
-    t2 = jnp.arctan2(s, c) if down else -jnp.arctan2(s, c)
-    t1 = _safe_atan2(y, x) - _safe_atan2(l2 * jnp.sin(t2), l1 + l2 * jnp.cos(t2))
-    return jnp.mod(t1 + jnp.pi, 2 * jnp.pi) - jnp.pi, t2
+
+def _theta1(design, elbow):
+    """Joint 1's angle: the direction of the first link relative to the base's x axis."""
+    e = elbow - design[2:4]
+    return _safe_atan2(e[..., 1], e[..., 0]) - design[4]
 
 
 def postures(design, points, down: bool = False):
     """Joint angles and joint positions of designs ``(7,)`` at world points ``(m, 2)``.
 
     Returns:
-      ``(theta, joints)``: relative joint angles ``(m, 2)`` and the positions of the base, the elbow
-      and the tip ``(m, 3, 2)`` in the world frame.
+      ``(theta, joints)``: relative joint angles ``(m, 2)`` (``theta1`` in ``(-pi, pi]``) and the
+      positions of the base, the elbow and the tip ``(m, 3, 2)`` in the world frame.
     """
-    l1, l2, bx, by, beta = design[0], design[1], design[2], design[3], design[4]
-    base = jnp.stack([bx, by])
-    d = points - base
-    cb, sb = jnp.cos(beta), jnp.sin(beta)
-    local = jnp.stack([cb * d[..., 0] + sb * d[..., 1], -sb * d[..., 0] + cb * d[..., 1]], -1)
-    t1, t2 = ik_2r(l1, l2, local, down)
-    a1, a2 = beta + t1, beta + t1 + t2
-    elbow = base + l1 * jnp.stack([jnp.cos(a1), jnp.sin(a1)], -1)
-    tip = elbow + l2 * jnp.stack([jnp.cos(a2), jnp.sin(a2)], -1)
-    joints = jnp.stack([jnp.broadcast_to(base, elbow.shape), elbow, tip], -2)
+    elbow, tip, r2 = _elbow_and_tip(design, points, down)
+    l1, l2 = design[0], design[1]
+    t1 = _theta1(design, elbow)
+    t1 = jnp.mod(t1 + jnp.pi, 2 * jnp.pi) - jnp.pi
+    c = jnp.clip((r2 - l1 * l1 - l2 * l2) / (2 * l1 * l2), -1.0, 1.0)
+    s = safe_sqrt(((l1 + l2) ** 2 - r2) * (r2 - (l1 - l2) ** 2)) / (2 * l1 * l2)
+    t2 = jnp.arctan2(s, c) if down else -jnp.arctan2(s, c)
+    joints = jnp.stack([jnp.broadcast_to(design[2:4], elbow.shape), elbow, tip], -2)
     return jnp.stack([t1, t2], -1), joints
 
 
@@ -150,12 +159,12 @@ def sample_feasibility(space: "ArmSpace", design, points, r2, temperature=None, 
     at squared radii ``r2`` ``(m,)`` about a base at the origin (the fast path: joint 1 free, no
     obstacles)."""
     l1, l2 = design[0], design[1]
-    if points is not None:
-        theta, joints = postures(design, points, down)
+    pose = points is not None and (space.limited[0] or bool(space.scene.obstacles))
+    if pose:
+        elbow, tip, r2 = _elbow_and_tip(design, points, down)
+    elif points is not None:
         d = points - design[2:4]
         r2 = jnp.sum(d * d, -1)
-    else:
-        theta, joints = None, None
     rmin, rmax = jnp.abs(l1 - l2), l1 + l2
     gap_in, gap_out = r2 - (l1 - l2) ** 2, (l1 + l2) ** 2 - r2
     reach = reach_indicator(r2, rmin, rmax, temperature, gap_in, gap_out)
@@ -164,19 +173,18 @@ def sample_feasibility(space: "ArmSpace", design, points, r2, temperature=None, 
     for j in range(2):
         if not space.limited[j]:
             continue
-        if theta is None:  # joint 2 on the fast path: theta2 from the radius alone
-            c = jnp.clip((r2 - l1 * l1 - l2 * l2) / (2 * l1 * l2), -1.0, 1.0)
-            t = jnp.arctan2(sin2, c)
+        if j == 0:
+            t = _theta1(design, elbow)
+        else:  # theta2 from the radius alone
+            t = jnp.arctan2(sin2, jnp.clip((r2 - l1 * l1 - l2 * l2) / (2 * l1 * l2), -1.0, 1.0))
             t = t if down else -t
-        else:
-            t = theta[:, j]
-        q = t - design[5 + j]
-        margin = _limit_margin(q, space.limits[j][0], space.limits[j][1])
+        margin = _limit_margin(t - design[5 + j], space.limits[j][0], space.limits[j][1])
         limits = limits * _indicator(margin, temperature, rmax)
     free = jnp.ones_like(r2)
-    if joints is not None and space.scene.obstacles:
-        dist = space.scene.distances(joints[:, :-1], joints[:, 1:])  # (m, 2 links, k)
-        margin = dist - space.radius - space.scene.clearance
+    if pose and space.scene.obstacles:
+        base = jnp.broadcast_to(design[2:4], elbow.shape)
+        starts, ends = jnp.stack([base, elbow], -2), jnp.stack([elbow, tip], -2)  # (m, 2 links, 2)
+        margin = space.scene.distances(starts, ends) - space.radius - space.scene.clearance
         free = jnp.prod(_indicator(margin, temperature), axis=(-2, -1))
     return reach, limits, free, sin2
 
@@ -258,6 +266,8 @@ class ArmSpace(Space):
       radius: the links' capsule radius in metres (>= 0).
       scene: a :class:`~jaxmorph.scene.Scene` of obstacles and the clearance; default none.
       branch: ``"up"`` (the paper's), ``"down"`` or ``"best"`` (see the module doc).
+      pipeline: ``"auto"`` (the fast path where it applies) or ``"points"`` (every point solved,
+        always; for checks and benchmarks).
 
     Bad values raise ValueError naming the argument.
     """
@@ -270,10 +280,10 @@ class ArmSpace(Space):
     free: tuple = struct.field(pytree_node=False)
     limited: tuple = struct.field(pytree_node=False)
     branch: str = struct.field(pytree_node=False)
-    rotation_invariant: bool = struct.field(pytree_node=False)
+    fast_path: bool = struct.field(pytree_node=False)
 
     def __init__(self, lengths=None, base=None, base_angle=None, offsets=None, limits=None, radius=0.0,
-                 scene: Scene | None = None, branch: str = "up"):
+                 scene: Scene | None = None, branch: str = "up", pipeline: str = "auto"):
         rows = np.concatenate([
             _bounds("lengths", lengths, ((0.05, 0.60), (0.05, 0.60)), 2),
             _bounds("base", base, 0.0, 2),
@@ -288,13 +298,14 @@ class ArmSpace(Space):
         if not isinstance(scene, Scene):
             raise TypeError(f"scene must be a jaxmorph.scene.Scene or None, got {scene!r}")
         _checks.check_choice("branch", branch, BRANCHES)
+        _checks.check_choice("pipeline", pipeline, ("auto", "points"))
         free = tuple(int(i) for i in np.flatnonzero(rows[:, 1] > rows[:, 0]))
         if not free:
             raise ValueError("an ArmSpace needs at least one design variable (a (low, high) pair), got none")
         # the fast path: base fixed at the origin, joint 1 free, no obstacles (decided here, statically)
-        invariant = bool(np.all(rows[2:4] == 0)) and not limited[0] and not scene.obstacles
+        invariant = bool(np.all(rows[2:4] == 0)) and not limited[0] and not scene.obstacles and pipeline == "auto"
         values = dict(low=rows[:, 0], high=rows[:, 1], limits=lim, radius=np.float64(radius), scene=scene,
-                      free=free, limited=limited, branch=branch, rotation_invariant=invariant)
+                      free=free, limited=limited, branch=branch, fast_path=invariant)
         for k, v in values.items():
             object.__setattr__(self, k, v)
 
@@ -335,7 +346,7 @@ class ArmSpace(Space):
         design = design.astype(dtype)
         batch = design.shape[:-1]
         flat = design.reshape((-1, design.shape[-1]))
-        if self.rotation_invariant:
+        if self.fast_path:
             r2, weight = task.radii_sq(problem.n_points)
             points, seen = None, task
         else:

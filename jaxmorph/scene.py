@@ -42,14 +42,31 @@ def _dot(u, v):
     return u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
 
 
+def _ps_sq(px, py, ax, ay, bx, by, inv_len2=None):
+    """Squared distance from point ``(px, py)`` to segment ``[(ax, ay), (bx, by)]``, by components
+    (XLA's CPU backend fuses this form well; the stacked ``(..., 2)`` form of several of them it
+    does not). ``inv_len2``: ``1 / |b - a|^2`` (0 for a point) if already known."""
+    abx, aby, apx, apy = bx - ax, by - ay, px - ax, py - ay
+    if inv_len2 is None:
+        inv_len2 = _inv_len2(abx, aby)
+    t = jnp.clip((apx * abx + apy * aby) * inv_len2, 0.0, 1.0)
+    dx, dy = apx - t * abx, apy - t * aby
+    return dx * dx + dy * dy
+
+
+def _inv_len2(dx, dy):
+    len2 = dx * dx + dy * dy
+    return jnp.where(len2 > 0, 1.0 / jnp.where(len2 > 0, len2, 1.0), 0.0)
+
+
+def _point_segment_sq(p, a, b):
+    return _ps_sq(p[..., 0], p[..., 1], a[..., 0], a[..., 1], b[..., 0], b[..., 1])
+
+
 def point_segment_distance(p, a, b) -> jax.Array:
     """Distance from points ``p`` to segments ``[a, b]`` (all ``(..., 2)``); a zero-length segment
     is its point."""
-    ab, ap = b - a, p - a
-    len2 = _dot(ab, ab)
-    t = jnp.clip(_dot(ap, ab) / jnp.where(len2 > 0, len2, 1.0), 0.0, 1.0)
-    d = ap - t[..., None] * ab
-    return safe_sqrt(_dot(d, d))
+    return safe_sqrt(_point_segment_sq(p, a, b))
 
 
 def _segments_cross(a, b, c, d):
@@ -62,14 +79,21 @@ def _segments_cross(a, b, c, d):
     return proper & ~collinear
 
 
+def _segment_segment_sq(a, b, c, d):
+    """Squared distance between segments ``[a, b]`` and ``[c, d]`` when they do not cross: the
+    least of the four endpoint-to-segment distances."""
+    (ax, ay), (bx, by), (cx, cy), (dx, dy) = ((p[..., 0], p[..., 1]) for p in (a, b, c, d))
+    inv_ab, inv_cd = _inv_len2(bx - ax, by - ay), _inv_len2(dx - cx, dy - cy)
+    return jnp.minimum(
+        jnp.minimum(_ps_sq(ax, ay, cx, cy, dx, dy, inv_cd), _ps_sq(bx, by, cx, cy, dx, dy, inv_cd)),
+        jnp.minimum(_ps_sq(cx, cy, ax, ay, bx, by, inv_ab), _ps_sq(dx, dy, ax, ay, bx, by, inv_ab)),
+    )
+
+
 def segment_segment_distance(a, b, c, d) -> jax.Array:
     """Distance between segments ``[a, b]`` and ``[c, d]``: 0 where they cross, else the least of
     the four endpoint-to-segment distances."""
-    ends = jnp.minimum(
-        jnp.minimum(point_segment_distance(a, c, d), point_segment_distance(b, c, d)),
-        jnp.minimum(point_segment_distance(c, a, b), point_segment_distance(d, a, b)),
-    )
-    return jnp.where(_segments_cross(a, b, c, d), 0.0, ends)
+    return jnp.where(_segments_cross(a, b, c, d), 0.0, safe_sqrt(_segment_segment_sq(a, b, c, d)))
 
 
 def _point(name: str, value: Any):
@@ -150,24 +174,24 @@ class Polygon:
     def distance(self, a, b) -> jax.Array:
         v = jnp.asarray(self.vertices)
         w = jnp.roll(v, -1, axis=0)
-        edge = w - v
-        normal = jnp.stack([edge[:, 1], -edge[:, 0]], -1)  # outward for counter-clockwise corners
-        normal = normal / jnp.linalg.norm(normal, axis=-1, keepdims=True)
-        a_, b_ = a[..., None, :], b[..., None, :]
+        ex, ey = w[:, 0] - v[:, 0], w[:, 1] - v[:, 1]
+        elen = jnp.sqrt(ex * ex + ey * ey)
+        nx, ny = ey / elen, -ex / elen  # outward unit normals for counter-clockwise corners
+        h = nx * v[:, 0] + ny * v[:, 1]
+        ax, ay, bx, by = (x[..., None] for x in (a[..., 0], a[..., 1], b[..., 0], b[..., 1]))
         # separation along each edge normal: > 0 for some edge iff the segment lies outside it
-        h = jnp.sum(normal * v, -1)
-        gap_edges = jnp.minimum(_dot(a_, normal), _dot(b_, normal)) - h
+        da, db = ax * nx + ay * ny - h, bx * nx + by * ny - h
+        gap_edges = jnp.max(jnp.minimum(da, db), -1)
         # ... and along the segment's own normal (both sides)
-        ab = b - a
-        m = jnp.stack([-ab[..., 1], ab[..., 0]], -1)
-        mlen = safe_sqrt(_dot(m, m))
-        m = m / jnp.where(mlen > 0, mlen, 1.0)[..., None]
-        proj = _dot(v, m[..., None, :]) - _dot(a, m)[..., None]  # corners relative to the line
-        gap_seg = jnp.where(mlen > 0, jnp.maximum(jnp.min(proj, -1), -jnp.max(proj, -1)), -jnp.inf)
-        sat = jnp.maximum(jnp.max(gap_edges, -1), gap_seg)  # <= 0 exactly when they overlap
-        inside = jnp.all(_dot(a_, normal) - h <= 0, -1)
-        crossed = jnp.any(_segments_cross(a_, b_, v, w), -1) | inside
-        gap = jnp.min(segment_segment_distance(a_, b_, v, w), -1)
+        mx, my = ay - by, bx - ax
+        mlen = safe_sqrt(mx * mx + my * my)
+        inv = 1.0 / jnp.where(mlen > 0, mlen, 1.0)
+        proj = ((v[:, 0] - ax) * mx + (v[:, 1] - ay) * my) * inv  # corners relative to the line
+        gap_seg = jnp.where(mlen[..., 0] > 0, jnp.maximum(jnp.min(proj, -1), -jnp.max(proj, -1)), -jnp.inf)
+        sat = jnp.maximum(gap_edges, gap_seg)  # <= 0 exactly when they overlap
+        inside = jnp.all(da <= 0, -1)
+        crossed = jnp.any(_segments_cross(a[..., None, :], b[..., None, :], v, w), -1) | inside
+        gap = safe_sqrt(jnp.min(_segment_segment_sq(a[..., None, :], b[..., None, :], v, w), -1))
         return jnp.where(crossed, jnp.minimum(sat, 0.0), gap)
 
 

@@ -274,7 +274,7 @@ def test_a_joint_2_limit_on_the_ellipse_matches_the_threshold_radius(x64):
     for invariant in (True, False):  # the fast path, and every point solved (an obstacle far away)
         scene = Scene() if invariant else Scene((Disc((9.0, 9.0), 0.1),))
         space = ArmSpace(lengths=((0.05, 0.6), (0.05, 0.6)), limits=[None, (qmin, 0.5)], scene=scene)
-        assert space.rotation_invariant is invariant
+        assert space.fast_path is invariant
         prob = jm.problems.paper("ellipse", space=space)
         terms = terms_of(prob, space.from_design(jnp.array([l1, l2, 0, 0, 0, 0, 0.0])))
         assert float(terms.coverage) == pytest.approx(expected, abs=1e-12)
@@ -325,7 +325,7 @@ def test_the_constrained_optimum_equals_a_numpy_dense_grid(x64):
     """Two design variables, a post and a joint-1 limit: the ground truth's search against the
     NumPy reward on a dense grid."""
     task = jm.Rectangle(0.5, 0.3, center=(0.0, 0.35))
-    discs = [((0.32, 0.2), 0.06)]
+    discs = [((0.2013, 0.1387), 0.0607)]  # no sample exactly at a contact distance
     limits = [(0.0, np.pi), (-3.0, -0.3)]
     space = ArmSpace(lengths=((0.1, 0.7), (0.05, 0.5)), limits=limits, radius=0.01,
                      scene=Scene((Disc(*discs[0]),)))
@@ -341,14 +341,19 @@ def test_the_constrained_optimum_equals_a_numpy_dense_grid(x64):
         band = w.inner * max(b - abs(l1 - l2), 0) ** 2 + w.outer * max(l1 + l2 - a, 0) ** 2
         return wn - band - w.unr * (1 - cov) - w.length * (l1 + l2)
 
-    grid = np.linspace(-1, 1, 41)
-    best = -np.inf
-    for u in grid:
-        for v in grid:
-            d = np.asarray(prob.design(jnp.array([u, v])))
-            best = max(best, np_reward(d))
-    assert np_reward(gt.design) == pytest.approx(gt.reward, abs=1e-9)
-    assert gt.reward >= best - 1e-12 and gt.reward - best < 5e-3
+    grid = np.stack(np.meshgrid(np.linspace(-1, 1, 41), np.linspace(-1, 1, 41)), -1).reshape(-1, 2)
+    designs = np.asarray(prob.design(jnp.asarray(grid)))
+    ref = np.array([np_reward(d) for d in designs])
+    ours = np.asarray(rewards(prob, jnp.asarray(grid)))
+    # the same rewards on the grid, but where a sample sits on a limit or a contact to rounding
+    # (then one sample's weight, W_unr / N, apart)
+    one_sample = w.unr / 240
+    diff = np.abs(ours - ref)
+    assert np.mean(diff < 1e-9) > 0.99 and np.all(np.minimum(diff, np.abs(diff - one_sample)) < 1e-9)
+    # the search's optimum is at least the grid's best and close to it; at the optimum a sample
+    # is on an edge (the reward jumps there), so NumPy may count it one way or the other
+    assert gt.reward >= ref.max() - 1e-12 and gt.reward - ref.max() < 5e-3
+    assert abs(np_reward(gt.design) - gt.reward) < one_sample + 1e-9
     unconstrained = ground_truth.optimum(prob.replace(space=ArmSpace(lengths=((0.1, 0.7), (0.05, 0.5)))), x64=True,
                                             resolution=121)
     free_d = unconstrained.design
