@@ -58,7 +58,8 @@ from jaxmorph.scene import Scene
 from jaxmorph.spaces import Space
 from jaxmorph.tasks import Points, Task
 
-__all__ = ["ArmSpace", "CellTerms", "BRANCHES", "DESIGN_NAMES", "ik_2r", "postures", "sample_feasibility"]
+__all__ = ["ArmSpace", "CellTerms", "BRANCHES", "DESIGN_NAMES", "ik_2r", "postures", "sample_feasibility",
+           "sample_status", "STATUS_NAMES"]
 
 #: The entries of an :class:`ArmSpace` design, in order.
 DESIGN_NAMES = ("L1", "L2", "base_x", "base_y", "base_angle", "offset1", "offset2")
@@ -380,3 +381,51 @@ def _limits(limits) -> tuple[np.ndarray, tuple[bool, bool]]:
         rows.append(tuple(arr))
         limited.append(bool(arr[1] - arr[0] < 2 * np.pi))  # a full turn or more never binds
     return np.array(rows, np.float64), tuple(limited)
+
+
+#: The per-sample status codes of :func:`sample_status`, by code.
+STATUS_NAMES = ("feasible", "unreachable", "joint limit", "collision")
+
+
+@jax.jit
+def _status(problem, design):
+    """The terms of one full design and, on the branch they score, each sample's status code, the
+    joints and the samples."""
+    space = problem.space
+    terms = problem.terms(space.from_design(design))
+    points = jnp.asarray(problem.task.sample(problem.n_points), design.dtype)
+    per_branch = []
+    for down in {"up": (False,), "down": (True,), "best": (False, True)}[space.branch]:
+        reach, limits, free, _ = sample_feasibility(space, design, points, None, None, down)
+        code = jnp.where(reach < 0.5, 1, jnp.where(limits < 0.5, 2, jnp.where(free < 0.5, 3, 0)))
+        per_branch.append((code, postures(design, points, down)[1]))
+    code, joints = per_branch[-1]
+    if len(per_branch) == 2:
+        code, joints = (jnp.where(terms.branch_down > 0.5, v, u) for u, v in zip(*per_branch))
+    return terms, code, joints, points
+
+
+def sample_status(problem, design) -> dict:
+    """What happens at each path sample of ``problem`` for one full design ``(7,)`` (float64).
+
+    Returns a dict of NumPy arrays: ``points`` ``(N, 2)`` (the task's samples, world frame),
+    ``joints`` ``(N, 3, 2)`` (base, elbow, tip) on the branch the problem scores (for ``"best"``,
+    the one :meth:`~jaxmorph.problem.Problem.terms` picks), ``status`` ``(N,)`` codes of
+    :data:`STATUS_NAMES` (0 feasible, 1 unreachable, 2 joint limit, 3 collision: the first test a
+    sample fails, as the terms count it; exact tests, no temperature) and ``down`` (bool).
+    """
+    space = problem.space
+    if not isinstance(space, ArmSpace):
+        raise TypeError(f"problem must have an ArmSpace, got {type(space).__name__}")
+    design = _checks.as_float_array("design", design)
+    if design.shape != (len(DESIGN_NAMES),):
+        raise ValueError(f"design must be a full design {DESIGN_NAMES} of shape (7,), got shape {design.shape}")
+    _checks.check_finite("design", design)
+    fixed = np.setdiff1d(np.arange(len(DESIGN_NAMES)), space.free)
+    if not np.allclose(design[fixed], space.low[fixed], rtol=0, atol=1e-9):
+        raise ValueError(f"design: its fixed entries {[DESIGN_NAMES[i] for i in fixed]} must be the space's "
+                         f"{space.low[fixed].tolist()}, got {design[fixed].tolist()}")
+    with jax.enable_x64(True):
+        terms, code, joints, points = _status(problem, jnp.asarray(design))
+        return dict(points=np.asarray(points, np.float64), joints=np.asarray(joints, np.float64),
+                    status=np.asarray(code, np.int64), down=bool(terms.branch_down > 0.5))
