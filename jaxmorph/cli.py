@@ -2,7 +2,8 @@
 
 ``jaxmorph demo`` optimises the paper's ellipse with CMA-ES over five seeds in one compiled call
 and prints each design beside the true optimum (dense grid) and the gap.
-``jaxmorph optimize`` runs any method on any paper problem; ``jaxmorph ground-truth`` prints the
+``jaxmorph optimize`` runs any method on any paper problem, or on the problem of a TOML problem
+file (``jaxmorph optimize CELL.toml``, :mod:`jaxmorph.problem_file`); ``jaxmorph ground-truth`` prints the
 optimum of the paper's ellipse and rectangle and the paper's two baselines for each.
 ``jaxmorph reproduce --out DIR`` runs the paper's whole Results protocol and writes its tables,
 figures and a summary to DIR. ``jaxmorph cache info`` / ``jaxmorph cache clear`` show and remove
@@ -120,17 +121,14 @@ def _cache_command(args) -> int:
     return 0
 
 
-def _run(method: str, problem_name: str, seeds, budget, x64: bool) -> int:
+def _optimize(method: str, problem, seeds, budget, x64: bool):
+    """``method`` on ``problem`` over ``seeds`` in one compiled call: the result and its seconds."""
     import jax
 
     import jaxmorph as jm
-    from jaxmorph.ground_truth import optimum
 
     if method not in jm.available():
         _die(f"unknown method {method!r}; accepted: {', '.join(jm.available())}")
-    from jaxmorph.experiments import rescore_actions
-
-    problem = jm.problems.paper(problem_name)
     t0 = time.perf_counter()
     try:
         with jax.enable_x64(x64):
@@ -138,10 +136,34 @@ def _run(method: str, problem_name: str, seeds, budget, x64: bool) -> int:
             jax.block_until_ready(res)
     except (ValueError, TypeError) as exc:
         _die(str(exc))
-    t_run = time.perf_counter() - t0
+    return res, time.perf_counter() - t0
+
+
+def _timed_optimum(problem):
+    """The float64 ground truth of ``problem`` and a note on where it came from."""
+    from jaxmorph.ground_truth import optimum
+
     t0 = time.perf_counter()
     gt = optimum(problem, x64=True)
-    t_gt = time.perf_counter() - t0
+    how = {"stored": "stored with the package", "reused": "found earlier"}.get(gt.source,
+                                                                                f"{time.perf_counter() - t0:.2f} s")
+    return gt, how
+
+
+def _footer() -> None:
+    import jax
+
+    print(f"jax {jax.__version__} on {jax.devices()[0].platform}")
+    _print_cache_line()
+
+
+def _run(method: str, problem_name: str, seeds, budget, x64: bool) -> int:
+    import jaxmorph as jm
+    from jaxmorph.experiments import rescore_actions
+
+    problem = jm.problems.paper(problem_name)
+    res, t_run = _optimize(method, problem, seeds, budget, x64)
+    gt, how = _timed_optimum(problem)
     # Gaps in float64: the optimum and each returned action's reward (a float32 run's own reward
     # can sit an ulp above the float64 optimum, which would print as a negative gap).
     best = rescore_actions(problem_name, res.best_action)
@@ -149,7 +171,6 @@ def _run(method: str, problem_name: str, seeds, budget, x64: bool) -> int:
     print(f"{method} on the paper's {problem_name} ({problem.task!r}), reward {problem.kind!r}, "
           f"{len(seeds)} seeds x {res.n_evals} evaluations in one jit call "
           f"({'float64' if x64 else 'float32'}): {t_run:.2f} s (incl. compile)")
-    how = {"stored": "stored with the package", "reused": "found earlier"}.get(gt.source, f"{t_gt:.2f} s")
     print(f"true optimum (dense grid + zoom in float64, {gt.n_evals} evaluations, {how}): "
           f"L1={gt.design[0]:.5f} m  L2={gt.design[1]:.5f} m  reward={gt.reward:.6f}")
     print("rewards and gaps below: each returned design scored in float64")
@@ -158,8 +179,79 @@ def _run(method: str, problem_name: str, seeds, budget, x64: bool) -> int:
     for i, s in enumerate(seeds):
         b, g = float(best[i]), float(greedy[i])
         print(f"{s:>6} {d[i, 0]:9.5f} {d[i, 1]:9.5f} {b:10.6f} {gt.reward - b:10.2e} {g:10.6f} {gt.reward - g:10.2e}")
-    print(f"jax {jax.__version__} on {jax.devices()[0].platform}")
-    _print_cache_line()
+    _footer()
+    return 0
+
+
+def _run_file(method: str, path: str, seeds, budget, x64: bool) -> int:
+    """``method`` on the problem of a problem file (:mod:`jaxmorph.problem_file`): per seed the BEST
+    design, its float64 reward, coverage and the shares lost, and the gap to the ground truth when
+    the problem has at most two design variables."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from jaxmorph import ground_truth, problem_file
+    from jaxmorph.cell import DESIGN_NAMES, ArmSpace
+
+    try:
+        problem = problem_file.load(path)
+    except OSError as exc:
+        _die(f"cannot read the problem file {path}: {exc.strerror or exc}")
+    except ValueError as exc:
+        _die(str(exc))
+    space: ArmSpace = problem.space
+    res, t_run = _optimize(method, problem, seeds, budget, x64)
+    units = ["m"] * 4 + ["rad"] * 3
+    print(f"{method} on {problem.name!r} ({path}): {problem.task!r}, reward {problem.kind!r}, "
+          f"n_points {problem.n_points}; {len(seeds)} seeds x {res.n_evals} evaluations in one jit call "
+          f"({'float64' if x64 else 'float32'}): {t_run:.2f} s (incl. compile)")
+    fixed = [i for i in range(len(DESIGN_NAMES)) if i not in space.free]
+    if fixed:
+        print("fixed: " + "  ".join(f"{DESIGN_NAMES[i]}={space.low[i]:g} {units[i]}" for i in fixed))
+    actions = np.asarray(res.best_action, np.float64)
+    gt = None
+    if len(space.effective_dims) <= 2:
+        gt, how = _timed_optimum(problem)
+        actions = np.concatenate([gt.action[None], actions])
+    # one float64 program scores the ground truth and every seed alike, so their gaps are consistent
+    rewards = ground_truth.score(problem, actions)
+    with jax.enable_x64(True):
+        a = jnp.asarray(actions)
+        terms = jax.tree_util.tree_map(np.asarray, jax.jit(lambda p, x: p.terms(x))(problem, a))
+        designs = np.asarray(problem.design(a), np.float64)
+    cols = [f"{DESIGN_NAMES[i]} [{units[i]}]" for i in space.free]
+    width = max(10, *(len(c) for c in cols))
+    if gt is not None:
+        opt = float(rewards[0])
+        print(f"ground truth (dense grid + zoom in float64, {gt.n_evals} evaluations, {how}): "
+              + "  ".join(f"{DESIGN_NAMES[i]}={designs[0, i]:.5f} {units[i]}" for i in space.free)
+              + f"  reward={opt:.6f}  coverage={terms.coverage[0]:.4f}")
+        rewards, designs = rewards[1:], designs[1:]
+        terms = jax.tree_util.tree_map(lambda x: x[1:], terms)
+    else:
+        print(f"no ground truth: the problem has {len(space.effective_dims)} design variables "
+              "(the dense-grid ground truth takes at most 2)")
+    print("each seed's BEST design, scored in float64; lost: the share of path samples unreachable, "
+          "past a joint limit, colliding")
+    head = f"{'seed':>6} " + " ".join(f"{c:>{width}}" for c in cols) + f" {'reward':>10}"
+    head += f" {'gap':>9}" if gt is not None else ""
+    print(head + f" {'coverage':>8} {'unreach':>8} {'limit':>8} {'collide':>8}")
+    above = []
+    for k, s in enumerate(seeds):
+        row = f"{s:>6} " + " ".join(f"{designs[k, i]:>{width}.5f}" for i in space.free) + f" {rewards[k]:10.6f}"
+        if gt is not None:
+            gap = opt - float(rewards[k])
+            if gap < 0:
+                above.append((s, -gap))
+            row += f" {max(gap, 0.0):9.2e}" + ("*" if gap < 0 else "")
+        print(row + f" {terms.coverage[k]:8.4f} {terms.lost_unreachable[k]:8.4f} {terms.lost_joint_limit[k]:8.4f} "
+              f"{terms.lost_collision[k]:8.4f}")
+    if above:
+        print(f"* scores above the ground truth (by up to {max(g for _, g in above):.1e}), which is a grid search "
+              "(401 x 401 cells, 4001 in 1-D, refined around its 8 best to 1e-10 in action units) that can miss a "
+              "narrow optimum; its gap is shown as 0")
+    _footer()
     return 0
 
 
@@ -309,9 +401,12 @@ def main(argv=None) -> int:
     p_demo.add_argument("--x64", action="store_true", help="run the optimiser in float64 (the ground truth always is)")
     _add_cache(p_demo)
 
-    p_opt = sub.add_parser("optimize", help="run one method on one paper problem over several seeds")
+    p_opt = sub.add_parser("optimize", help="run one method on a paper problem or a problem file over several seeds")
+    p_opt.add_argument("file", nargs="?", default=None, metavar="PROBLEM.toml",
+                       help="a problem file (see docs/problem-files.md); instead of --problem")
     p_opt.add_argument("--method", default="cmaes", help="method name (see `jaxmorph methods`)")
-    p_opt.add_argument("--problem", default="ellipse", choices=("circle", "ellipse", "rectangle"))
+    p_opt.add_argument("--problem", default=None, choices=("circle", "ellipse", "rectangle"),
+                       help="one of the paper's problems (default: ellipse, unless a problem file is given)")
     p_opt.add_argument("--seeds", nargs="+", default=["1", "2", "3", "4", "5"], help="integer seeds")
     p_opt.add_argument("--budget", type=int, default=None, help="evaluations per seed (default: paper budget)")
     p_opt.add_argument("--x64", action="store_true", help="run the optimiser in float64 (the ground truth always is)")
@@ -357,7 +452,11 @@ def _command(args, argv) -> int:
     if args.command == "optimize":
         if args.budget is not None and args.budget < 1:
             _die(f"--budget must be >= 1, got {args.budget}")
-        return _run(args.method, args.problem, _seeds(args.seeds), args.budget, args.x64)
+        if args.file is not None and args.problem is not None:
+            _die(f"give a problem file or --problem, not both (got {args.file!r} and --problem {args.problem})")
+        if args.file is not None:
+            return _run_file(args.method, args.file, _seeds(args.seeds), args.budget, args.x64)
+        return _run(args.method, args.problem or "ellipse", _seeds(args.seeds), args.budget, args.x64)
     if args.command == "methods":
         import jaxmorph as jm
 
