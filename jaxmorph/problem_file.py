@@ -375,7 +375,7 @@ def _task(f: _File, doc: dict):
     t = doc.get("task")
     if t is None:
         raise f.error("task", "missing table [task] (the path: kind = circle | ellipse | rectangle | points)")
-    kind = _string(f, _table(f, t, "task", ("kind",) + tuple(k for k in t if k != "kind"), ("kind",))["kind"],
+    kind = _string(f, _table(f, t, "task", tuple(t) if isinstance(t, dict) else (), ("kind",))["kind"],
                    "task.kind", tuple(_TASKS))
     cls, sizes = _TASKS[kind]
     extra = () if kind == "points" else ("center",)

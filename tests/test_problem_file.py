@@ -297,6 +297,8 @@ def test_more_errors_with_lines_the_test_wrote():
     one = '[task]\nkind = "circle"\nradius = 0.3\n[scene.obstacle]\nkind = "disc"\n'
     with pytest.raises(ValueError, match=r"^o\.toml:4: scene\.obstacle: must be an array of tables"):
         loads(one, "o.toml")
+    with pytest.raises(ValueError, match=r"^t\.toml:2: task: must be a table"):
+        loads('name = "x"\ntask = 1\n', "t.toml")
     with pytest.raises(ValueError, match=r"^s\.toml:2: arm: must be a table"):
         loads('name = "x"\narm = 1\n[task]\nkind = "circle"\nradius = 0.3\n', "s.toml")
 
