@@ -12,6 +12,8 @@ Public API:
 * a 2R arm in a work cell (joint limits, elbow branch, base placement, obstacles):
   :class:`ArmSpace` (:mod:`jaxmorph.cell`), :class:`Scene` of :class:`Disc`, :class:`Polygon`,
   :class:`HalfPlane` (:mod:`jaxmorph.scene`);
+* problem files (a work-cell problem in TOML, no Python needed): :mod:`jaxmorph.problem_file`
+  (``load``, ``loads``);
 * the CPU thread layout (call before JAX starts): :func:`configure_cpu`, :func:`cpu_runtime_info`;
 * JAX's persistent compilation cache: :func:`enable_cache`, :func:`disable_cache`, :func:`cache_info`;
 * pytree dataclasses for a space, task or problem of your own: :mod:`jaxmorph.struct`
@@ -63,6 +65,10 @@ from jaxmorph.cell import ArmSpace  # noqa: E402
 from jaxmorph.scene import Disc, HalfPlane, Polygon, Scene  # noqa: E402
 
 __all__ += ["ArmSpace", "Disc", "HalfPlane", "Polygon", "Scene", "cell", "scene"]
+
+from jaxmorph import problem_file  # noqa: E402
+
+__all__ += ["problem_file"]
 
 from jaxmorph.runtime import configure_cpu, cpu_runtime_info  # noqa: E402
 
