@@ -325,7 +325,7 @@ n_points = 120
 """
 
 
-def test_optimize_a_file_prints_a_row_per_seed_the_ground_truth_and_gaps(tmp_path, capsys):
+def test_optimize_a_file_prints_a_row_per_seed_the_ground_truth_and_gaps(tmp_path, capsys, monkeypatch):
     path = tmp_path / "cell.toml"
     path.write_text(CLI_FILE)
     argv = ["optimize", str(path), "--method", "random", "--seeds", "1", "2", "--budget", "64", "--no-cache"]
@@ -355,7 +355,16 @@ def test_optimize_a_file_prints_a_row_per_seed_the_ground_truth_and_gaps(tmp_pat
     actions = np.array([[gt.action[0]]] + [[(l1 - 0.1) / 0.2 - 1] for l1, _ in l1s])
     scored = ground_truth.score(prob, actions)
     assert [r for _, r in l1s] == pytest.approx(scored[1:], abs=5e-4)
-    assert "fixed: L2=0.2 m  base_x=0 m" in out
+    assert "fixed: L2=0.2 m  base_x=0 m" in out and "*" not in out
+
+    # a ground truth that a seed beats (here a poor one, at L1 = 0.1): gap 0, marked, with a note
+    poor = gt._replace(action=np.array([-1.0]), reward=float(ground_truth.score(prob, np.array([-1.0]))))
+    monkeypatch.setattr(ground_truth, "optimum", lambda problem, x64: poor)
+    assert cli.main(argv) == 0
+    out = capsys.readouterr().out
+    rows = [ln.split() for ln in out.splitlines() if re.match(r"^\s+[12]\s", ln)]
+    assert [r[3] for r in rows] == ["0.00e+00*"] * 2
+    assert "* scores above the ground truth" in out
 
 
 def test_a_malformed_file_exits_2_with_one_line_and_nothing_on_stdout(tmp_path, capsys):
