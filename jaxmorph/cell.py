@@ -92,33 +92,34 @@ def _safe_atan2(y, x):
     return jnp.where(ok, jnp.arctan2(jnp.where(ok, y, 0.0), jnp.where(ok, x, 1.0)), 0.0)
 
 
-def _elbow_and_tip(design, points, down):
-    """World positions of the elbow and the tip ``(m, 2)`` of the IK posture for world ``points``,
-    and the squared radii about the base, with no trigonometry: the elbow is ``L1`` along the
-    base-to-target direction ``u`` turned by ``-delta``, ``(cos delta, sin delta) = (L1 + L2 cos
-    theta2, L2 sin theta2) / rho``, and the tip is ``rho u``, ``rho`` the tip's distance from the
-    base in that posture (``|p - base|`` when reachable; stretched or folded when not)."""
-    l1, l2, base = design[0], design[1], design[2:4]
-    d = points - base
-    r2 = jnp.sum(d * d, -1)
+def _elbow_and_tip(design, px, py, down):
+    """World positions of the elbow and the tip of the IK posture for world points ``(px, py)``
+    (separate x and y arrays, which XLA's CPU backend vectorises best), and the squared radii about
+    the base, with no trigonometry: the elbow is ``L1`` along the base-to-target direction ``u``
+    turned by ``-delta``, ``(cos delta, sin delta) = (L1 + L2 cos theta2, L2 sin theta2) / rho``, and
+    the tip is ``rho u``, ``rho`` the tip's distance from the base in that posture (``|p - base|``
+    when reachable; stretched or folded when not)."""
+    l1, l2, bx, by = design[0], design[1], design[2], design[3]
+    dx, dy = px - bx, py - by
+    r2 = dx * dx + dy * dy
     r = safe_sqrt(r2)
-    u = jnp.where((r > 0)[..., None], d / jnp.where(r > 0, r, 1.0)[..., None], jnp.asarray([1.0, 0.0], d.dtype))
+    inv_r = 1.0 / jnp.where(r > 0, r, 1.0)
+    ux, uy = jnp.where(r > 0, dx * inv_r, 1.0), dy * inv_r
     c = jnp.clip((r2 - l1 * l1 - l2 * l2) / (2 * l1 * l2), -1.0, 1.0)
     s = safe_sqrt(((l1 + l2) ** 2 - r2) * (r2 - (l1 - l2) ** 2)) / (2 * l1 * l2)
     s = s if down else -s  # sin theta2: elbow up is theta2 <= 0
     x, y = l1 + l2 * c, l2 * s
     rho = safe_sqrt(x * x + y * y)
-    inv = jnp.where(rho > 0, 1.0 / jnp.where(rho > 0, rho, 1.0), 0.0)
+    inv = 1.0 / jnp.where(rho > 0, rho, 1.0)
     cd, sd = jnp.where(rho > 0, x * inv, 1.0), y * inv
-    n = jnp.stack([-u[..., 1], u[..., 0]], -1)
-    elbow = base + l1 * (cd[..., None] * u - sd[..., None] * n)
-    return elbow, base + rho[..., None] * u, r2
+    # the elbow: L1 (cos delta u - sin delta n), n = u turned by +90 degrees
+    ex, ey = bx + l1 * (cd * ux + sd * uy), by + l1 * (cd * uy - sd * ux)
+    return (ex, ey), (bx + rho * ux, by + rho * uy), r2
 
 
-def _theta1(design, elbow):
+def _theta1(design, ex, ey):
     """Joint 1's angle: the direction of the first link relative to the base's x axis."""
-    e = elbow - design[2:4]
-    return _safe_atan2(e[..., 1], e[..., 0]) - design[4]
+    return _safe_atan2(ey - design[3], ex - design[2]) - design[4]
 
 
 def postures(design, points, down: bool = False):
@@ -128,13 +129,15 @@ def postures(design, points, down: bool = False):
       ``(theta, joints)``: relative joint angles ``(m, 2)`` (``theta1`` in ``(-pi, pi]``) and the
       positions of the base, the elbow and the tip ``(m, 3, 2)`` in the world frame.
     """
-    elbow, tip, r2 = _elbow_and_tip(design, points, down)
+    points = jnp.asarray(points)
+    (ex, ey), (tx, ty), r2 = _elbow_and_tip(design, points[..., 0], points[..., 1], down)
     l1, l2 = design[0], design[1]
-    t1 = _theta1(design, elbow)
+    t1 = _theta1(design, ex, ey)
     t1 = jnp.mod(t1 + jnp.pi, 2 * jnp.pi) - jnp.pi
     c = jnp.clip((r2 - l1 * l1 - l2 * l2) / (2 * l1 * l2), -1.0, 1.0)
     s = safe_sqrt(((l1 + l2) ** 2 - r2) * (r2 - (l1 - l2) ** 2)) / (2 * l1 * l2)
     t2 = jnp.arctan2(s, c) if down else -jnp.arctan2(s, c)
+    elbow, tip = jnp.stack([ex, ey], -1), jnp.stack([tx, ty], -1)
     joints = jnp.stack([jnp.broadcast_to(design[2:4], elbow.shape), elbow, tip], -2)
     return jnp.stack([t1, t2], -1), joints
 
@@ -161,11 +164,13 @@ def sample_feasibility(space: "ArmSpace", design, points, r2, temperature=None, 
     obstacles)."""
     l1, l2 = design[0], design[1]
     pose = points is not None and (space.limited[0] or bool(space.scene.obstacles))
+    if points is not None:
+        px, py = points[..., 0], points[..., 1]
     if pose:
-        elbow, tip, r2 = _elbow_and_tip(design, points, down)
+        (ex, ey), (tx, ty), r2 = _elbow_and_tip(design, px, py, down)
     elif points is not None:
-        d = points - design[2:4]
-        r2 = jnp.sum(d * d, -1)
+        dx, dy = px - design[2], py - design[3]
+        r2 = dx * dx + dy * dy
     rmin, rmax = jnp.abs(l1 - l2), l1 + l2
     gap_in, gap_out = r2 - (l1 - l2) ** 2, (l1 + l2) ** 2 - r2
     reach = reach_indicator(r2, rmin, rmax, temperature, gap_in, gap_out)
@@ -175,7 +180,7 @@ def sample_feasibility(space: "ArmSpace", design, points, r2, temperature=None, 
         if not space.limited[j]:
             continue
         if j == 0:
-            t = _theta1(design, elbow)
+            t = _theta1(design, ex, ey)
         else:  # theta2 from the radius alone
             t = jnp.arctan2(sin2, jnp.clip((r2 - l1 * l1 - l2 * l2) / (2 * l1 * l2), -1.0, 1.0))
             t = t if down else -t
@@ -183,10 +188,11 @@ def sample_feasibility(space: "ArmSpace", design, points, r2, temperature=None, 
         limits = limits * _indicator(margin, temperature, rmax)
     free = jnp.ones_like(r2)
     if pose and space.scene.obstacles:
-        base = jnp.broadcast_to(design[2:4], elbow.shape)
-        starts, ends = jnp.stack([base, elbow], -2), jnp.stack([elbow, tip], -2)  # (m, 2 links, 2)
-        margin = space.scene.distances(starts, ends) - space.radius - space.scene.clearance
-        free = jnp.prod(_indicator(margin, temperature), axis=(-2, -1))
+        need = space.radius + space.scene.clearance
+        bx, by = jnp.broadcast_to(design[2], ex.shape), jnp.broadcast_to(design[3], ey.shape)
+        for link in ((bx, by, ex, ey), (ex, ey, tx, ty)):
+            for dist in space.scene.distances_xy(*link):
+                free = free * _indicator(dist - need, temperature)
     return reach, limits, free, sin2
 
 
@@ -210,11 +216,14 @@ def _terms1(space, design, points, r2, weight, band, msr, weights, temperature, 
     feasible = reach * limits * free
     n_total = jnp.sum(weight)
 
-    def share(x):
-        return jnp.sum(weight * x) / n_total
+    def total(x):  # a product with the multiplicities: XLA's CPU backend runs it faster than a reduction
+        return jnp.dot(x, weight, precision=jax.lax.Precision.HIGHEST)
 
-    n_feas = jnp.sum(weight * feasible)
-    wn_bar = jnp.sum(weight * feasible * sin2) / jnp.maximum(n_feas, 1.0)
+    def share(x):
+        return total(x) / n_total
+
+    n_feas = total(feasible)
+    wn_bar = total(feasible * sin2) / jnp.maximum(n_feas, 1.0)
     sl1, sl2 = safe[0], safe[1]
     coverage = n_feas / n_total
     r_min, r_max = jnp.abs(sl1 - sl2), sl1 + sl2
@@ -347,11 +356,13 @@ class ArmSpace(Space):
         design = design.astype(dtype)
         batch = design.shape[:-1]
         flat = design.reshape((-1, design.shape[-1]))
+        # The samples are computed once, before the designs meet them: the barrier keeps XLA from
+        # fusing their trigonometry into the per-design loops, where it would run once per design.
         if self.fast_path:
-            r2, weight = task.radii_sq(problem.n_points)
+            r2, weight = jax.lax.optimization_barrier(task.radii_sq(problem.n_points))
             points, seen = None, task
         else:
-            points = jnp.asarray(task.sample(problem.n_points), dtype)
+            points = jax.lax.optimization_barrier(jnp.asarray(task.sample(problem.n_points), dtype))
             weight = jnp.ones(points.shape[:1], dtype)
             r2, seen = None, None
         if seen is None and not {2, 3} & set(self.free):  # a fixed base: one view for every design

@@ -5,6 +5,7 @@ and prints each design beside the true optimum (dense grid) and the gap.
 ``jaxmorph optimize`` runs any method on any paper problem, or on the problem of a TOML problem
 file (``jaxmorph optimize CELL.toml``, :mod:`jaxmorph.problem_file`); ``jaxmorph ground-truth`` prints the
 optimum of the paper's ellipse and rectangle and the paper's two baselines for each.
+``jaxmorph show CELL.toml`` draws a problem file's cell at a design (:func:`jaxmorph.show.draw`).
 ``jaxmorph reproduce --out DIR`` runs the paper's whole Results protocol and writes its tables,
 figures and a summary to DIR. ``jaxmorph cache info`` / ``jaxmorph cache clear`` show and remove
 JAX's compilation cache, which the commands that compute use by default (``--no-cache``: not).
@@ -180,6 +181,44 @@ def _run(method: str, problem_name: str, seeds, budget, x64: bool) -> int:
         b, g = float(best[i]), float(greedy[i])
         print(f"{s:>6} {d[i, 0]:9.5f} {d[i, 1]:9.5f} {b:10.6f} {gt.reward - b:10.2e} {g:10.6f} {gt.reward - g:10.2e}")
     _footer()
+    return 0
+
+
+def _show(path: str, design, out) -> int:
+    """``jaxmorph show``: draw the cell of a problem file at a design (default: its optimum)."""
+    import numpy as np
+
+    from jaxmorph import problem_file, show
+
+    try:
+        problem = problem_file.load(path)
+    except OSError as exc:
+        _die(f"cannot read the problem file {path}: {exc.strerror or exc}")
+    except ValueError as exc:
+        _die(str(exc))
+    space = problem.space
+    if design is not None:
+        try:
+            values = np.array([float(v) for v in design])
+        except ValueError:
+            _die(f"--design must be numbers, got {design!r}")
+        if values.shape == (space.dim,):
+            full = np.asarray(space.low, np.float64).copy()
+            full[list(space.free)] = values
+            values = full
+        elif values.shape != (len(space.low),):
+            plural = "" if space.dim == 1 else "s"
+            _die(f"--design takes {space.dim} value{plural} (the design variables) or {len(space.low)} "
+                 f"(the full design), got {len(values)}")
+        design = values
+    out = Path(out) if out is not None else Path(path).with_suffix(".png")
+    try:
+        show.draw(problem, design, path=out)
+    except ValueError as exc:
+        _die(str(exc))
+    except OSError as exc:
+        _die(_io_error(exc))
+    print(f"wrote {out}")
     return 0
 
 
@@ -412,6 +451,14 @@ def main(argv=None) -> int:
     p_opt.add_argument("--x64", action="store_true", help="run the optimiser in float64 (the ground truth always is)")
     _add_cache(p_opt)
 
+    p_show = sub.add_parser("show", help="draw a problem file's cell: obstacles, task, annulus, arm, sample status")
+    p_show.add_argument("file", metavar="PROBLEM.toml", help="a problem file (see docs/problem-files.md)")
+    p_show.add_argument("--design", nargs="+", default=None, metavar="X",
+                        help="the design: one value per design variable, or the full 7-vector (L1 L2 base_x base_y "
+                             "base_angle offset1 offset2); default: the ground-truth optimum (<= 2 design variables)")
+    p_show.add_argument("--out", default=None, metavar="FILE.png", help="where to write the PNG (default: PROBLEM.png)")
+    _add_cache(p_show)
+
     sub.add_parser("methods", help="list the available methods")
 
     p_gt = sub.add_parser("ground-truth", help="true optima and the paper's baselines for ellipse and rectangle")
@@ -457,6 +504,8 @@ def _command(args, argv) -> int:
         if args.file is not None:
             return _run_file(args.method, args.file, _seeds(args.seeds), args.budget, args.x64)
         return _run(args.method, args.problem or "ellipse", _seeds(args.seeds), args.budget, args.x64)
+    if args.command == "show":
+        return _show(args.file, args.design, args.out)
     if args.command == "methods":
         import jaxmorph as jm
 

@@ -34,18 +34,12 @@ __all__ = [
 ]
 
 
-def _cross(u, v):
-    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
-
-
-def _dot(u, v):
-    return u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
-
-
 def _ps_sq(px, py, ax, ay, bx, by, inv_len2=None):
-    """Squared distance from point ``(px, py)`` to segment ``[(ax, ay), (bx, by)]``, by components
-    (XLA's CPU backend fuses this form well; the stacked ``(..., 2)`` form of several of them it
-    does not). ``inv_len2``: ``1 / |b - a|^2`` (0 for a point) if already known."""
+    """Squared distance from point ``(px, py)`` to segment ``[(ax, ay), (bx, by)]``.
+
+    Everything here works on separate x and y arrays of any (broadcasting) shape: XLA's CPU backend
+    vectorises that form well, and ``(..., 2)`` arrays, or small trailing axes of edges or links,
+    poorly (several times slower). ``inv_len2``: ``1 / |b - a|^2`` (0 for a point) if known."""
     abx, aby, apx, apy = bx - ax, by - ay, px - ax, py - ay
     if inv_len2 is None:
         inv_len2 = _inv_len2(abx, aby)
@@ -59,41 +53,45 @@ def _inv_len2(dx, dy):
     return jnp.where(len2 > 0, 1.0 / jnp.where(len2 > 0, len2, 1.0), 0.0)
 
 
-def _point_segment_sq(p, a, b):
-    return _ps_sq(p[..., 0], p[..., 1], a[..., 0], a[..., 1], b[..., 0], b[..., 1])
+def _cross3(ox, oy, px, py, qx, qy):
+    """``(p - o) x (q - o)``."""
+    return (px - ox) * (qy - oy) - (py - oy) * (qx - ox)
 
 
-def point_segment_distance(p, a, b) -> jax.Array:
-    """Distance from points ``p`` to segments ``[a, b]`` (all ``(..., 2)``); a zero-length segment
-    is its point."""
-    return safe_sqrt(_point_segment_sq(p, a, b))
+def _crossing(ax, ay, bx, by, cx, cy, dx, dy):
+    """Whether segments ``[a, b]`` and ``[c, d]`` share a point, collinear ones aside (for those
+    the endpoint distances below are 0 exactly when they overlap)."""
+    d1, d2 = _cross3(ax, ay, bx, by, cx, cy), _cross3(ax, ay, bx, by, dx, dy)
+    d3, d4 = _cross3(cx, cy, dx, dy, ax, ay), _cross3(cx, cy, dx, dy, bx, by)
+    return (d1 * d2 <= 0) & (d3 * d4 <= 0) & ~((d1 == 0) & (d2 == 0))
 
 
-def _segments_cross(a, b, c, d):
-    """Whether segments ``[a, b]`` and ``[c, d]`` share a point (touching counts)."""
-    d1, d2 = _cross(b - a, c - a), _cross(b - a, d - a)
-    d3, d4 = _cross(d - c, a - c), _cross(d - c, b - c)
-    proper = (d1 * d2 <= 0) & (d3 * d4 <= 0)
-    # collinear segments cross only when they overlap; the point distances below see that as 0
-    collinear = (d1 == 0) & (d2 == 0)
-    return proper & ~collinear
-
-
-def _segment_segment_sq(a, b, c, d):
-    """Squared distance between segments ``[a, b]`` and ``[c, d]`` when they do not cross: the
-    least of the four endpoint-to-segment distances."""
-    (ax, ay), (bx, by), (cx, cy), (dx, dy) = ((p[..., 0], p[..., 1]) for p in (a, b, c, d))
-    inv_ab, inv_cd = _inv_len2(bx - ax, by - ay), _inv_len2(dx - cx, dy - cy)
+def _seg_seg_sq(ax, ay, bx, by, cx, cy, dx, dy, inv_ab=None, inv_cd=None):
+    """Squared distance between segments that do not cross: the least endpoint-to-segment one."""
+    inv_ab = _inv_len2(bx - ax, by - ay) if inv_ab is None else inv_ab
+    inv_cd = _inv_len2(dx - cx, dy - cy) if inv_cd is None else inv_cd
     return jnp.minimum(
         jnp.minimum(_ps_sq(ax, ay, cx, cy, dx, dy, inv_cd), _ps_sq(bx, by, cx, cy, dx, dy, inv_cd)),
         jnp.minimum(_ps_sq(cx, cy, ax, ay, bx, by, inv_ab), _ps_sq(dx, dy, ax, ay, bx, by, inv_ab)),
     )
 
 
+def _xy(p):
+    p = jnp.asarray(p)
+    return p[..., 0], p[..., 1]
+
+
+def point_segment_distance(p, a, b) -> jax.Array:
+    """Distance from points ``p`` to segments ``[a, b]`` (all ``(..., 2)``); a zero-length segment
+    is its point."""
+    return safe_sqrt(_ps_sq(*_xy(p), *_xy(a), *_xy(b)))
+
+
 def segment_segment_distance(a, b, c, d) -> jax.Array:
-    """Distance between segments ``[a, b]`` and ``[c, d]``: 0 where they cross, else the least of
-    the four endpoint-to-segment distances."""
-    return jnp.where(_segments_cross(a, b, c, d), 0.0, safe_sqrt(_segment_segment_sq(a, b, c, d)))
+    """Distance between segments ``[a, b]`` and ``[c, d]`` (``(..., 2)``): 0 where they cross,
+    else the least of the four endpoint-to-segment distances."""
+    xy = (*_xy(a), *_xy(b), *_xy(c), *_xy(d))
+    return jnp.where(_crossing(*xy), 0.0, safe_sqrt(_seg_seg_sq(*xy)))
 
 
 def _point(name: str, value: Any):
@@ -118,8 +116,9 @@ class Disc:
         if _checks.is_concrete(self.radius):
             _checks.check_positive_finite("radius", self.radius)
 
-    def distance(self, a, b) -> jax.Array:
-        return point_segment_distance(jnp.asarray(self.center), a, b) - self.radius
+    def distance_xy(self, ax, ay, bx, by, inv_len2=None) -> jax.Array:
+        c = jnp.asarray(self.center)
+        return safe_sqrt(_ps_sq(c[0], c[1], ax, ay, bx, by, inv_len2)) - self.radius
 
 
 @struct.dataclass(eq=False)
@@ -141,9 +140,9 @@ class HalfPlane:
             n = n / norm
         object.__setattr__(self, "normal", n)
 
-    def distance(self, a, b) -> jax.Array:
+    def distance_xy(self, ax, ay, bx, by, inv_len2=None) -> jax.Array:
         p0, n = jnp.asarray(self.point), jnp.asarray(self.normal)
-        return jnp.minimum(_dot(a - p0, n), _dot(b - p0, n))
+        return jnp.minimum((ax - p0[0]) * n[0] + (ay - p0[1]) * n[1], (bx - p0[0]) * n[0] + (by - p0[1]) * n[1])
 
 
 @struct.dataclass(eq=False)
@@ -171,28 +170,31 @@ class Polygon:
                 )
         object.__setattr__(self, "vertices", v)
 
-    def distance(self, a, b) -> jax.Array:
+    def distance_xy(self, ax, ay, bx, by, inv_len2=None) -> jax.Array:
         v = jnp.asarray(self.vertices)
-        w = jnp.roll(v, -1, axis=0)
-        ex, ey = w[:, 0] - v[:, 0], w[:, 1] - v[:, 1]
-        elen = jnp.sqrt(ex * ex + ey * ey)
-        nx, ny = ey / elen, -ex / elen  # outward unit normals for counter-clockwise corners
-        h = nx * v[:, 0] + ny * v[:, 1]
-        ax, ay, bx, by = (x[..., None] for x in (a[..., 0], a[..., 1], b[..., 0], b[..., 1]))
-        # separation along each edge normal: > 0 for some edge iff the segment lies outside it
-        da, db = ax * nx + ay * ny - h, bx * nx + by * ny - h
-        gap_edges = jnp.max(jnp.minimum(da, db), -1)
-        # ... and along the segment's own normal (both sides)
-        mx, my = ay - by, bx - ax
+        k = v.shape[0]
+        inv_ab = _inv_len2(bx - ax, by - ay) if inv_len2 is None else inv_len2
+        mx, my = ay - by, bx - ax  # the segment's normal
         mlen = safe_sqrt(mx * mx + my * my)
-        inv = 1.0 / jnp.where(mlen > 0, mlen, 1.0)
-        proj = ((v[:, 0] - ax) * mx + (v[:, 1] - ay) * my) * inv  # corners relative to the line
-        gap_seg = jnp.where(mlen[..., 0] > 0, jnp.maximum(jnp.min(proj, -1), -jnp.max(proj, -1)), -jnp.inf)
-        sat = jnp.maximum(gap_edges, gap_seg)  # <= 0 exactly when they overlap
-        inside = jnp.all(da <= 0, -1)
-        crossed = jnp.any(_segments_cross(a[..., None, :], b[..., None, :], v, w), -1) | inside
-        gap = safe_sqrt(jnp.min(_segment_segment_sq(a[..., None, :], b[..., None, :], v, w), -1))
-        return jnp.where(crossed, jnp.minimum(sat, 0.0), gap)
+        inv_m = 1.0 / jnp.where(mlen > 0, mlen, 1.0)
+        gap_edges, lo, hi, inside, crossed, sq = -jnp.inf, jnp.inf, -jnp.inf, True, False, jnp.inf
+        for i in range(k):  # the corners are few: one pass of elementwise work per edge
+            (vx, vy), (wx, wy) = v[i], v[(i + 1) % k]
+            ex, ey = wx - vx, wy - vy
+            elen = jnp.sqrt(ex * ex + ey * ey)
+            nx, ny = ey / elen, -ex / elen  # outward unit normal (counter-clockwise corners)
+            h = nx * vx + ny * vy
+            da, db = ax * nx + ay * ny - h, bx * nx + by * ny - h
+            gap_edges = jnp.maximum(gap_edges, jnp.minimum(da, db))  # > 0: outside this edge
+            inside = inside & (da <= 0)
+            crossed = crossed | _crossing(ax, ay, bx, by, vx, vy, wx, wy)
+            sq = jnp.minimum(sq, _seg_seg_sq(ax, ay, bx, by, vx, vy, wx, wy, inv_ab, 1.0 / (elen * elen)))
+            proj = ((vx - ax) * mx + (vy - ay) * my) * inv_m  # the corner's side of the segment's line
+            lo, hi = jnp.minimum(lo, proj), jnp.maximum(hi, proj)
+        # separating axes: the edge normals and the segment's normal; <= 0 exactly when they overlap
+        gap_seg = jnp.where(mlen > 0, jnp.maximum(lo, -hi), -jnp.inf)
+        sat = jnp.maximum(gap_edges, gap_seg)
+        return jnp.where(crossed | inside, jnp.minimum(sat, 0.0), safe_sqrt(sq))
 
 
 _SHAPES = (Disc, Polygon, HalfPlane)
@@ -221,14 +223,20 @@ class Scene:
         object.__setattr__(self, "obstacles", tuple(obs))
 
     def distances(self, a, b) -> jax.Array:
-        """Signed distances ``(..., k)`` of segments ``[a, b]`` to the ``k`` obstacles."""
+        """Signed distances ``(..., k)`` of segments ``[a, b]`` ``(..., 2)`` to the ``k`` obstacles."""
+        xy = (*_xy(a), *_xy(b))
         if not self.obstacles:
-            return jnp.zeros(jnp.broadcast_shapes(a.shape, b.shape)[:-1] + (0,), jnp.result_type(a, b))
-        return jnp.stack([o.distance(a, b) for o in self.obstacles], -1)
+            return jnp.zeros(jnp.broadcast_shapes(*(jnp.shape(x) for x in xy)) + (0,), jnp.result_type(*xy))
+        return jnp.stack(self.distances_xy(*xy), -1)
+
+    def distances_xy(self, ax, ay, bx, by) -> list:
+        """The same by components: one array per obstacle, of the broadcast shape of the inputs."""
+        inv = _inv_len2(bx - ax, by - ay)
+        return [o.distance_xy(ax, ay, bx, by, inv) for o in self.obstacles]
 
 
 def segment_distance(obstacle, a, b) -> jax.Array:
     """Signed distance from segments ``[a, b]`` ``(..., 2)`` to one obstacle."""
     if not isinstance(obstacle, _SHAPES):
         raise TypeError(f"obstacle must be a Disc, Polygon or HalfPlane, got {obstacle!r}")
-    return obstacle.distance(jnp.asarray(a), jnp.asarray(b))
+    return obstacle.distance_xy(*_xy(a), *_xy(b))

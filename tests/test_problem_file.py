@@ -385,3 +385,27 @@ def test_a_malformed_file_exits_2_with_one_line_and_nothing_on_stdout(tmp_path, 
         assert cap.out == ""
         err = cap.err.strip().splitlines()
         assert len(err) == 1 and err[0].startswith("jaxmorph: error: ") and all(w in err[0] for w in words), err
+
+
+def test_show_draws_a_file_at_a_design_and_refuses_bad_ones(tmp_path, capsys):
+    import matplotlib.image
+
+    path = tmp_path / "cell.toml"
+    path.write_text(CLI_FILE)
+    out = tmp_path / "cell.png"
+    # one value per design variable (here L1): the fixed entries come from the file
+    assert cli.main(["show", str(path), "--design", "0.3", "--out", str(out), "--no-cache"]) == 0
+    assert capsys.readouterr().out.strip() == f"wrote {out}"
+    img = matplotlib.image.imread(out)
+    assert img.ndim == 3 and min(img.shape[:2]) >= 300
+    for argv, word in [
+        (["show", str(path), "--design", "0.3", "0.2"], "--design takes 1 value"),
+        (["show", str(path), "--design", "x"], "--design must be numbers"),
+        (["show", str(tmp_path / "none.toml")], "cannot read the problem file"),
+    ]:
+        with pytest.raises(SystemExit) as exc:
+            cli.main(argv + ["--out", str(tmp_path / "never.png")])
+        assert exc.value.code == 2
+        cap = capsys.readouterr()
+        assert cap.out == "" and word in cap.err, cap.err
+    assert not (tmp_path / "never.png").exists()

@@ -58,7 +58,7 @@ def test_status_shares_equal_the_terms_on_random_cell_designs(rng):
 
 def test_status_shares_equal_the_terms_on_the_fast_path(rng):
     space = ArmSpace(limits=[None, (-2.4, -0.3)])
-    assert space.rotation_invariant
+    assert space.fast_path
     prob = jm.Problem(jm.Ellipse(0.4, 0.25), space, kind="hybrid", n_points=180)
     shares_match_terms(prob, rng.uniform(-1, 1, (4, 2)))
 
