@@ -172,25 +172,36 @@ class Polygon:
 
     def distance_xy(self, ax, ay, bx, by, inv_len2=None) -> jax.Array:
         v = jnp.asarray(self.vertices)
-        k = v.shape[0]
+        w = jnp.roll(v, -1, axis=0)
         inv_ab = _inv_len2(bx - ax, by - ay) if inv_len2 is None else inv_len2
         mx, my = ay - by, bx - ax  # the segment's normal
         mlen = safe_sqrt(mx * mx + my * my)
         inv_m = 1.0 / jnp.where(mlen > 0, mlen, 1.0)
-        gap_edges, lo, hi, inside, crossed, sq = -jnp.inf, jnp.inf, -jnp.inf, True, False, jnp.inf
-        for i in range(k):  # the corners are few: one pass of elementwise work per edge
-            (vx, vy), (wx, wy) = v[i], v[(i + 1) % k]
+        shape = jnp.broadcast_shapes(*(jnp.shape(x) for x in (ax, ay, bx, by)))
+        dtype = jnp.result_type(ax, ay, bx, by, v)
+
+        def edge(carry, corners):  # one edge of elementwise work on the segments' arrays
+            gap_edges, lo, hi, inside, crossed, sq = carry
+            vx, vy, wx, wy = corners
             ex, ey = wx - vx, wy - vy
             elen = jnp.sqrt(ex * ex + ey * ey)
             nx, ny = ey / elen, -ex / elen  # outward unit normal (counter-clockwise corners)
             h = nx * vx + ny * vy
             da, db = ax * nx + ay * ny - h, bx * nx + by * ny - h
-            gap_edges = jnp.maximum(gap_edges, jnp.minimum(da, db))  # > 0: outside this edge
-            inside = inside & (da <= 0)
-            crossed = crossed | _crossing(ax, ay, bx, by, vx, vy, wx, wy)
-            sq = jnp.minimum(sq, _seg_seg_sq(ax, ay, bx, by, vx, vy, wx, wy, inv_ab, 1.0 / (elen * elen)))
             proj = ((vx - ax) * mx + (vy - ay) * my) * inv_m  # the corner's side of the segment's line
-            lo, hi = jnp.minimum(lo, proj), jnp.maximum(hi, proj)
+            return (
+                jnp.maximum(gap_edges, jnp.minimum(da, db)),  # > 0: outside this edge
+                jnp.minimum(lo, proj), jnp.maximum(hi, proj), inside & (da <= 0),
+                crossed | _crossing(ax, ay, bx, by, vx, vy, wx, wy),
+                jnp.minimum(sq, _seg_seg_sq(ax, ay, bx, by, vx, vy, wx, wy, inv_ab, 1.0 / (elen * elen))),
+            ), None
+
+        full = lambda x: jnp.full(shape, x, dtype)  # noqa: E731
+        init = (full(-jnp.inf), full(jnp.inf), full(-jnp.inf), jnp.ones(shape, bool), jnp.zeros(shape, bool),
+                full(jnp.inf))
+        # a loop over the edges: one edge's program, not k copies (k copies compile slowly, and a
+        # leading edge axis runs slowly)
+        (gap_edges, lo, hi, inside, crossed, sq), _ = jax.lax.scan(edge, init, (v[:, 0], v[:, 1], w[:, 0], w[:, 1]))
         # separating axes: the edge normals and the segment's normal; <= 0 exactly when they overlap
         gap_seg = jnp.where(mlen > 0, jnp.maximum(lo, -hi), -jnp.inf)
         sat = jnp.maximum(gap_edges, gap_seg)
