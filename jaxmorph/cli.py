@@ -184,18 +184,25 @@ def _run(method: str, problem_name: str, seeds, budget, x64: bool) -> int:
     return 0
 
 
-def _show(path: str, design, out) -> int:
-    """``jaxmorph show``: draw the cell of a problem file at a design (default: its optimum)."""
-    import numpy as np
-
-    from jaxmorph import problem_file, show
+def _load_file(path: str):
+    """The problem of a problem file, or exit 2 with one line naming the file (and key and line)."""
+    from jaxmorph import problem_file
 
     try:
-        problem = problem_file.load(path)
+        return problem_file.load(path)
     except OSError as exc:
         _die(f"cannot read the problem file {path}: {exc.strerror or exc}")
     except ValueError as exc:
         _die(str(exc))
+
+
+def _show(path: str, design, out) -> int:
+    """``jaxmorph show``: draw the cell of a problem file at a design (default: its optimum)."""
+    import numpy as np
+
+    from jaxmorph import show
+
+    problem = _load_file(path)
     space = problem.space
     if design is not None:
         try:
@@ -230,15 +237,10 @@ def _run_file(method: str, path: str, seeds, budget, x64: bool) -> int:
     import jax.numpy as jnp
     import numpy as np
 
-    from jaxmorph import ground_truth, problem_file
+    from jaxmorph import ground_truth
     from jaxmorph.cell import DESIGN_NAMES, ArmSpace
 
-    try:
-        problem = problem_file.load(path)
-    except OSError as exc:
-        _die(f"cannot read the problem file {path}: {exc.strerror or exc}")
-    except ValueError as exc:
-        _die(str(exc))
+    problem = _load_file(path)
     space: ArmSpace = problem.space
     res, t_run = _optimize(method, problem, seeds, budget, x64)
     units = ["m"] * 4 + ["rad"] * 3
