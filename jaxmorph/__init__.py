@@ -2,7 +2,9 @@
 
 Public API:
 
-* tasks: :class:`Circle`, :class:`Ellipse`, :class:`Rectangle`, :class:`Points`;
+* tasks: :class:`Circle`, :class:`Ellipse`, :class:`Rectangle`, :class:`Points`; areas and paths
+  (:mod:`jaxmorph.regions`): :class:`DiscRegion`, :class:`AnnulusRegion`, :class:`RectangleRegion`,
+  :class:`PolygonRegion`, :class:`Polyline`;
 * the reward: :func:`reward`, :func:`reward_terms`, :func:`reward_checked`, :class:`Weights`;
 * kinematics: :mod:`jaxmorph.kinematics`;
 * design spaces: :class:`BoxSpace`, :class:`PhiSpace`; problems: :class:`Problem`,
@@ -27,24 +29,32 @@ from jaxmorph.problem import Problem
 from jaxmorph.reward import REWARD_KINDS, Terms, Weights, reward, reward_checked, reward_terms
 from jaxmorph.spaces import BoxSpace, PhiSpace
 from jaxmorph.tasks import DEFAULT_N_POINTS, Circle, Ellipse, Points, Rectangle, Task
+from jaxmorph import regions
+from jaxmorph.regions import AnnulusRegion, DiscRegion, PolygonRegion, Polyline, RectangleRegion
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "AnnulusRegion",
     "BoxSpace",
     "Circle",
     "DEFAULT_N_POINTS",
+    "DiscRegion",
     "Ellipse",
     "PhiSpace",
     "Points",
+    "PolygonRegion",
+    "Polyline",
     "Problem",
     "REWARD_KINDS",
     "Rectangle",
+    "RectangleRegion",
     "Task",
     "Terms",
     "Weights",
     "kinematics",
     "problems",
+    "regions",
     "reward",
     "reward_checked",
     "reward_terms",
