@@ -266,9 +266,10 @@ def check_relative(task: Task, kind: str) -> None:
     origin (``E[r^2] = 0``; a shape task's sizes are at least :data:`MIN_LENGTH`)."""
     from jaxmorph.tasks import Points
 
-    if kind == "relative" and isinstance(task, Points) and _checks.is_checkable(task.xy):
+    if kind == "relative" and isinstance(task, Points) and _checks.is_checkable((task.xy, task.weights)):
         xy = np.asarray(task.xy, np.float64)
-        if np.any(np.mean(np.sum(xy * xy, axis=-1), axis=-1) == 0):
+        w = np.ones(xy.shape[-2]) if task.weights is None else np.asarray(task.weights, np.float64)
+        if np.any(np.sum(w * np.sum(xy * xy, axis=-1), axis=-1) == 0):
             raise ValueError("kind='relative' divides by E[r^2] / 2, and every point of this Points path is at "
                              "the origin (E[r^2] = 0): use another reward kind or a path away from the base")
 

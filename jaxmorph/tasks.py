@@ -345,9 +345,15 @@ class Points(Task):
     ``sample(n)`` returns the points themselves; ``n`` must equal their number (nothing is
     resampled or dropped silently). ``band()`` is their radial extent ``[min |p|, max |p|]`` and
     ``mean_sq_radius()`` the sample mean of ``|p|^2``.
+
+    ``weights`` (optional, shape ``(n,)``, shared by a batch of paths; finite, >= 0, not all zero)
+    weighs each point in every mean and share of the reward, as if it were repeated: ``radii_sq``
+    returns them scaled to sum to ``n``, ``mean_sq_radius()`` is the weighted mean and ``band()``
+    the extent of the points of positive weight.
     """
 
     xy: Any
+    weights: Any = None
     kind_index: ClassVar[int] = 3
 
     def __post_init__(self):
@@ -356,7 +362,21 @@ class Points(Task):
             if arr.ndim < 2 or arr.shape[-1] != 2 or arr.shape[-2] < 1:
                 raise ValueError(f"xy must have shape (..., n, 2) with n >= 1, got shape {arr.shape}")
             _checks.check_finite("xy", self.xy)
-        _set(self, xy=_leaf(self.xy))
+        if self.weights is not None and _checks.is_checkable(self.weights):
+            w = _checks.as_float_array("weights", self.weights)
+            if w.shape != (self.n_points,):
+                raise ValueError(f"weights must have shape ({self.n_points},), one per point of xy, got shape {w.shape}")
+            _checks.check_nonnegative_finite("weights", w)
+            if not np.sum(w) > 0:
+                raise ValueError(f"weights must not all be zero, got {_checks._short(w)}")
+        _set(self, xy=_leaf(self.xy), weights=None if self.weights is None else _leaf(self.weights))
+
+    def _weight(self, dtype):
+        """The weight of each point, summing to ``n`` (all ones without ``weights``)."""
+        if self.weights is None:
+            return jnp.ones((self.n_points,), dtype)
+        w = jnp.asarray(self.weights, dtype)
+        return w * (self.n_points / jnp.sum(w))
 
     @property
     def n_points(self) -> int:
@@ -379,14 +399,20 @@ class Points(Task):
     def radii_sq(self, n=None):
         pts = self.sample(n)
         r2 = jnp.sum(pts * pts, axis=-1)
-        return r2, jnp.ones((r2.shape[-1],), r2.dtype)
+        return r2, self._weight(r2.dtype)
 
     def band(self):
         r = jnp.sqrt(jnp.sum(jnp.asarray(self.xy) ** 2, axis=-1))
-        return jnp.min(r, -1), jnp.max(r, -1)
+        if self.weights is None:
+            return jnp.min(r, -1), jnp.max(r, -1)
+        used = jnp.asarray(self.weights) > 0
+        return jnp.min(jnp.where(used, r, jnp.inf), -1), jnp.max(jnp.where(used, r, -jnp.inf), -1)
 
     def mean_sq_radius(self):
-        return jnp.mean(jnp.sum(jnp.asarray(self.xy) ** 2, axis=-1), -1)
+        r2 = jnp.sum(jnp.asarray(self.xy) ** 2, axis=-1)
+        if self.weights is None:
+            return jnp.mean(r2, -1)
+        return jnp.sum(r2 * self._weight(r2.dtype), -1) / self.n_points
 
     def params(self):
         return jnp.stack(self.band(), -1)
