@@ -7,10 +7,15 @@ schema (every table but ``[task]`` is optional; a key not listed is an error, ne
     name = "shelf cell"              # optional: the problem's label in reports
 
     [task]                           # the path the tip must follow (metres)
-    kind = "rectangle"               # circle | ellipse | rectangle | points
+    kind = "rectangle"               # circle | ellipse | rectangle | points | disc_region |
+                                     #   annulus_region | rectangle_region | polygon_region | polyline
     width = 0.30                     # circle: radius; ellipse: a, b; rectangle: width, height;
-    height = 0.20                    #   points: xy = [[x, y], ...]
+    height = 0.20                    #   points: xy = [[x, y], ...] (optional weights = [w, ...]);
+                                     #   disc_region: radius; annulus_region: inner, outer;
+                                     #   rectangle_region: width, height; polygon_region and
+                                     #   polyline: vertices = [[x, y], ...] (polyline: closed = false)
     center = [0.25, 0.45]            # optional (not for points), default the origin
+    # sampling = "grid"              # regions only: grid | halton [grid]
 
     [arm]                            # the design space (jaxmorph.ArmSpace); defaults in brackets
     lengths = [[0.05, 0.60], [0.05, 0.60]]  # L1, L2: each a number (fixed) or [low, high] (a design
@@ -68,6 +73,7 @@ from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH
 from jaxmorph.problem import Problem
 from jaxmorph.reward import REWARD_KINDS, Weights
 from jaxmorph.scene import Disc, HalfPlane, Polygon, Scene
+from jaxmorph.regions import SAMPLINGS, AnnulusRegion, DiscRegion, PolygonRegion, Polyline, RectangleRegion
 from jaxmorph.tasks import Circle, Ellipse, Points, Rectangle
 
 __all__ = ["load", "loads", "key_lines", "radians"]
@@ -368,27 +374,50 @@ _TASKS = {
     "ellipse": (Ellipse, ("a", "b")),
     "rectangle": (Rectangle, ("width", "height")),
     "points": (Points, ("xy",)),
+    "disc_region": (DiscRegion, ("radius",)),
+    "annulus_region": (AnnulusRegion, ("inner", "outer")),
+    "rectangle_region": (RectangleRegion, ("width", "height")),
+    "polygon_region": (PolygonRegion, ("vertices",)),
+    "polyline": (Polyline, ("vertices",)),
 }
+# the optional keys of each kind (every other kind: center)
+_OPTIONAL = {"points": ("weights",), "polyline": ("closed", "center")}
+_REGION_KINDS = ("disc_region", "annulus_region", "rectangle_region", "polygon_region")
+
+
+def _points(f: _File, value: Any, key: str, one: str = "point") -> list:
+    pts = _array(f, value, key, what=f"{'vertices' if one == 'vertex' else one + 's'} [x, y]")
+    if not pts:
+        raise f.error(key, f"must hold at least one {one} [x, y]")
+    return [_point(f, p, f"{key}[{i}]") for i, p in enumerate(pts)]
 
 
 def _task(f: _File, doc: dict):
     t = doc.get("task")
     if t is None:
-        raise f.error("task", "missing table [task] (the path: kind = circle | ellipse | rectangle | points)")
+        raise f.error("task", f"missing table [task] (the path: kind = {' | '.join(_TASKS)})")
     kind = _string(f, _table(f, t, "task", tuple(t) if isinstance(t, dict) else (), ("kind",))["kind"],
                    "task.kind", tuple(_TASKS))
     cls, sizes = _TASKS[kind]
-    extra = () if kind == "points" else ("center",)
+    extra = _OPTIONAL.get(kind, ("center",)) + (("sampling",) if kind in _REGION_KINDS else ())
     _table(f, t, "task", ("kind",) + sizes + extra, ("kind",) + sizes)
     if kind == "points":
-        xy = _array(f, t["xy"], "task.xy", what="points [x, y]")
-        args = {"xy": [_point(f, p, f"task.xy[{i}]") for i, p in enumerate(xy)]}
-        if not args["xy"]:
-            raise f.error("task.xy", "must hold at least one point [x, y]")
+        args = {"xy": _points(f, t["xy"], "task.xy")}
+        if "weights" in t:
+            w = _array(f, t["weights"], "task.weights", what="numbers")
+            args["weights"] = [_number(f, x, f"task.weights[{i}]") for i, x in enumerate(w)]
+    elif "vertices" in sizes:
+        args = {"vertices": _points(f, t["vertices"], "task.vertices", "vertex")}
     else:
         args = {k: _number(f, t[k], f"task.{k}") for k in sizes}
-        if "center" in t:
-            args["center"] = _point(f, t["center"], "task.center")
+    if "center" in t:
+        args["center"] = _point(f, t["center"], "task.center")
+    if "sampling" in t:
+        args["sampling"] = _string(f, t["sampling"], "task.sampling", SAMPLINGS)
+    if "closed" in t:
+        if not isinstance(t["closed"], bool):
+            raise f.error("task.closed", f"must be true or false, got {_show(t['closed'])}")
+        args["closed"] = t["closed"]
     return _build(f, lambda: cls(**args), {k: f"task.{k}" for k in args}, "task")
 
 
