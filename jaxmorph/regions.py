@@ -68,13 +68,9 @@ def _radical_inverse(i, base: int, xnp=np):
     """Van der Corput radical inverse of non-negative integers ``i`` (< 2^31) in ``base``."""
     digits = int(np.ceil(31 * np.log(2) / np.log(base)))
     dtype = np.float64 if xnp is np else jnp.result_type(float)
-    r = xnp.zeros(i.shape, dtype)
-    f = 1.0 / base
-    for _ in range(digits):
-        r = r + f * (i % base).astype(dtype)
-        i = i // base
-        f /= base
-    return r
+    power = base ** np.arange(digits)
+    d = (i[..., None] // xnp.asarray(power, i.dtype)) % base
+    return xnp.sum(d.astype(dtype) * xnp.asarray(1.0 / (base * power), dtype), -1)
 
 
 def _halton(i, xnp=np):

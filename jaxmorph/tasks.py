@@ -362,6 +362,7 @@ class Points(Task):
             if arr.ndim < 2 or arr.shape[-1] != 2 or arr.shape[-2] < 1:
                 raise ValueError(f"xy must have shape (..., n, 2) with n >= 1, got shape {arr.shape}")
             _checks.check_finite("xy", self.xy)
+        _set(self, xy=_leaf(self.xy))
         if self.weights is not None and _checks.is_checkable(self.weights):
             w = _checks.as_float_array("weights", self.weights)
             if w.shape != (self.n_points,):
@@ -369,7 +370,7 @@ class Points(Task):
             _checks.check_nonnegative_finite("weights", w)
             if not np.sum(w) > 0:
                 raise ValueError(f"weights must not all be zero, got {_checks._short(w)}")
-        _set(self, xy=_leaf(self.xy), weights=None if self.weights is None else _leaf(self.weights))
+        _set(self, weights=None if self.weights is None else _leaf(self.weights))
 
     def _weight(self, dtype):
         """The weight of each point, summing to ``n`` (all ones without ``weights``)."""
