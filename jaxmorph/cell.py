@@ -363,7 +363,7 @@ class ArmSpace(Space):
             points, seen = None, task
         else:
             points = jax.lax.optimization_barrier(jnp.asarray(task.sample(problem.n_points), dtype))
-            weight = task._weight(dtype) if isinstance(task, Points) else jnp.ones(points.shape[:1], dtype)
+            weight = task.sample_weights(dtype) if isinstance(task, Points) else jnp.ones(points.shape[:1], dtype)
             r2, seen = None, None
         if seen is None and not {2, 3} & set(self.free):  # a fixed base: one view for every design
             seen = _seen_from(task, jnp.asarray(self.low[2:4], dtype))

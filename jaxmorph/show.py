@@ -15,6 +15,7 @@ import numpy as np
 from jaxmorph import _checks, ground_truth
 from jaxmorph.cell import DESIGN_NAMES, STATUS_NAMES, ArmSpace, _status, sample_status
 from jaxmorph.problem import Problem
+from jaxmorph.regions import AnnulusRegion, DiscRegion, PolygonRegion, Polyline, RectangleRegion
 from jaxmorph.reward import reward_from_terms
 from jaxmorph.scene import Disc, HalfPlane, Polygon
 from jaxmorph.tasks import Points
@@ -92,9 +93,13 @@ def draw(problem, design=None, path=None, n_poses: int = 8):
     for rad, lab in ((abs(l1 - l2), "r_min = |L1 − L2|"), (l1 + l2, "r_max = L1 + L2")):
         ax.plot(base[0] + rad * np.cos(t), base[1] + rad * np.sin(t), "--", color="0.4", lw=1,
                 label=f"{lab} = {rad:.3f} m", zorder=2)
-    closed = not isinstance(problem.task, Points)
-    ring = np.concatenate([pts, pts[:1]]) if closed else pts
-    ax.plot(ring[:, 0], ring[:, 1], color="tab:green", lw=1, alpha=0.5, label="task path", zorder=2)
+    task = problem.task
+    if isinstance(task, (Points, Polyline)) or not isinstance(task, (DiscRegion, AnnulusRegion, RectangleRegion,
+                                                                    PolygonRegion)):
+        # a path (a region shows as its coloured samples alone)
+        closed = not isinstance(task, (Points, Polyline)) or (isinstance(task, Polyline) and task.closed)
+        ring = np.concatenate([pts, pts[:1]]) if closed else pts
+        ax.plot(ring[:, 0], ring[:, 1], color="tab:green", lw=1, alpha=0.5, label="task path", zorder=2)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")

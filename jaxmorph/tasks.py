@@ -372,7 +372,7 @@ class Points(Task):
                 raise ValueError(f"weights must not all be zero, got {_checks._short(w)}")
         _set(self, weights=None if self.weights is None else _leaf(self.weights))
 
-    def _weight(self, dtype):
+    def sample_weights(self, dtype):
         """The weight of each point, summing to ``n`` (all ones without ``weights``)."""
         if self.weights is None:
             return jnp.ones((self.n_points,), dtype)
@@ -400,7 +400,7 @@ class Points(Task):
     def radii_sq(self, n=None):
         pts = self.sample(n)
         r2 = jnp.sum(pts * pts, axis=-1)
-        return r2, self._weight(r2.dtype)
+        return r2, self.sample_weights(r2.dtype)
 
     def band(self):
         r = jnp.sqrt(jnp.sum(jnp.asarray(self.xy) ** 2, axis=-1))
@@ -413,7 +413,7 @@ class Points(Task):
         r2 = jnp.sum(jnp.asarray(self.xy) ** 2, axis=-1)
         if self.weights is None:
             return jnp.mean(r2, -1)
-        return jnp.sum(r2 * self._weight(r2.dtype), -1) / self.n_points
+        return jnp.sum(r2 * self.sample_weights(r2.dtype), -1) / self.n_points
 
     def params(self):
         return jnp.stack(self.band(), -1)
