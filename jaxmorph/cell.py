@@ -92,6 +92,14 @@ def _safe_atan2(y, x):
     return jnp.where(ok, jnp.arctan2(jnp.where(ok, y, 0.0), jnp.where(ok, x, 1.0)), 0.0)
 
 
+def _cos_sin2(l1, l2, r2):
+    """``cos theta2`` (law of cosines, clipped) and ``|sin theta2|`` from the factored form, which
+    stays accurate at the annulus edges: ``sqrt((r_max^2 - r^2)(r^2 - r_min^2)) / (2 L1 L2)``."""
+    den = 2 * l1 * l2
+    c = jnp.clip((r2 - l1 * l1 - l2 * l2) / den, -1.0, 1.0)
+    return c, safe_sqrt(((l1 + l2) ** 2 - r2) * (r2 - (l1 - l2) ** 2)) / den
+
+
 def _elbow_and_tip(design, px, py, down):
     """World positions of the elbow and the tip of the IK posture for world points ``(px, py)``
     (separate x and y arrays, which XLA's CPU backend vectorises best), and the squared radii about
@@ -105,8 +113,7 @@ def _elbow_and_tip(design, px, py, down):
     r = safe_sqrt(r2)
     inv_r = 1.0 / jnp.where(r > 0, r, 1.0)
     ux, uy = jnp.where(r > 0, dx * inv_r, 1.0), dy * inv_r
-    c = jnp.clip((r2 - l1 * l1 - l2 * l2) / (2 * l1 * l2), -1.0, 1.0)
-    s = safe_sqrt(((l1 + l2) ** 2 - r2) * (r2 - (l1 - l2) ** 2)) / (2 * l1 * l2)
+    c, s = _cos_sin2(l1, l2, r2)
     s = s if down else -s  # sin theta2: elbow up is theta2 <= 0
     x, y = l1 + l2 * c, l2 * s
     rho = safe_sqrt(x * x + y * y)
@@ -134,8 +141,7 @@ def postures(design, points, down: bool = False):
     l1, l2 = design[0], design[1]
     t1 = _theta1(design, ex, ey)
     t1 = jnp.mod(t1 + jnp.pi, 2 * jnp.pi) - jnp.pi
-    c = jnp.clip((r2 - l1 * l1 - l2 * l2) / (2 * l1 * l2), -1.0, 1.0)
-    s = safe_sqrt(((l1 + l2) ** 2 - r2) * (r2 - (l1 - l2) ** 2)) / (2 * l1 * l2)
+    c, s = _cos_sin2(l1, l2, r2)
     t2 = jnp.arctan2(s, c) if down else -jnp.arctan2(s, c)
     elbow, tip = jnp.stack([ex, ey], -1), jnp.stack([tx, ty], -1)
     joints = jnp.stack([jnp.broadcast_to(design[2:4], elbow.shape), elbow, tip], -2)
@@ -174,7 +180,7 @@ def sample_feasibility(space: "ArmSpace", design, points, r2, temperature=None, 
     rmin, rmax = jnp.abs(l1 - l2), l1 + l2
     gap_in, gap_out = r2 - (l1 - l2) ** 2, (l1 + l2) ** 2 - r2
     reach = reach_indicator(r2, rmin, rmax, temperature, gap_in, gap_out)
-    sin2 = safe_sqrt(gap_in * gap_out) / (2 * l1 * l2)
+    cos2, sin2 = _cos_sin2(l1, l2, r2)
     limits = jnp.ones_like(r2)
     for j in range(2):
         if not space.limited[j]:
@@ -182,7 +188,7 @@ def sample_feasibility(space: "ArmSpace", design, points, r2, temperature=None, 
         if j == 0:
             t = _theta1(design, ex, ey)
         else:  # theta2 from the radius alone
-            t = jnp.arctan2(sin2, jnp.clip((r2 - l1 * l1 - l2 * l2) / (2 * l1 * l2), -1.0, 1.0))
+            t = jnp.arctan2(sin2, cos2)
             t = t if down else -t
         margin = _limit_margin(t - design[5 + j], space.limits[j][0], space.limits[j][1])
         limits = limits * _indicator(margin, temperature, rmax)

@@ -28,10 +28,7 @@ from jaxmorph import _checks
 from jaxmorph import _struct as struct
 from jaxmorph.kinematics import safe_sqrt
 
-__all__ = [
-    "Disc", "Polygon", "HalfPlane", "Scene", "point_segment_distance", "segment_segment_distance",
-    "segment_distance",
-]
+__all__ = ["Disc", "Polygon", "HalfPlane", "Scene", "segment_distance"]
 
 
 def _ps_sq(px, py, ax, ay, bx, by, inv_len2=None):
@@ -79,19 +76,6 @@ def _seg_seg_sq(ax, ay, bx, by, cx, cy, dx, dy, inv_ab=None, inv_cd=None):
 def _xy(p):
     p = jnp.asarray(p)
     return p[..., 0], p[..., 1]
-
-
-def point_segment_distance(p, a, b) -> jax.Array:
-    """Distance from points ``p`` to segments ``[a, b]`` (all ``(..., 2)``); a zero-length segment
-    is its point."""
-    return safe_sqrt(_ps_sq(*_xy(p), *_xy(a), *_xy(b)))
-
-
-def segment_segment_distance(a, b, c, d) -> jax.Array:
-    """Distance between segments ``[a, b]`` and ``[c, d]`` (``(..., 2)``): 0 where they cross,
-    else the least of the four endpoint-to-segment distances."""
-    xy = (*_xy(a), *_xy(b), *_xy(c), *_xy(d))
-    return jnp.where(_crossing(*xy), 0.0, safe_sqrt(_seg_seg_sq(*xy)))
 
 
 def _point(name: str, value: Any):
