@@ -75,6 +75,7 @@ from jaxmorph import _checks
 from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH, safe_sqrt
 from jaxmorph.reward import Terms, guarded_terms, penalties, reach_indicator
 from jaxmorph.spaces import BoxSpace, Space
+from jaxmorph.tasks import Points
 
 __all__ = [
     "IKConfig",
@@ -375,7 +376,7 @@ def inverse_kinematics(lengths, points, start=None, offsets=None, config: IKConf
 # --------------------------------------------------------------------------------------------
 
 
-def _terms1(lengths, start, extra_ok, r2, weight, lo, hi, msr, weights, temperature, cfg):
+def _terms1(lengths, start, extra_ok, r2, weight, lo, hi, msr, weights, temperature, cfg, criteria=(), tangents=None):
     """Terms of one arm on one task's squared radii ``(M,)`` with multiplicities ``weight``."""
     dtype = r2.dtype
     valid = jnp.all((lengths >= MIN_LENGTH) & (lengths <= MAX_LENGTH)) & extra_ok  # NaN-safe: NaN fails both
@@ -389,7 +390,8 @@ def _terms1(lengths, start, extra_ok, r2, weight, lo, hi, msr, weights, temperat
     err = safe_sqrt(jnp.sum((targets - tips) ** 2, -1))
     converged = (err <= cfg.tol * rmax).astype(dtype)
     ind = reach_indicator(r2, rmin, rmax, temperature) * converged
-    w = safe_sqrt(jax.vmap(lambda qk: _det_jjt(_jac1(safe_l, qk)))(q))
+    jac = jax.vmap(_jac1, (None, 0))(safe_l, q)
+    w = safe_sqrt(jax.vmap(_det_jjt)(jac))
     n_reach = jnp.sum(weight * ind)
     w_bar = jnp.sum(weight * ind * w) / jnp.maximum(n_reach, 1.0)
     wn_bar = w_bar / max_manipulability(safe_l)
@@ -397,10 +399,12 @@ def _terms1(lengths, start, extra_ok, r2, weight, lo, hi, msr, weights, temperat
     # The 2R reward's band, unreachable and length penalties, on the n-link annulus; NaN if invalid.
     band_pen, unr, length = penalties(rmin, rmax, (lo, hi), coverage, weights)
     values = (coverage, w_bar, wn_bar, band_pen, unr, length, n_reach, rmin, rmax)
-    return guarded_terms(valid, values, jnp.asarray(msr, dtype), dtype)
+    extra = {c.name: c.evaluate(jac, weight, ind, tangents) for c in criteria}
+    return guarded_terms(valid, values, jnp.asarray(msr, dtype), dtype, extra)
 
 
-def nlink_terms(design, n, offsets, task, weights, temperature, r2, weight, config: IKConfig = IKConfig()) -> Terms:
+def nlink_terms(design, n, offsets, task, weights, temperature, r2, weight, config: IKConfig = IKConfig(),
+                criteria=(), tangents=None) -> Terms:
     """Reward terms of n-link designs on ``task`` given its squared radii ``r2`` and multiplicities.
 
     Args:
@@ -409,6 +413,9 @@ def nlink_terms(design, n, offsets, task, weights, temperature, r2, weight, conf
       n: number of links; offsets: whether the design carries joint offsets.
       task, weights, temperature, r2, weight: as in :func:`jaxmorph.reward.design_terms`.
       config: :class:`IKConfig`.
+      criteria: :class:`~jaxmorph.criteria.Criterion` terms to add (``Terms.criteria``).
+      tangents: ``(M, 2)`` the task direction at each of the ``M`` targets ``(sqrt(r2), 0)``,
+        for directional criteria (the path tangent turned with the sample onto the x axis).
 
     Returns:
       :class:`~jaxmorph.reward.Terms` with the broadcast of the design and task batch shapes; NaN
@@ -440,10 +447,10 @@ def nlink_terms(design, n, offsets, task, weights, temperature, r2, weight, conf
     else:
         start = jnp.broadcast_to(default_posture(n, dtype), (k, n))
         extra_ok = jnp.ones((k,), bool)
-    fn = jax.vmap(_terms1, (0, 0, 0, 0, None, 0, 0, 0, None, None, None))
+    fn = jax.vmap(_terms1, (0, 0, 0, 0, None, 0, 0, 0, None, None, None, None, None))
     out = fn(
         lengths, start, extra_ok, flat(r2, (m,)), jnp.asarray(weight, dtype), flat(lo, ()), flat(hi, ()),
-        flat(msr, ()), weights, temperature, config,
+        flat(msr, ()), weights, temperature, config, tuple(criteria), tangents,
     )
     return jax.tree_util.tree_map(lambda x: x.reshape(batch), out)
 
@@ -514,6 +521,29 @@ class NLinkSpace(Space):
 
     def terms(self, design, task, weights, temperature, r2, weight):
         return nlink_terms(design, self.n, self.offsets, task, weights, temperature, r2, weight, self.ik)
+
+    supports_criteria = True
+
+    def problem_terms(self, design, problem):
+        criteria = problem.criteria
+        if not criteria:
+            return super().problem_terms(design, problem)
+        task = problem.task
+        tangents = None
+        if any(c.directional for c in criteria):
+            # every sample in path order, each with the path tangent turned as the sample is onto +x
+            pts = task.sample(problem.n_points)
+            r2 = jnp.sum(pts * pts, -1)
+            weight = task.sample_weights(r2.dtype) if isinstance(task, Points) else jnp.ones(r2.shape[-1:], r2.dtype)
+            u = task.tangents(problem.n_points)
+            r = safe_sqrt(r2)
+            ok = r > 0
+            cx, sy = jnp.where(ok, pts[..., 0] / jnp.where(ok, r, 1.0), 1.0), jnp.where(ok, pts[..., 1] / jnp.where(ok, r, 1.0), 0.0)
+            tangents = jnp.stack([cx * u[..., 0] + sy * u[..., 1], cx * u[..., 1] - sy * u[..., 0]], -1)
+        else:
+            r2, weight = task.radii_sq(problem.n_points)
+        return nlink_terms(design, self.n, self.offsets, task, problem.weights, problem.temperature, r2, weight,
+                           self.ik, criteria, tangents)
 
 
 def problem(name_or_task, n: int = 3, offsets: bool = False, ik: IKConfig = IKConfig(), **overrides):

@@ -58,7 +58,7 @@ from jaxmorph.scene import Scene
 from jaxmorph.spaces import Space
 from jaxmorph.tasks import Points, Task
 
-__all__ = ["ArmSpace", "CellTerms", "BRANCHES", "DESIGN_NAMES", "STATUS_NAMES", "postures", "sample_feasibility",
+__all__ = ["ArmSpace", "CellTerms", "BRANCHES", "DESIGN_NAMES", "STATUS_NAMES", "free_arm_terms", "postures", "sample_feasibility", "sample_jacobians",
            "sample_status"]
 
 #: The entries of an :class:`ArmSpace` design, in order.
@@ -85,6 +85,7 @@ class CellTerms(NamedTuple):
     lost_joint_limit: jax.Array  #: share reachable, but only past a joint limit
     lost_collision: jax.Array  #: share reachable within the limits, but a link collides
     branch_down: jax.Array  #: 1.0 where the elbow-down branch was scored, else 0.0
+    criteria: dict = {}  #: the problem's :class:`~jaxmorph.criteria.Criterion` terms, by name
 
 
 def _safe_atan2(y, x):
@@ -202,6 +203,22 @@ def sample_feasibility(space: "ArmSpace", design, points, r2, temperature=None, 
     return reach, limits, free, sin2
 
 
+def sample_jacobians(design, points, r2, down: bool = False):
+    """The 2 x 2 Jacobians ``(m, 2, 2)`` of one design's IK postures: in the world frame at world
+    ``points`` ``(m, 2)``, or, with ``points=None``, in link 1's frame at squared radii ``r2``
+    (enough for every measure that does not need the task direction). Columns: the tip's velocity
+    per unit speed of each joint, ``perp(tip - base)`` and ``perp(tip - elbow)``; no trigonometry."""
+    l1, l2 = design[0], design[1]
+    if points is None:
+        c, s = _cos_sin2(l1, l2, r2)
+        s = s if down else -s
+        rows = ((-l2 * s, -l2 * s), (l1 + l2 * c, l2 * c))
+    else:
+        (ex, ey), (tx, ty), _ = _elbow_and_tip(design, points[..., 0], points[..., 1], down)
+        rows = ((design[3] - ty, ey - ty), (tx - design[2], tx - ex))
+    return jnp.stack([jnp.stack(r, -1) for r in rows], -2)
+
+
 def _seen_from(task: Task, base) -> Task:
     """The task in coordinates centred on a base at ``base`` (for its band and ``E[r^2]``)."""
     if isinstance(task, Points):
@@ -210,7 +227,7 @@ def _seen_from(task: Task, base) -> Task:
     return task.replace(center=center - base)
 
 
-def _terms1(space, design, points, r2, weight, band, msr, weights, temperature, down):
+def _terms1(space, design, points, r2, weight, band, msr, weights, temperature, down, criteria=(), tangents=None):
     dtype = design.dtype
     l1, l2 = design[0], design[1]
     valid = (
@@ -242,7 +259,11 @@ def _terms1(space, design, points, r2, weight, band, msr, weights, temperature, 
         branch_down=jnp.asarray(float(down), dtype),
     )
     nan = jnp.asarray(jnp.nan, dtype)
-    return CellTerms(**{k: jnp.where(valid, v, nan) for k, v in values.items()})
+    extra = {}
+    if criteria:
+        jac = sample_jacobians(safe, points, r2, down)
+        extra = {c.name: jnp.where(valid, c.evaluate(jac, weight, feasible, tangents), nan) for c in criteria}
+    return CellTerms(**{k: jnp.where(valid, v, nan) for k, v in values.items()}, criteria=extra)
 
 
 def _bounds(name: str, value: Any, default: Any, count: int) -> np.ndarray:
@@ -350,6 +371,12 @@ class ArmSpace(Space):
         span = jnp.asarray(self.high, dtype) - jnp.asarray(self.low, dtype)
         return 0.5 * span[np.array(self.free)]
 
+    supports_criteria = True
+
+    @property
+    def term_names(self) -> tuple[str, ...]:
+        return tuple(f for f in CellTerms._fields if f != "criteria")
+
     def canonical(self, design):
         return np.array(design, np.float64)  # swapping the links is no symmetry here (limits, base, obstacles)
 
@@ -364,11 +391,16 @@ class ArmSpace(Space):
         flat = design.reshape((-1, design.shape[-1]))
         # The samples are computed once, before the designs meet them: the barrier keeps XLA from
         # fusing their trigonometry into the per-design loops, where it would run once per design.
-        if self.fast_path:
+        criteria = problem.criteria
+        directional = any(c.directional for c in criteria)
+        tangents = None
+        if self.fast_path and not directional:
             r2, weight = jax.lax.optimization_barrier(task.radii_sq(problem.n_points))
             points, seen = None, task
         else:
             points = jax.lax.optimization_barrier(jnp.asarray(task.sample(problem.n_points), dtype))
+            if directional:
+                tangents = jax.lax.optimization_barrier(jnp.asarray(task.tangents(problem.n_points), dtype))
             weight = task.sample_weights(dtype) if isinstance(task, Points) else jnp.ones(points.shape[:1], dtype)
             r2, seen = None, None
         if seen is None and not {2, 3} & set(self.free):  # a fixed base: one view for every design
@@ -379,7 +411,7 @@ class ArmSpace(Space):
             def one(d, down=down):
                 view = seen if seen is not None else _seen_from(task, d[2:4])
                 return _terms1(self, d, points, r2, weight, view.band(), view.mean_sq_radius(), problem.weights,
-                               problem.temperature, down)
+                               problem.temperature, down, criteria, tangents)
             results.append(jax.vmap(one)(flat))
         out = results[0]
         if len(results) == 2:
@@ -410,6 +442,9 @@ def _limits(limits) -> tuple[np.ndarray, tuple[bool, bool]]:
         limited.append(bool(arr[1] - arr[0] < 2 * np.pi))  # a full turn or more never binds
     return np.array(rows, np.float64), tuple(limited)
 
+
+#: The 2R arm at the origin with free joints and no obstacles (the fast path's configuration).
+_FREE_ARM = ArmSpace()
 
 #: The per-sample status codes of :func:`sample_status`, by code.
 STATUS_NAMES = ("feasible", "unreachable", "joint limit", "collision")
@@ -457,3 +492,17 @@ def sample_status(problem, design) -> dict:
         terms, code, joints, points = _status(problem, jnp.asarray(design))
         return dict(points=np.asarray(points, np.float64), joints=np.asarray(joints, np.float64),
                     status=np.asarray(code, np.int64), down=bool(terms.branch_down > 0.5))
+
+
+def free_arm_terms(design, problem) -> CellTerms:
+    """:class:`CellTerms`, criteria included, of the paper's designs ``(..., 3)`` = (L1, L2,
+    theta2) for ``problem``: the 2R arm at the origin with free joints and no obstacles, the
+    pipeline an :class:`~jaxmorph.spaces.BoxSpace` problem with criteria uses. A non-finite
+    theta2 makes the design invalid (NaN terms), as in the paper's reward."""
+    design = jnp.asarray(design)
+    dtype = jnp.result_type(design, float)
+    design = design.astype(dtype)
+    l1 = jnp.where(jnp.isfinite(design[..., 2]), design[..., 0], jnp.nan)
+    zeros = jnp.zeros(design.shape[:-1] + (5,), dtype)
+    full = jnp.concatenate([l1[..., None], design[..., 1:2], zeros], -1)
+    return _FREE_ARM.problem_terms(full, problem)

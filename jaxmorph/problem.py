@@ -13,6 +13,7 @@ from jaxmorph import _struct as struct
 import jax
 
 from jaxmorph import _checks
+from jaxmorph.criteria import check_criteria, composition
 from jaxmorph.reward import REWARD_KINDS, Weights, check_relative, reward_from_terms
 from jaxmorph.spaces import BoxSpace, PhiSpace, Space
 from jaxmorph.tasks import Circle, Ellipse, Rectangle, Task, default_n_points
@@ -27,11 +28,16 @@ class Problem:
     Args:
       task: the path to track.
       space: the action -> design map (default :class:`~jaxmorph.spaces.BoxSpace`).
-      kind: reward kind, one of :data:`~jaxmorph.reward.REWARD_KINDS`.
+      kind: reward kind, one of :data:`~jaxmorph.reward.REWARD_KINDS`, or a composed reward: a
+        mapping ``{term name: weight}`` over the problem's terms (its space's reward terms and its
+        criteria), the reward being ``sum weight * term`` (:mod:`jaxmorph.criteria`).
       n_points: path samples (default 720; all points for ``Points``).
       weights: reward weights (default: the paper's).
       temperature: optional smooth reachability (see :func:`~jaxmorph.reward.terms_from_radii`).
       name: a label used in reports.
+      criteria: :class:`~jaxmorph.criteria.Criterion` objects (or one): more named terms, each a
+        per-posture measure aggregated over the feasible samples; they appear in
+        ``terms(action).criteria`` and may be used in a composed ``kind``.
 
     Calling the problem on actions of shape ``(..., dim)`` returns rewards of shape ``(...)``.
 
@@ -48,6 +54,7 @@ class Problem:
     weights: Weights | None = None
     temperature: Any = None
     name: str | None = struct.field(pytree_node=False, default=None)
+    criteria: tuple = struct.field(pytree_node=False, default=())
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -59,8 +66,19 @@ class Problem:
         space = BoxSpace() if self.space is None else self.space
         if not isinstance(space, Space):
             raise TypeError(f"space must be a jaxmorph Space (BoxSpace, PhiSpace), got {space!r}")
-        _checks.check_choice("reward kind", self.kind, REWARD_KINDS)
-        check_relative(self.task, self.kind)
+        criteria = check_criteria(self.criteria)
+        if criteria and not space.supports_criteria:
+            raise ValueError(f"criteria need a space whose postures are solved ({type(space).__name__} has none): use "
+                             "BoxSpace, ArmSpace or NLinkSpace")
+        names = space.term_names + tuple(c.name for c in criteria)
+        clash = sorted(set(space.term_names) & {c.name for c in criteria})
+        if clash:
+            raise ValueError(f"criteria: the names {clash} are already reward terms; give each criterion another name")
+        if isinstance(self.kind, str):
+            _checks.check_choice("reward kind", self.kind, REWARD_KINDS)
+            check_relative(self.task, self.kind)
+        object.__setattr__(self, "kind", composition(self.kind, names))
+        object.__setattr__(self, "criteria", criteria)
         weights = Weights() if self.weights is None else self.weights
         if not isinstance(weights, Weights):
             raise TypeError(f"weights must be a jaxmorph.Weights or None, got {weights!r}")

@@ -509,15 +509,32 @@ class Polyline(Task):
             raise ValueError(f"n_points must be >= 2 for an open Polyline (both ends are samples), got {n}")
 
         def one(p, q):
-            seg = jnp.linalg.norm(q - p, axis=-1)
-            ends = jnp.cumsum(seg)
-            total = ends[-1]
-            k = jnp.arange(n, dtype=seg.dtype)
-            s = k * total / n if self.closed else k * total / (n - 1)
-            i = jnp.minimum(jnp.searchsorted(ends, s, side="right"), len(seg) - 1)
-            t = (s - (ends[i] - seg[i])) / seg[i]
+            i, t, _ = self._locate(p, q, n)
             pts = p[i] + t[:, None] * (q[i] - p[i])
             return pts if self.closed else pts.at[-1].set(q[-1])
+
+        p, q = self._segments()
+        return jnp.vectorize(one, signature="(s,d),(s,d)->(n,d)")(p, q)
+
+    def _locate(self, p, q, n):
+        """Each of the ``n`` samples' segment ``i``, its place ``t`` in [0, 1] along it, and the
+        segments' lengths."""
+        seg = jnp.linalg.norm(q - p, axis=-1)
+        ends = jnp.cumsum(seg)
+        total = ends[-1]
+        k = jnp.arange(n, dtype=seg.dtype)
+        s = k * total / n if self.closed else k * total / (n - 1)
+        i = jnp.minimum(jnp.searchsorted(ends, s, side="right"), len(seg) - 1)
+        return i, (s - (ends[i] - seg[i])) / seg[i], seg
+
+    def tangents(self, n=DEFAULT_N_POINTS):
+        """The direction of the segment each sample lies on (a vertex sample: the segment it
+        starts; an open path's last sample: the last segment)."""
+        n = _check_n(n)
+
+        def one(p, q):
+            i, _, seg = self._locate(p, q, n)
+            return (q[i] - p[i]) / seg[i][:, None]
 
         p, q = self._segments()
         return jnp.vectorize(one, signature="(s,d),(s,d)->(n,d)")(p, q)

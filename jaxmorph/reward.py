@@ -39,6 +39,7 @@ import numpy as np
 from jax.experimental import checkify
 
 from jaxmorph import _checks
+from jaxmorph.criteria import PAPER_COMPOSITIONS, compose
 from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH, annulus_tolerance, safe_sqrt
 from jaxmorph.tasks import Task, default_n_points
 
@@ -93,6 +94,7 @@ class Terms(NamedTuple):
     r_min: jax.Array  #: inner radius of the reachable annulus, ``|L1 - L2|``
     r_max: jax.Array  #: outer radius, ``L1 + L2``
     mean_sq_radius: jax.Array  #: the task's ``E[r^2]`` (for the ``relative`` reward)
+    criteria: dict = {}  #: the problem's :class:`~jaxmorph.criteria.Criterion` terms, by name
 
 
 def _split_design(design: Any) -> tuple[jax.Array, jax.Array]:
@@ -205,11 +207,13 @@ def terms_from_radii(
     return guarded_terms(valid, values, msr, dtype)
 
 
-def guarded_terms(valid, values, mean_sq_radius, dtype) -> Terms:
-    """:class:`Terms` from ``values`` (every field but the last, in order), each NaN (of ``dtype``)
-    where ``valid`` is false, and the task's ``mean_sq_radius`` as given."""
+def guarded_terms(valid, values, mean_sq_radius, dtype, criteria=None) -> Terms:
+    """:class:`Terms` from ``values`` (the fields up to ``r_max``, in order) and ``criteria``
+    (a dict), each NaN (of ``dtype``) where ``valid`` is false, and the task's ``mean_sq_radius``
+    as given."""
     nan = jnp.asarray(jnp.nan, dtype)
-    return Terms(*(jnp.where(valid, v, nan) for v in values), mean_sq_radius=mean_sq_radius)
+    extra = {k: jnp.where(valid, v, nan) for k, v in (criteria or {}).items()}
+    return Terms(*(jnp.where(valid, v, nan) for v in values), mean_sq_radius=mean_sq_radius, criteria=extra)
 
 
 #: Above this many distinct squared radii, the two sums over samples are pairwise sums (error
@@ -231,19 +235,17 @@ def pairwise_sum(x: jax.Array) -> jax.Array:
     return x[..., 0]
 
 
-def reward_from_terms(terms: Terms, kind: str = "hybrid") -> jax.Array:
-    """Combine named terms into one of :data:`REWARD_KINDS`."""
+def reward_from_terms(terms: Terms, kind: Any = "hybrid") -> jax.Array:
+    """Combine named terms into one of :data:`REWARD_KINDS`, or into a composed reward: a tuple of
+    ``(term name, weight)`` pairs (:func:`jaxmorph.criteria.composition`), ``sum weight * term``.
+    The paper's ``raw``, ``norm``, ``band`` and ``hybrid`` are the compositions of
+    :data:`jaxmorph.criteria.PAPER_COMPOSITIONS`."""
+    if not isinstance(kind, str):
+        return compose(terms, kind)
     _checks.check_choice("reward kind", kind, REWARD_KINDS)
-    common = -terms.unreach_penalty - terms.length_penalty
-    if kind == "raw":
-        return terms.w_bar + common
-    if kind == "norm":
-        return terms.wn_bar + common
-    if kind == "band":
-        return -terms.band_penalty + common
-    if kind == "hybrid":
-        return terms.wn_bar - terms.band_penalty + common
-    return terms.w_bar / (0.5 * terms.mean_sq_radius)  # "relative"
+    if kind == "relative":
+        return terms.w_bar / (0.5 * terms.mean_sq_radius)
+    return compose(terms, PAPER_COMPOSITIONS[kind])
 
 
 def _resolve(task: Any, n_points: Any, weights: Any, temperature: Any) -> tuple[int | None, Weights]:
@@ -316,6 +318,7 @@ def reward_terms(
     n_points: int | None = None,
     weights: Weights | None = None,
     temperature: float | None = None,
+    criteria: Any = None,
 ) -> Terms:
     """Named reward terms of ``design`` on ``task``.
 
@@ -326,13 +329,29 @@ def reward_terms(
       weights: :class:`Weights` (default: the paper's).
       temperature: optional smooth-reachability temperature in metres (see
         :func:`terms_from_radii`).
+      criteria: optional :class:`~jaxmorph.criteria.Criterion` objects (or one): more terms, in
+        ``Terms.criteria`` by name; then the terms are those of the general pipeline
+        (:func:`jaxmorph.cell.free_arm_terms`, equal to the others to float32 rounding).
 
     Returns:
       :class:`Terms` whose arrays have the broadcast of the design and task batch shapes.
     """
     _split_design(design)
     n, weights = _resolve(task, n_points, weights, temperature)
+    if criteria is not None:
+        return _problem_terms_jit(design, _criteria_problem(task, n, weights, temperature, criteria))
     return _terms_jit(design, task, n, weights, temperature)
+
+
+def _criteria_problem(task, n, weights, temperature, criteria, kind="hybrid"):
+    from jaxmorph.problem import Problem
+
+    return Problem(task, n_points=n, weights=weights, temperature=temperature, criteria=criteria, kind=kind)
+
+
+@jax.jit
+def _problem_terms_jit(design, problem):
+    return problem.space.problem_terms(jnp.asarray(design), problem)
 
 
 def reward(
@@ -342,14 +361,16 @@ def reward(
     n_points: int | None = None,
     weights: Weights | None = None,
     temperature: float | None = None,
+    criteria: Any = None,
 ) -> jax.Array:
-    """One of the paper's rewards for ``design`` on ``task``.
+    """One of the paper's rewards for ``design`` on ``task``, or a composed one.
 
     Args:
       design: ``(..., 3)`` = (L1, L2, theta2); theta2 is redundant and ignored (see module doc).
       task: the task path (or a batch of them).
-      kind: ``"raw"``, ``"norm"``, ``"band"``, ``"hybrid"`` (default) or ``"relative"``.
-      n_points, weights, temperature: as in :func:`reward_terms`.
+      kind: ``"raw"``, ``"norm"``, ``"band"``, ``"hybrid"`` (default) or ``"relative"``, or a
+        mapping ``{term name: weight}`` (:mod:`jaxmorph.criteria`).
+      n_points, weights, temperature, criteria: as in :func:`reward_terms`.
 
     Returns:
       The reward, with the broadcast of the design and task batch shapes. NaN for a design with a
@@ -357,6 +378,11 @@ def reward(
 
     Works under ``jax.jit``, ``jax.vmap`` and ``jax.grad`` (in design, task and weights).
     """
+    if criteria is not None or not isinstance(kind, str):
+        _split_design(design)
+        n, weights = _resolve(task, n_points, weights, temperature)
+        problem = _criteria_problem(task, n, weights, temperature, criteria, kind)
+        return reward_from_terms(_problem_terms_jit(design, problem), problem.kind)
     _checks.check_choice("reward kind", kind, REWARD_KINDS)
     check_relative(task, kind)
     return reward_from_terms(reward_terms(design, task, n_points, weights, temperature), kind)

@@ -60,6 +60,16 @@ class Space:
         r2, weight = problem.task.radii_sq(problem.n_points)
         return self.terms(design, problem.task, problem.weights, problem.temperature, r2, weight)
 
+    #: Whether the space can score :class:`~jaxmorph.criteria.Criterion` terms.
+    supports_criteria: ClassVar[bool] = False
+
+    @property
+    def term_names(self) -> tuple[str, ...]:
+        """The names of the reward terms :meth:`problem_terms` returns (criteria aside)."""
+        from jaxmorph.reward import Terms
+
+        return tuple(f for f in Terms._fields if f != "criteria")
+
     def canonical(self, design):
         """The design a report shows for ``design`` ``(d,)``, a float64 NumPy array: for the 2R
         spaces the links ordered ``L1 >= L2`` (the reward is symmetric in them)."""
@@ -122,9 +132,18 @@ class BoxSpace(Space):
         object.__setattr__(self, "low", _f64(low))
         object.__setattr__(self, "high", _f64(high))
 
+    supports_criteria: ClassVar[bool] = True
+
     @property
     def effective_dims(self) -> tuple[int, ...]:
         return (0, 1)
+
+    def problem_terms(self, design, problem):
+        if not problem.criteria:
+            return super().problem_terms(design, problem)
+        from jaxmorph.cell import free_arm_terms  # the points pipeline scores the criteria
+
+        return free_arm_terms(design, problem)
 
     def units_per_action(self, dtype):
         """Half the range of each component: ``(high - low) / 2``."""

@@ -112,6 +112,12 @@ class Task:
             pts = pts + jnp.asarray(self.center)[..., None, :]
         return pts
 
+    def tangents(self, n: int = DEFAULT_N_POINTS) -> jax.Array:
+        """Unit tangents ``batch_shape + (n, 2)`` of the path at its ``n`` samples, in the direction
+        of travel (the task direction of the directional criteria, :mod:`jaxmorph.criteria`)."""
+        raise ValueError(f"{type(self).__name__} is not a path: it has no direction of travel at its samples "
+                         "(a directional criterion needs a Circle, Ellipse, Rectangle, Polyline or Points path)")
+
     def radii_sq(self, n: int = DEFAULT_N_POINTS) -> tuple[jax.Array, jax.Array]:
         """Squared radii of the ``n`` samples, compressed by symmetry.
 
@@ -183,6 +189,11 @@ class Circle(Task):
         r = jnp.asarray(self.radius)[..., None]
         return jnp.stack([r * jnp.cos(t), r * jnp.sin(t)], axis=-1)
 
+    def tangents(self, n=DEFAULT_N_POINTS):
+        t = 2 * jnp.pi * jnp.arange(_check_n(n)) / n
+        u = jnp.stack([-jnp.sin(t), jnp.cos(t)], axis=-1)
+        return jnp.broadcast_to(u, self.batch_shape + u.shape)
+
     def radii_sq(self, n=DEFAULT_N_POINTS):
         n = _check_n(n)
         if self.center is not None:
@@ -217,6 +228,14 @@ class Ellipse(Task):
         b = jnp.asarray(self.b)[..., None]
         x, y = jnp.broadcast_arrays(a * jnp.cos(t), b * jnp.sin(t))
         return jnp.stack([x, y], axis=-1)
+
+    def tangents(self, n=DEFAULT_N_POINTS):
+        t = 2 * jnp.pi * jnp.arange(_check_n(n)) / n
+        a = jnp.asarray(self.a)[..., None]
+        b = jnp.asarray(self.b)[..., None]
+        x, y = jnp.broadcast_arrays(-a * jnp.sin(t), b * jnp.cos(t))
+        norm = jnp.sqrt(x * x + y * y)
+        return jnp.stack([x / norm, y / norm], axis=-1)
 
     def radii_sq(self, n=DEFAULT_N_POINTS):
         n = _check_n(n)
@@ -311,6 +330,14 @@ class Rectangle(Task):
         s = k * (2 * (w + h)) / n
         return self._perimeter_points(s)
 
+    def tangents(self, n=DEFAULT_N_POINTS):
+        """The direction of the edge each sample lies on (a corner sample: the edge it starts)."""
+        w = jnp.asarray(self.width)[..., None]
+        h = jnp.asarray(self.height)[..., None]
+        s = jnp.arange(_check_n(n)) * (2 * (w + h)) / n
+        edge = jnp.where(s < w, 0, jnp.where(s < w + h, 1, jnp.where(s < 2 * w + h, 2, 3)))
+        return jnp.asarray([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]], s.dtype)[edge]
+
     def radii_sq(self, n=DEFAULT_N_POINTS):
         n = _check_n(n)
         if self.center is not None or n % 2:
@@ -396,6 +423,14 @@ class Points(Task):
                     "pass n_points=None (or resample the path yourself)"
                 )
         return jnp.asarray(self.xy)
+
+    def tangents(self, n=None):
+        """The path's direction at each point, by central differences of its neighbours, the
+        points taken as a closed path (the last joined to the first)."""
+        xy = self.sample(n)
+        d = jnp.roll(xy, -1, -2) - jnp.roll(xy, 1, -2)
+        norm = jnp.sqrt(jnp.sum(d * d, -1, keepdims=True))
+        return d / jnp.where(norm > 0, norm, 1.0)
 
     def radii_sq(self, n=None):
         pts = self.sample(n)
