@@ -399,8 +399,10 @@ def joint_trajectory(q, tip, speed=None, period=None) -> Trajectory:
       ``int_{s_j}^{s_j+1} f = h (-f[j-1] + 13 f[j] + 13 f[j+1] - f[j+2]) / 24``.
 
       **Error order**: for a smooth path, ``qd``, ``qdd`` and ``t`` are accurate to ``O(N^-4)``
-      (``qd`` and ``qdd`` of an off-centre circle traced by a 2R arm: about 3e-10 and 3e-8 relative
-      to their peaks at N = 720 in float64, falling 16-fold per doubling of N; tests/test_dynamics.py).
+      (a 2R arm tracing an off-centre circle or ellipse at constant speed: the largest error of
+      ``qd`` is about 4e-8 and of ``qdd`` about 7e-8 of their peaks at N = 720 in float64, falling
+      16-fold per doubling of N). A circle centred at the base (``q2`` constant, ``q1`` linear in
+      ``s``) is timed exactly up to rounding.
       A path with corners (a rectangle) is not smooth: there the error falls more slowly, and the
       accelerations at a corner grow with N.
     """

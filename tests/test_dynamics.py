@@ -1,0 +1,360 @@
+"""Tests of jaxmorph.dynamics: the mass model, RNEA, the mass matrix, the 2R closed form, path
+timing and the torque criteria.
+
+Each test checks an independent fact: Pinocchio's ``rnea`` and ``crba`` on planar models built here
+from the raw rod/tube formulas and point masses; torques worked out by hand (a stretched arm held
+against gravity, uniform circular motion); exact derivatives of a closed-form 2R IK along an
+analytic path (``jax.jacfwd``, chain rule); Gauss-Legendre quadrature of the cycle time; central
+finite differences of the criteria. Kept small: the module runs in well under 40 s on 2 cores.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxmorph import dynamics as dyn
+
+pin = pytest.importorskip("pinocchio")
+
+# Compiled once per argument structure and shape, shared by the tests below.
+rnea = jax.jit(dyn.inverse_dynamics)
+rnea_2r = jax.jit(dyn.inverse_dynamics_2r)
+mass_matrix = jax.jit(dyn.mass_matrix)
+gravity_torques = jax.jit(dyn.gravity_torques)
+timing = jax.jit(dyn.joint_trajectory)
+
+
+def rod(rho, ro, ri, length):
+    """Mass and COM inertia about z of a uniform tube of ``length`` (by the textbook formulas)."""
+    m = rho * np.pi * (ro**2 - ri**2) * length
+    return m, m * (length**2 / 12 + (ro**2 + ri**2) / 4)
+
+
+def pinocchio_arm(lengths, rho, ro, ri, motors, payload, g, base_angle=0.0):
+    """A planar chain of RZ joints in Pinocchio: each link a tube with its COM at L/2 and, as a
+    separate point-mass inertia, the next joint's motor (or the payload) at its distal end."""
+    model = pin.Model()
+    parent = 0
+    n = len(lengths)
+    for i, length in enumerate(lengths):
+        rot = pin.utils.rotate("z", base_angle) if i == 0 else np.eye(3)
+        placement = pin.SE3(rot, np.array([0.0 if i == 0 else lengths[i - 1], 0.0, 0.0]))
+        jid = model.addJoint(parent, pin.JointModelRZ(), placement, f"joint{i + 1}")
+        m, izz = rod(rho, ro, ri, length)
+        ixx = m * (ro**2 + ri**2) / 2  # about the tube's own axis: irrelevant to planar motion
+        body = pin.Inertia(m, np.array([length / 2, 0.0, 0.0]), np.diag([ixx, izz, izz]))
+        point = motors[i + 1] if i < n - 1 else payload
+        body = body + pin.Inertia(point, np.array([length, 0.0, 0.0]), np.zeros((3, 3)))
+        model.appendBodyToJoint(jid, body, pin.SE3.Identity())
+        parent = jid
+    model.gravity = pin.Motion(np.array([0.0, -g, 0.0]), np.zeros(3))
+    return model
+
+
+def random_arm(rng, n, g):
+    lengths = rng.uniform(0.1, 0.7, n)
+    ro = rng.uniform(0.01, 0.04)
+    ri = rng.uniform(0.0, 0.9) * ro
+    rho = rng.uniform(1000.0, 8000.0)
+    motors = rng.uniform(0.0, 2.0, n)
+    payload = rng.uniform(0.0, 3.0)
+    model = dyn.MassModel(density=rho, outer_radius=ro, inner_radius=ri, motor_mass=motors, payload=payload, gravity=g)
+    return lengths, (rho, ro, ri, motors, payload, g), model
+
+
+# --------------------------------------------------------------------------------------------
+# Against Pinocchio
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [2, 3, 4, 5])
+def test_rnea_and_mass_matrix_match_pinocchio(x64, rng, n):
+    for g in (0.0, 9.81):
+        lengths, raw, model = random_arm(rng, n, g)
+        base = rng.uniform(-np.pi, np.pi)
+        pm = pinocchio_arm(lengths, *raw, base_angle=base)
+        data = pm.createData()
+        q, qd, qdd = (rng.uniform(-np.pi, np.pi, (6, n)), rng.normal(0, 3, (6, n)), rng.normal(0, 10, (6, n)))
+        ours = np.asarray(rnea(lengths, q, qd, qdd, model, base))
+        ref = np.stack([pin.rnea(pm, data, *x) for x in zip(q, qd, qdd)])
+        np.testing.assert_allclose(ours, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
+        mm = np.asarray(mass_matrix(lengths, q, model))
+        for k in range(len(q)):
+            c = pin.crba(pm, data, q[k])
+            c = np.triu(c) + np.triu(c, 1).T
+            np.testing.assert_allclose(mm[k], c, rtol=1e-9, atol=1e-12 * np.abs(c).max())
+        np.testing.assert_allclose(mm, np.swapaxes(mm, -1, -2), atol=1e-14 * np.abs(mm).max())
+        grav = np.asarray(gravity_torques(lengths, q, model, base))
+        ref_g = np.stack([pin.computeGeneralizedGravity(pm, data, x) for x in q])
+        np.testing.assert_allclose(grav, ref_g, rtol=1e-9, atol=1e-12 + 1e-9 * np.abs(ref_g).max())
+
+
+def test_defaults_are_a_solid_aluminium_rod(x64):
+    lengths = np.array([0.5, 0.3])
+    m, c, izz = dyn.link_inertials(lengths)
+    m_ref, i_ref = rod(2700.0, 0.02, 0.0, lengths)
+    np.testing.assert_allclose(m, m_ref, rtol=1e-14)
+    np.testing.assert_allclose(c, lengths / 2, rtol=1e-14)
+    np.testing.assert_allclose(izz, i_ref, rtol=1e-14)
+    assert float(dyn.gravity_torques(lengths, np.zeros(2))[0]) == 0.0  # no gravity by default
+
+
+# --------------------------------------------------------------------------------------------
+# The 2R closed form and torques by hand
+# --------------------------------------------------------------------------------------------
+
+
+def test_2r_closed_form_equals_rnea(x64, rng):
+    for g in (0.0, 9.81):
+        lengths, _, model = random_arm(rng, 2, g)
+        q, qd, qdd = rng.uniform(-np.pi, np.pi, (64, 2)), rng.normal(0, 3, (64, 2)), rng.normal(0, 10, (64, 2))
+        base = rng.uniform(-np.pi, np.pi, 64)
+        a = np.asarray(rnea(lengths, q, qd, qdd, model, base))
+        b = np.asarray(rnea_2r(lengths, q, qd, qdd, model, base))
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(a).max())
+    with pytest.raises(ValueError, match="2 links"):
+        dyn.inverse_dynamics_2r(np.ones(3), np.zeros(3), np.zeros(3), np.zeros(3))
+
+
+def test_gravity_torques_of_a_stretched_arm_by_hand(x64):
+    l1, l2, ro, rho, g, motor2, payload = 0.6, 0.4, 0.025, 2700.0, 9.81, 1.3, 0.8
+    m1, m2 = rho * np.pi * ro**2 * l1, rho * np.pi * ro**2 * l2
+    model = dyn.MassModel(density=rho, outer_radius=ro, motor_mass=[5.0, motor2], payload=payload, gravity=g)
+    tau = np.asarray(gravity_torques(np.array([l1, l2]), np.zeros(2), model))
+    tau1 = g * (m1 * l1 / 2 + m2 * (l1 + l2 / 2) + payload * (l1 + l2) + motor2 * l1)
+    tau2 = g * (m2 * l2 / 2 + payload * l2)
+    np.testing.assert_allclose(tau, [tau1, tau2], rtol=1e-13)
+    # Pointing straight up it takes no torque; turned by the base to point down, the torques flip.
+    np.testing.assert_allclose(gravity_torques(np.array([l1, l2]), np.array([np.pi / 2, 0.0]), model), 0, atol=1e-12)
+    np.testing.assert_allclose(gravity_torques(np.array([l1, l2]), np.zeros(2), model, np.pi), [-tau1, -tau2], rtol=1e-12)
+
+
+def test_uniform_circular_motion_by_hand(x64):
+    """q2 fixed, q1 = omega t, no gravity. Both links turn rigidly at omega: link 2's COM (folded:
+    mass m2' = m2 + P at c2' = (m2 L2/2 + P L2) / m2' from the elbow) has the centripetal
+    acceleration -omega^2 (L1 e1 + c2' e2), so the moment about the elbow is
+    tau2 = c2' e2 x (m2' a) = -m2' omega^2 L1 c2' (e2 x e1) = m2' L1 c2' sin(q2) omega^2, and the
+    whole arm, turning at constant speed about the base, needs no torque there: tau1 = 0."""
+    l1, l2, ro, rho, payload, omega, q2 = 0.5, 0.35, 0.02, 2700.0, 1.5, 2.3, -1.1
+    m2 = rho * np.pi * ro**2 * l2
+    model = dyn.MassModel(density=rho, outer_radius=ro, motor_mass=0.7, payload=payload)
+    lengths = np.array([l1, l2])
+    tau2 = l1 * (m2 * l2 / 2 + payload * l2) * np.sin(q2) * omega**2
+    q = np.stack([np.linspace(-np.pi, np.pi, 7), np.full(7, q2)], -1)
+    qd = np.tile([omega, 0.0], (7, 1))
+    out = np.asarray(rnea(lengths, q, qd, np.zeros_like(q), model, 0.0))
+    np.testing.assert_allclose(out[:, 0], 0.0, atol=1e-13)
+    np.testing.assert_allclose(out[:, 1], tau2, rtol=1e-13)
+    # The same through the timing of the circle it traces (centred at the base).
+    tr, tip = centred_circle(lengths, q2, 720, omega)
+    out = np.asarray(rnea(lengths, tr[1], tr[0].qd, tr[0].qdd, model, 0.0))
+    np.testing.assert_allclose(out[:, 0], 0.0, atol=1e-9 * abs(tau2))
+    np.testing.assert_allclose(out[:, 1], tau2, rtol=1e-9)
+
+
+# --------------------------------------------------------------------------------------------
+# Path timing
+# --------------------------------------------------------------------------------------------
+
+
+def centred_circle(lengths, q2, n, omega):
+    """The trajectory of a 2R arm at fixed ``q2`` turning joint 1 once per cycle at ``omega``."""
+    s = np.arange(n) / n
+    q1 = np.mod(2 * np.pi * s + np.pi / 3 + np.pi, 2 * np.pi) - np.pi  # wraps once in the cycle
+    q = np.stack([q1, np.full(n, q2)], -1)
+    a12 = q1 + q2
+    tip = np.stack([lengths[0] * np.cos(q1) + lengths[1] * np.cos(a12), lengths[0] * np.sin(q1) + lengths[1] * np.sin(a12)], -1)
+    radius = np.hypot(*tip[0])
+    return (timing(q, tip, speed=omega * radius), q), tip
+
+
+def test_timing_of_a_circle_centred_at_the_base_is_exact(x64):
+    lengths, q2, omega = np.array([0.4, 0.25]), -0.9, 1.7
+    (tr, q), tip = centred_circle(lengths, q2, 720, omega)
+    np.testing.assert_allclose(tr.qd, np.tile([omega, 0.0], (720, 1)), atol=1e-9)
+    np.testing.assert_allclose(tr.qdd, 0.0, atol=1e-9)
+    period = 2 * np.pi / omega
+    np.testing.assert_allclose(tr.t, np.arange(720) / 720 * period, atol=1e-9 * period)
+    np.testing.assert_allclose(tr.dt, period / 720, rtol=1e-9)
+    # The same from the period: the perimeter from the samples is the circle's.
+    tr2 = timing(q, tip, period=period)
+    np.testing.assert_allclose(tr2.qd, tr.qd, atol=1e-9)
+    np.testing.assert_allclose(np.sum(tr2.dt), period, rtol=1e-12)
+
+
+L2R = (0.4, 0.3)
+
+
+def ik_2r(p):
+    """Closed-form elbow-up IK of the arm L2R (written here, independently of the library)."""
+    l1, l2 = L2R
+    c = (p[0] ** 2 + p[1] ** 2 - l1**2 - l2**2) / (2 * l1 * l2)
+    t2 = -jnp.arccos(c)
+    return jnp.stack([jnp.arctan2(p[1], p[0]) - jnp.arctan2(l2 * jnp.sin(t2), l1 + l2 * jnp.cos(t2)), t2])
+
+
+def ellipse(s, axes):
+    """An off-centre ellipse with semi-axes ``axes`` at its parameter ``s`` (one turn per unit)."""
+    return jnp.array([0.3, 0.1]) + axes * jnp.stack([jnp.cos(2 * jnp.pi * s), jnp.sin(2 * jnp.pi * s)])
+
+
+@jax.jit
+def exact_timing(s, axes, v):
+    """Exact ``qd, qdd`` along ``q(s) = IK(ellipse(s))`` at tip speed ``v`` (chain rule, jacfwd)."""
+    qf = lambda u: ik_2r(ellipse(u, axes))  # noqa: E731
+    sdot = lambda u: v / jnp.linalg.norm(jax.jacfwd(ellipse)(u, axes))  # noqa: E731
+
+    def one(u):
+        q1, q2, sd = jax.jacfwd(qf)(u), jax.jacfwd(jax.jacfwd(qf))(u), sdot(u)
+        return q1 * sd, q2 * sd**2 + q1 * sd * jax.grad(sdot)(u)
+
+    return jax.vmap(one)(s)
+
+
+@jax.jit
+def sampled_ellipse(s, axes):
+    """Joint angles (closed-form IK) and tip positions at the samples ``s``."""
+    tip = jax.vmap(ellipse, (0, None))(s, axes)
+    return jax.vmap(ik_2r)(tip), tip
+
+
+def timing_errors(axes, v, n):
+    s = jnp.arange(n) / n
+    tr = timing(*sampled_ellipse(s, axes), speed=v)
+    qd, qdd = exact_timing(s, axes, v)
+    rel = lambda a, b: float(jnp.max(jnp.abs(a - b)) / jnp.max(jnp.abs(b)))  # noqa: E731
+    return tr, rel(tr.qd, qd), rel(tr.qdd, qdd)
+
+
+@pytest.mark.parametrize("axes", [(0.15, 0.15), (0.18, 0.09)], ids=["circle", "ellipse"])
+def test_timing_off_centre_matches_exact_derivatives_at_4th_order(x64, axes):
+    axes, v = jnp.asarray(axes), 0.5
+    _, e1_360, e2_360 = timing_errors(axes, v, 360)
+    tr, e1, e2 = timing_errors(axes, v, 720)
+    # measured: qd 3.6e-8 (circle) and 3.8e-8 (ellipse), qdd 6.0e-8 and 6.7e-8 of the peaks
+    assert e1 < 6e-8 and e2 < 1e-7, (e1, e2)
+    assert 12 < e1_360 / e1 < 20 and 12 < e2_360 / e2 < 20, (e1_360 / e1, e2_360 / e2)  # 2^4 = 16
+    # The time of each sample: int_0^s |p'(u)| / v du, by 8-point Gauss-Legendre on each step.
+    x, w = np.polynomial.legendre.leggauss(8)
+    h = 1 / 720
+    nodes = (np.arange(720)[:, None] + (x + 1) / 2) * h
+    speed = np.asarray(jax.vmap(lambda u: jnp.linalg.norm(jax.jacfwd(ellipse)(u, axes)))(jnp.asarray(nodes.ravel())))
+    steps = (speed.reshape(720, 8) @ w) * h / 2 / v
+    t_ref = np.concatenate([[0.0], np.cumsum(steps)[:-1]])
+    np.testing.assert_allclose(tr.t, t_ref, atol=1e-10 * t_ref[-1])
+    np.testing.assert_allclose(np.sum(tr.dt), np.sum(steps), rtol=1e-9)  # the period
+
+
+def test_timing_rejects_bad_arguments():
+    q, tip = np.zeros((8, 2)), np.stack([np.cos(np.arange(8)), np.sin(np.arange(8))], -1)
+    with pytest.raises(ValueError, match="speed and period"):
+        dyn.joint_trajectory(q, tip)
+    with pytest.raises(ValueError, match="speed and period"):
+        dyn.joint_trajectory(q, tip, speed=1.0, period=2.0)
+    for kw, name in [({"speed": 0.0}, "speed"), ({"speed": -1.0}, "speed"), ({"period": -2.0}, "period"),
+                     ({"period": np.nan}, "period"), ({"speed": np.ones(2)}, "speed")]:
+        with pytest.raises(ValueError, match=name):
+            dyn.joint_trajectory(q, tip, **kw)
+    with pytest.raises(ValueError, match="q must"):
+        dyn.joint_trajectory(np.zeros(8), tip, speed=1.0)
+    with pytest.raises(ValueError, match="tip must"):
+        dyn.joint_trajectory(q, np.zeros((8, 3)), speed=1.0)
+    with pytest.raises(ValueError, match="same number of samples"):
+        dyn.joint_trajectory(q, tip[:7], speed=1.0)
+    with pytest.raises(ValueError, match="at least 5"):
+        dyn.joint_trajectory(q[:4], tip[:4], speed=1.0)
+    with pytest.raises(ValueError, match="shape"):
+        dyn.inverse_dynamics(np.ones(3), np.zeros(2), np.zeros(3), np.zeros(3))
+    with pytest.raises(ValueError, match="motor_mass"):
+        dyn.inverse_dynamics(np.ones(3), np.zeros(3), np.zeros(3), np.zeros(3), dyn.MassModel(motor_mass=[1.0, 2.0]))
+
+
+def test_mass_model_validation_names_the_field():
+    for kw, name in [({"density": -1.0}, "model.density"), ({"outer_radius": 0.0}, "model.outer_radius"),
+                     ({"payload": np.nan}, "model.payload"), ({"motor_mass": [0.0, -1.0]}, "model.motor_mass"),
+                     ({"gravity": -9.81}, "model.gravity"), ({"inner_radius": 0.02}, "model.inner_radius")]:
+        with pytest.raises(ValueError, match=name):
+            dyn.MassModel(**kw)
+    with pytest.raises(ValueError, match="0.03"):
+        dyn.MassModel(outer_radius=0.02, inner_radius=0.03)
+    with pytest.raises(TypeError, match="MassModel"):
+        dyn.inverse_dynamics(np.ones(2), np.zeros(2), np.zeros(2), np.zeros(2), {"density": 1.0})
+    # traced fields are not checked; a model built inside jit works
+    f = jax.jit(lambda d: dyn.link_inertials(jnp.ones(2), dyn.MassModel(density=d))[0])
+    np.testing.assert_allclose(f(-1.0), -np.pi * 0.02**2, rtol=1e-6)
+
+
+# --------------------------------------------------------------------------------------------
+# Transformations, precision, criteria and gradients
+# --------------------------------------------------------------------------------------------
+
+
+def test_vmap_over_models_and_float32(rng):
+    lengths, q, qd, qdd = rng.uniform(0.1, 0.6, 3), *rng.normal(size=(3, 3))
+    models = dyn.MassModel(density=jnp.array([1000.0, 2700.0, 7800.0]), gravity=9.81, motor_mass=jnp.tile(jnp.array([0.0, 0.5, 0.2]), (3, 1)))
+    axes = dyn.MassModel(density=0, outer_radius=None, inner_radius=None, motor_mass=0, payload=None, gravity=None)
+    batched = jax.vmap(lambda m: rnea(lengths, q, qd, qdd, m, 0.0), in_axes=(axes,))(models)
+    assert batched.dtype == jnp.float32 and batched.shape == (3, 3)
+    # broadcasting of batched fields without vmap gives the same
+    np.testing.assert_allclose(rnea(lengths, q, qd, qdd, models, 0.0), batched, rtol=1e-6)
+    with jax.enable_x64(True):
+        for k, d in enumerate([1000.0, 2700.0, 7800.0]):
+            ref = dyn.inverse_dynamics(lengths, q, qd, qdd, dyn.MassModel(density=d, gravity=9.81, motor_mass=[0.0, 0.5, 0.2]))
+            np.testing.assert_allclose(batched[k], ref, rtol=2e-5, atol=1e-5 * float(jnp.max(jnp.abs(ref))))
+
+
+def test_torque_stats_by_hand():
+    tau = jnp.array([[1.0, -2.0], [-3.0, 0.5], [2.0, 1.0]])
+    qd = jnp.array([[0.5, 1.0], [1.0, -4.0], [-2.0, 0.0]])
+    dt = jnp.array([0.1, 0.2, 0.3])
+    st = dyn.torque_stats(tau, qd, dt)
+    np.testing.assert_allclose(st.peak_torque, [3.0, 2.0])
+    np.testing.assert_allclose(st.rms_torque, np.sqrt([(0.1 + 1.8 + 1.2) / 0.6, (0.4 + 0.05 + 0.3) / 0.6]), rtol=1e-6)
+    np.testing.assert_allclose(st.peak_speed, [2.0, 4.0])
+    np.testing.assert_allclose(st.energy, 0.1 * (0.5 + 2.0) + 0.2 * (3.0 + 2.0) + 0.3 * (4.0 + 0.0), rtol=1e-6)
+    batched = dyn.torque_stats(jnp.stack([tau, 2 * tau]), jnp.stack([qd, qd]), jnp.stack([dt, dt]))
+    np.testing.assert_allclose(batched.energy, [st.energy, 2 * st.energy], rtol=1e-6)
+    with pytest.raises(ValueError, match="dt"):
+        dyn.torque_stats(tau, qd, dt[:2])
+
+
+def test_net_work_over_a_cycle_is_zero_and_energy_is_not(x64):
+    s = jnp.arange(180) / 180
+    q, tip = sampled_ellipse(s, jnp.array([0.18, 0.09]))
+    tr = timing(q, tip, period=1.5)
+    model = dyn.MassModel(motor_mass=1.0, payload=0.5, gravity=9.81)
+    tau = rnea(jnp.asarray(L2R), q, tr.qd, tr.qdd, model, 0.0)
+    net = float(jnp.sum(tau * tr.qd * tr.dt[:, None]))
+    energy = float(dyn.torque_stats(tau, tr.qd, tr.dt).energy)
+    assert energy > 0.1 and abs(net) < 1e-5 * energy, (net, energy)
+
+
+def test_gradient_of_torque_criteria_matches_finite_differences(x64):
+    """d/dL of a peak and an RMS torque and the energy along an ellipse tracked by a 2R arm (the
+    IK, the timing and the dynamics all depend on L)."""
+    s = jnp.arange(64) / 64
+    model = dyn.MassModel(motor_mass=0.8, payload=0.5, gravity=9.81)
+
+    def ik(lengths, p):
+        l1, l2 = lengths
+        c = (p[0] ** 2 + p[1] ** 2 - l1**2 - l2**2) / (2 * l1 * l2)
+        t2 = -jnp.arccos(c)
+        return jnp.stack([jnp.arctan2(p[1], p[0]) - jnp.arctan2(l2 * jnp.sin(t2), l1 + l2 * jnp.cos(t2)), t2])
+
+    def criteria(lengths):
+        tip = jax.vmap(ellipse, (0, None))(s, jnp.array([0.18, 0.09]))
+        q = jax.vmap(ik, (None, 0))(lengths, tip)
+        tr = dyn.joint_trajectory(q, tip, period=2.0)
+        st = dyn.torque_stats(dyn.inverse_dynamics(lengths, q, tr.qd, tr.qdd, model), tr.qd, tr.dt)
+        return jnp.stack([st.peak_torque[0], st.rms_torque[1], st.energy])
+
+    lengths = jnp.asarray(L2R)
+    jac = np.asarray(jax.jit(jax.jacrev(criteria))(lengths))
+    f = jax.jit(criteria)
+    h = 1e-6
+    fd = np.stack([(f(lengths.at[i].add(h)) - f(lengths.at[i].add(-h))) / (2 * h) for i in range(2)], -1)
+    assert np.all(np.isfinite(jac))
+    np.testing.assert_allclose(jac, fd, rtol=1e-6, atol=1e-7 * np.abs(fd).max())
