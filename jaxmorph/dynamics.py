@@ -402,7 +402,10 @@ def joint_trajectory(q, tip, speed=None, period=None) -> Trajectory:
       (a 2R arm tracing an off-centre circle or ellipse at constant speed: the largest error of
       ``qd`` is about 4e-8 and of ``qdd`` about 7e-8 of their peaks at N = 720 in float64, falling
       16-fold per doubling of N). A circle centred at the base (``q2`` constant, ``q1`` linear in
-      ``s``) is timed exactly up to rounding.
+      ``s``) is timed exactly up to rounding. Rounding of the sampled angles is amplified by the
+      second difference as ``eps N^2``: in float32 the error of ``qdd`` is about 3e-4 of its peak
+      at N = 180 and 5e-3 at N = 720 (``qd``: 1e-5 and 3e-5), so time accelerations in float64, or
+      with fewer samples, where they matter.
       A path with corners (a rectangle) is not smooth: there the error falls more slowly, and the
       accelerations at a corner grow with N.
     """

@@ -248,6 +248,25 @@ def test_timing_off_centre_matches_exact_derivatives_at_4th_order(x64, axes):
     np.testing.assert_allclose(np.sum(tr.dt), np.sum(steps), rtol=1e-9)  # the period
 
 
+def test_timing_in_float32_loses_accelerations_as_n_squared():
+    """Rounding of float32 angles (~1e-7) is amplified by the second difference as N^2: measured
+    qdd errors of 2.9e-4 (N = 180) and 4.5e-3 (N = 720) of the peak, qd 1.2e-5 and 3.2e-5."""
+    errors = []
+    for n in (180, 720):
+        with jax.enable_x64(True):
+            s = jnp.arange(n) / n
+            axes = jnp.array([0.18, 0.09])
+            q, tip = sampled_ellipse(s, axes)
+            qd, qdd = (np.asarray(x) for x in exact_timing(s, axes, 0.5))
+        tr = timing(np.asarray(q, np.float32), np.asarray(tip, np.float32), speed=0.5)
+        assert tr.qd.dtype == jnp.float32
+        tr = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64), tr)
+        errors.append((np.max(np.abs(tr.qd - qd)) / np.max(np.abs(qd)), np.max(np.abs(tr.qdd - qdd)) / np.max(np.abs(qdd))))
+    (d1_180, d2_180), (d1_720, d2_720) = errors
+    assert d1_180 < 5e-5 and d1_720 < 1e-4, errors
+    assert d2_180 < 1e-3 and d2_720 < 1.5e-2, errors
+
+
 def test_timing_rejects_bad_arguments():
     q, tip = np.zeros((8, 2)), np.stack([np.cos(np.arange(8)), np.sin(np.arange(8))], -1)
     with pytest.raises(ValueError, match="speed and period"):
