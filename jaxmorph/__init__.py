@@ -14,6 +14,10 @@ Public API:
 * a 2R arm in a work cell (joint limits, elbow branch, base placement, obstacles):
   :class:`ArmSpace` (:mod:`jaxmorph.cell`), :class:`Scene` of :class:`Disc`, :class:`Polygon`,
   :class:`HalfPlane` (:mod:`jaxmorph.scene`);
+* design criteria beyond Yoshikawa (1/kappa, sigma_min, task-direction speed and force; mean, min,
+  smooth minimum, CVaR) and composed rewards: :class:`Criterion` (:mod:`jaxmorph.criteria`);
+  joint torques, speeds and energy along a timed path: :class:`Dynamics`, :class:`MassModel`
+  (:mod:`jaxmorph.dynamics`);
 * problem files (a work-cell problem in TOML, no Python needed): :mod:`jaxmorph.problem_file`
   (``load``, ``loads``);
 * the CPU thread layout (call before JAX starts): :func:`configure_cpu`, :func:`cpu_runtime_info`;
@@ -75,6 +79,12 @@ from jaxmorph.cell import ArmSpace  # noqa: E402
 from jaxmorph.scene import Disc, HalfPlane, Polygon, Scene  # noqa: E402
 
 __all__ += ["ArmSpace", "Disc", "HalfPlane", "Polygon", "Scene", "cell", "scene"]
+
+from jaxmorph import criteria, dynamics  # noqa: E402
+from jaxmorph.criteria import Criterion  # noqa: E402
+from jaxmorph.dynamics import Dynamics, MassModel  # noqa: E402
+
+__all__ += ["Criterion", "Dynamics", "MassModel", "criteria", "dynamics"]
 
 from jaxmorph import problem_file  # noqa: E402
 

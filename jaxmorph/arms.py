@@ -72,6 +72,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph import _checks
+from jaxmorph.dynamics import path_terms
 from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH, safe_sqrt
 from jaxmorph.reward import Terms, guarded_terms, penalties, reach_indicator
 from jaxmorph.spaces import BoxSpace, Space
@@ -376,7 +377,8 @@ def inverse_kinematics(lengths, points, start=None, offsets=None, config: IKConf
 # --------------------------------------------------------------------------------------------
 
 
-def _terms1(lengths, start, extra_ok, r2, weight, lo, hi, msr, weights, temperature, cfg, criteria=(), tangents=None):
+def _terms1(lengths, start, extra_ok, r2, weight, lo, hi, msr, weights, temperature, cfg, criteria=(), tangents=None,
+            dynamics=None, path=None):
     """Terms of one arm on one task's squared radii ``(M,)`` with multiplicities ``weight``."""
     dtype = r2.dtype
     valid = jnp.all((lengths >= MIN_LENGTH) & (lengths <= MAX_LENGTH)) & extra_ok  # NaN-safe: NaN fails both
@@ -386,6 +388,8 @@ def _terms1(lengths, start, extra_ok, r2, weight, lo, hi, msr, weights, temperat
     r = safe_sqrt(r2)
     targets = jnp.stack([r, jnp.zeros_like(r)], -1)
     q = _ik_path(safe_l, targets, safe_start, cfg)
+    if dynamics is not None:  # a second cycle from the first one's end: the self-motion closes up
+        q = _ik_path(safe_l, targets, q[-1], cfg)
     tips = jax.vmap(_fk1, (None, 0))(safe_l, q)
     err = safe_sqrt(jnp.sum((targets - tips) ** 2, -1))
     converged = (err <= cfg.tol * rmax).astype(dtype)
@@ -400,11 +404,14 @@ def _terms1(lengths, start, extra_ok, r2, weight, lo, hi, msr, weights, temperat
     band_pen, unr, length = penalties(rmin, rmax, (lo, hi), coverage, weights)
     values = (coverage, w_bar, wn_bar, band_pen, unr, length, n_reach, rmin, rmax)
     extra = {c.name: c.evaluate(jac, weight, ind, tangents) for c in criteria}
+    if dynamics is not None:  # the postures turned back onto the path's points, in path order
+        angle, points = path
+        extra.update(path_terms(dynamics, safe_l, q.at[:, 0].add(angle), points, ind))
     return guarded_terms(valid, values, jnp.asarray(msr, dtype), dtype, extra)
 
 
 def nlink_terms(design, n, offsets, task, weights, temperature, r2, weight, config: IKConfig = IKConfig(),
-                criteria=(), tangents=None) -> Terms:
+                criteria=(), tangents=None, dynamics=None, path=None) -> Terms:
     """Reward terms of n-link designs on ``task`` given its squared radii ``r2`` and multiplicities.
 
     Args:
@@ -416,6 +423,8 @@ def nlink_terms(design, n, offsets, task, weights, temperature, r2, weight, conf
       criteria: :class:`~jaxmorph.criteria.Criterion` terms to add (``Terms.criteria``).
       tangents: ``(M, 2)`` the task direction at each of the ``M`` targets ``(sqrt(r2), 0)``,
         for directional criteria (the path tangent turned with the sample onto the x axis).
+      dynamics, path: a :class:`~jaxmorph.dynamics.Dynamics` and ``(angle (M,), points (M, 2))``,
+        each target's polar angle and the path's points, when ``r2`` is the whole path in order.
 
     Returns:
       :class:`~jaxmorph.reward.Terms` with the broadcast of the design and task batch shapes; NaN
@@ -447,10 +456,10 @@ def nlink_terms(design, n, offsets, task, weights, temperature, r2, weight, conf
     else:
         start = jnp.broadcast_to(default_posture(n, dtype), (k, n))
         extra_ok = jnp.ones((k,), bool)
-    fn = jax.vmap(_terms1, (0, 0, 0, 0, None, 0, 0, 0, None, None, None, None, None))
+    fn = jax.vmap(_terms1, (0, 0, 0, 0, None, 0, 0, 0, None, None, None, None, None, None, None))
     out = fn(
         lengths, start, extra_ok, flat(r2, (m,)), jnp.asarray(weight, dtype), flat(lo, ()), flat(hi, ()),
-        flat(msr, ()), weights, temperature, config, tuple(criteria), tangents,
+        flat(msr, ()), weights, temperature, config, tuple(criteria), tangents, dynamics, path,
     )
     return jax.tree_util.tree_map(lambda x: x.reshape(batch), out)
 
@@ -524,26 +533,36 @@ class NLinkSpace(Space):
 
     supports_criteria = True
 
+    @property
+    def n_links(self) -> int:
+        return self.n
+
     def problem_terms(self, design, problem):
-        criteria = problem.criteria
-        if not criteria:
+        criteria, dynamics = problem.criteria, problem.dynamics
+        if not criteria and dynamics is None:
             return super().problem_terms(design, problem)
         task = problem.task
-        tangents = None
-        if any(c.directional for c in criteria):
+        tangents = path = None
+        ik = self.ik
+        if dynamics is not None or any(c.directional for c in criteria):
             # every sample in path order, each with the path tangent turned as the sample is onto +x
             pts = task.sample(problem.n_points)
             r2 = jnp.sum(pts * pts, -1)
             weight = task.sample_weights(r2.dtype) if isinstance(task, Points) else jnp.ones(r2.shape[-1:], r2.dtype)
-            u = task.tangents(problem.n_points)
             r = safe_sqrt(r2)
             ok = r > 0
-            cx, sy = jnp.where(ok, pts[..., 0] / jnp.where(ok, r, 1.0), 1.0), jnp.where(ok, pts[..., 1] / jnp.where(ok, r, 1.0), 0.0)
-            tangents = jnp.stack([cx * u[..., 0] + sy * u[..., 1], cx * u[..., 1] - sy * u[..., 0]], -1)
+            cx = jnp.where(ok, pts[..., 0] / jnp.where(ok, r, 1.0), 1.0)
+            sy = jnp.where(ok, pts[..., 1] / jnp.where(ok, r, 1.0), 0.0)
+            if any(c.directional for c in criteria):
+                u = task.tangents(problem.n_points)
+                tangents = jnp.stack([cx * u[..., 0] + sy * u[..., 1], cx * u[..., 1] - sy * u[..., 0]], -1)
+            if dynamics is not None:
+                path = (jnp.arctan2(sy, cx), pts)
+                ik = ik._replace(segment=max(ik.segment, r2.shape[-1]))  # one warm-started sweep: a smooth q(s)
         else:
             r2, weight = task.radii_sq(problem.n_points)
         return nlink_terms(design, self.n, self.offsets, task, problem.weights, problem.temperature, r2, weight,
-                           self.ik, criteria, tangents)
+                           ik, criteria, tangents, dynamics, path)
 
 
 def problem(name_or_task, n: int = 3, offsets: bool = False, ik: IKConfig = IKConfig(), **overrides):

@@ -52,6 +52,7 @@ import numpy as np
 
 from jaxmorph import _checks
 from jaxmorph import _struct as struct
+from jaxmorph.dynamics import path_terms
 from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH, safe_sqrt
 from jaxmorph.reward import penalties, reach_indicator, reward_from_terms
 from jaxmorph.scene import Scene
@@ -227,7 +228,8 @@ def _seen_from(task: Task, base) -> Task:
     return task.replace(center=center - base)
 
 
-def _terms1(space, design, points, r2, weight, band, msr, weights, temperature, down, criteria=(), tangents=None):
+def _terms1(space, design, points, r2, weight, band, msr, weights, temperature, down, criteria=(), tangents=None,
+            dynamics=None):
     dtype = design.dtype
     l1, l2 = design[0], design[1]
     valid = (
@@ -263,6 +265,12 @@ def _terms1(space, design, points, r2, weight, band, msr, weights, temperature, 
     if criteria:
         jac = sample_jacobians(safe, points, r2, down)
         extra = {c.name: jnp.where(valid, c.evaluate(jac, weight, feasible, tangents), nan) for c in criteria}
+    if dynamics is not None:
+        (ex, ey), _, radii_sq = _elbow_and_tip(safe, points[..., 0], points[..., 1], down)
+        t2 = jnp.arctan2(*_cos_sin2(safe[0], safe[1], radii_sq)[::-1])
+        q = jnp.stack([_theta1(safe, ex, ey), t2 if down else -t2], -1)
+        more = path_terms(dynamics, safe[:2], q, points, feasible, safe[4])
+        extra.update({k: jnp.where(valid, v, nan) for k, v in more.items()})
     return CellTerms(**{k: jnp.where(valid, v, nan) for k, v in values.items()}, criteria=extra)
 
 
@@ -391,10 +399,10 @@ class ArmSpace(Space):
         flat = design.reshape((-1, design.shape[-1]))
         # The samples are computed once, before the designs meet them: the barrier keeps XLA from
         # fusing their trigonometry into the per-design loops, where it would run once per design.
-        criteria = problem.criteria
+        criteria, dynamics = problem.criteria, problem.dynamics
         directional = any(c.directional for c in criteria)
         tangents = None
-        if self.fast_path and not directional:
+        if self.fast_path and not directional and dynamics is None:
             r2, weight = jax.lax.optimization_barrier(task.radii_sq(problem.n_points))
             points, seen = None, task
         else:
@@ -411,7 +419,7 @@ class ArmSpace(Space):
             def one(d, down=down):
                 view = seen if seen is not None else _seen_from(task, d[2:4])
                 return _terms1(self, d, points, r2, weight, view.band(), view.mean_sq_radius(), problem.weights,
-                               problem.temperature, down, criteria, tangents)
+                               problem.temperature, down, criteria, tangents, dynamics)
             results.append(jax.vmap(one)(flat))
         out = results[0]
         if len(results) == 2:

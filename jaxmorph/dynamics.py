@@ -76,6 +76,8 @@ __all__ = [
     "gravity_torques",
     "joint_trajectory",
     "torque_stats",
+    "Dynamics",
+    "path_terms",
 ]
 
 
@@ -498,3 +500,80 @@ def torque_stats(tau, qd, dt) -> TorqueStats:
     speed = jnp.max(jnp.abs(qd), -2)
     energy = jnp.sum(jnp.abs(tau * qd) * w, (-2, -1))
     return TorqueStats(peak, rms, speed, energy)
+
+
+# --------------------------------------------------------------------------------------------
+# Dynamics as named terms of a problem
+# --------------------------------------------------------------------------------------------
+
+
+@struct.dataclass(eq=False)
+class Dynamics:
+    """The dynamics terms of a :class:`~jaxmorph.problem.Problem`: the task path traversed once at
+    a constant tip speed, the torques of the arm's IK postures along it, and motor limits.
+
+    Args:
+      mass: the :class:`MassModel` (default: aluminium rods of 20 mm radius, no motors, no payload,
+        a horizontal plane).
+      speed: the constant tip speed [m/s], or
+      period: the cycle time [s] (then the speed is the path's length over it). Exactly one.
+      torque_limit: optional motor torque limit [N m], one for every joint or one per joint.
+      speed_limit: optional joint speed limit [rad/s], one for every joint or one per joint.
+
+    The problem's terms gain, for joints ``i = 1..n``: ``peak_torque_i`` and ``rms_torque_i``
+    [N m] and ``peak_speed_i`` [rad/s]; ``peak_torque`` (the largest over the joints), ``energy``
+    (the positive mechanical work per cycle [J], :func:`torque_stats`), and with limits
+    ``torque_excess`` / ``speed_excess``: ``sum_i [peak_i / limit_i - 1]_+``, 0 for a design
+    within its motors' limits (a penalty to weigh in a composed reward). They are taken over the
+    feasible samples (peaks over the samples of feasibility >= 1/2, means weighted by it), so
+    they describe the path an arm executes in full when its coverage is 1. A pytree: every number
+    is a leaf.
+    """
+
+    mass: MassModel = MassModel()
+    speed: Any = None
+    period: Any = None
+    torque_limit: Any = None
+    speed_limit: Any = None
+
+    def __post_init__(self):
+        if not isinstance(self.mass, MassModel):
+            raise TypeError(f"mass must be a jaxmorph.dynamics.MassModel, got {self.mass!r}")
+        if (self.speed is None) == (self.period is None):
+            raise ValueError(f"give exactly one of speed and period, got speed={self.speed!r} and period={self.period!r}")
+        for name in ("speed", "period", "torque_limit", "speed_limit"):
+            value = getattr(self, name)
+            if value is not None:
+                _checks.check_positive_finite(name, value)
+
+    def names(self, n: int) -> tuple[str, ...]:
+        """The names of the terms it adds for an arm of ``n`` links."""
+        per = tuple(f"{k}_{i}" for k in ("peak_torque", "rms_torque", "peak_speed") for i in range(1, n + 1))
+        limits = (("torque_excess",) if self.torque_limit is not None else ()) + (
+            ("speed_excess",) if self.speed_limit is not None else ())
+        return per + ("peak_torque", "energy") + limits
+
+
+def path_terms(spec: Dynamics, lengths, q, tip, feasible, base_angle=0.0) -> dict:
+    """The terms of :class:`Dynamics` for one arm along one closed path: joint angles ``q``
+    ``(N, n)`` (offsets included) and tip targets ``tip`` ``(N, 2)`` at the path's samples, in
+    order, and each sample's feasibility ``(N,)``."""
+    n = q.shape[-1]
+    traj = joint_trajectory(q, tip, speed=spec.speed, period=spec.period)
+    solve = inverse_dynamics_2r if n == 2 else inverse_dynamics
+    tau = solve(lengths, q, traj.qd, traj.qdd, spec.mass, base_angle)
+    counts = (feasible >= 0.5)[:, None]
+    w = (traj.dt * feasible)[:, None]
+    total = jnp.sum(w, 0)
+    peak = jnp.max(jnp.where(counts, jnp.abs(tau), 0.0), 0)
+    speed = jnp.max(jnp.where(counts, jnp.abs(traj.qd), 0.0), 0)
+    rms = safe_sqrt(jnp.sum(w * tau * tau, 0) / jnp.where(total > 0, total, 1.0))
+    out = {}
+    for k, v in (("peak_torque", peak), ("rms_torque", rms), ("peak_speed", speed)):
+        out.update({f"{k}_{i + 1}": v[i] for i in range(n)})
+    out["peak_torque"] = jnp.max(peak)
+    out["energy"] = jnp.sum(w * jnp.abs(tau * traj.qd))
+    for name, limit, value in (("torque_excess", spec.torque_limit, peak), ("speed_excess", spec.speed_limit, speed)):
+        if limit is not None:
+            out[name] = jnp.sum(jnp.maximum(value / jnp.broadcast_to(jnp.asarray(limit, value.dtype), (n,)) - 1.0, 0.0))
+    return out

@@ -11,8 +11,10 @@ from typing import Any
 
 from jaxmorph import _struct as struct
 import jax
+import numpy as np
 
 from jaxmorph import _checks
+from jaxmorph.cell import free_arm_terms
 from jaxmorph.criteria import check_criteria, composition
 from jaxmorph.reward import REWARD_KINDS, Weights, check_relative, reward_from_terms
 from jaxmorph.spaces import BoxSpace, PhiSpace, Space
@@ -38,6 +40,9 @@ class Problem:
       criteria: :class:`~jaxmorph.criteria.Criterion` objects (or one): more named terms, each a
         per-posture measure aggregated over the feasible samples; they appear in
         ``terms(action).criteria`` and may be used in a composed ``kind``.
+      dynamics: optional :class:`~jaxmorph.dynamics.Dynamics`: the path timed at a constant tip
+        speed, with the joint torques, speeds and energy as more terms (in ``terms.criteria``; a
+        closed path task is needed).
 
     Calling the problem on actions of shape ``(..., dim)`` returns rewards of shape ``(...)``.
 
@@ -55,6 +60,7 @@ class Problem:
     temperature: Any = None
     name: str | None = struct.field(pytree_node=False, default=None)
     criteria: tuple = struct.field(pytree_node=False, default=())
+    dynamics: Any = None
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -71,6 +77,8 @@ class Problem:
             raise ValueError(f"criteria need a space whose postures are solved ({type(space).__name__} has none): use "
                              "BoxSpace, ArmSpace or NLinkSpace")
         names = space.term_names + tuple(c.name for c in criteria)
+        if self.dynamics is not None:
+            names = names + _check_dynamics(self.dynamics, space, self.task)
         clash = sorted(set(space.term_names) & {c.name for c in criteria})
         if clash:
             raise ValueError(f"criteria: the names {clash} are already reward terms; give each criterion another name")
@@ -106,11 +114,37 @@ class Problem:
 
     def terms(self, action: jax.Array):
         """Named reward terms of actions ``(..., dim)`` (a NaN action gives NaN terms)."""
-        return self.space.problem_terms(self.design(action), self)
+        design = self.design(action)
+        if isinstance(self.space, BoxSpace) and (self.criteria or self.dynamics is not None):
+            return free_arm_terms(design, self)  # the paper's designs through the general 2R pipeline
+        return self.space.problem_terms(design, self)
 
     def __call__(self, action: jax.Array) -> jax.Array:
         """Rewards of actions ``(..., dim)`` -> ``(...)``."""
         return reward_from_terms(self.terms(action), self.kind)
+
+
+def _check_dynamics(dynamics, space, task) -> tuple[str, ...]:
+    """Validate a problem's :class:`~jaxmorph.dynamics.Dynamics`; return the names of its terms."""
+    from jaxmorph.dynamics import Dynamics
+    from jaxmorph.regions import Polyline
+    from jaxmorph.tasks import Points
+
+    if not isinstance(dynamics, Dynamics):
+        raise TypeError(f"dynamics must be a jaxmorph.dynamics.Dynamics or None, got {dynamics!r}")
+    if not space.supports_criteria:
+        raise ValueError(f"dynamics need a space whose postures are solved ({type(space).__name__} has none): use "
+                         "BoxSpace, ArmSpace or NLinkSpace")
+    closed = isinstance(task, (Circle, Ellipse, Rectangle, Points)) or (isinstance(task, Polyline) and task.closed)
+    if not closed:
+        raise ValueError(f"dynamics time a closed path (Circle, Ellipse, Rectangle, Points, a closed Polyline), got a "
+                         f"{type(task).__name__}")
+    n = space.n_links
+    for name in ("torque_limit", "speed_limit"):
+        value = getattr(dynamics, name)
+        if value is not None and _checks.is_checkable(value) and np.size(value) not in (1, n):
+            raise ValueError(f"dynamics.{name} must be one number or one per joint ({n}), got {value!r}")
+    return dynamics.names(n)
 
 
 #: The paper's three problems: (task, space, reward kind).

@@ -39,7 +39,7 @@ import numpy as np
 from jax.experimental import checkify
 
 from jaxmorph import _checks
-from jaxmorph.criteria import PAPER_COMPOSITIONS, compose
+from jaxmorph.criteria import PAPER_COMPOSITIONS, compose, composition
 from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH, annulus_tolerance, safe_sqrt
 from jaxmorph.tasks import Task, default_n_points
 
@@ -318,7 +318,6 @@ def reward_terms(
     n_points: int | None = None,
     weights: Weights | None = None,
     temperature: float | None = None,
-    criteria: Any = None,
 ) -> Terms:
     """Named reward terms of ``design`` on ``task``.
 
@@ -329,29 +328,13 @@ def reward_terms(
       weights: :class:`Weights` (default: the paper's).
       temperature: optional smooth-reachability temperature in metres (see
         :func:`terms_from_radii`).
-      criteria: optional :class:`~jaxmorph.criteria.Criterion` objects (or one): more terms, in
-        ``Terms.criteria`` by name; then the terms are those of the general pipeline
-        (:func:`jaxmorph.cell.free_arm_terms`, equal to the others to float32 rounding).
 
     Returns:
       :class:`Terms` whose arrays have the broadcast of the design and task batch shapes.
     """
     _split_design(design)
     n, weights = _resolve(task, n_points, weights, temperature)
-    if criteria is not None:
-        return _problem_terms_jit(design, _criteria_problem(task, n, weights, temperature, criteria))
     return _terms_jit(design, task, n, weights, temperature)
-
-
-def _criteria_problem(task, n, weights, temperature, criteria, kind="hybrid"):
-    from jaxmorph.problem import Problem
-
-    return Problem(task, n_points=n, weights=weights, temperature=temperature, criteria=criteria, kind=kind)
-
-
-@jax.jit
-def _problem_terms_jit(design, problem):
-    return problem.space.problem_terms(jnp.asarray(design), problem)
 
 
 def reward(
@@ -361,7 +344,6 @@ def reward(
     n_points: int | None = None,
     weights: Weights | None = None,
     temperature: float | None = None,
-    criteria: Any = None,
 ) -> jax.Array:
     """One of the paper's rewards for ``design`` on ``task``, or a composed one.
 
@@ -370,7 +352,7 @@ def reward(
       task: the task path (or a batch of them).
       kind: ``"raw"``, ``"norm"``, ``"band"``, ``"hybrid"`` (default) or ``"relative"``, or a
         mapping ``{term name: weight}`` (:mod:`jaxmorph.criteria`).
-      n_points, weights, temperature, criteria: as in :func:`reward_terms`.
+      n_points, weights, temperature: as in :func:`reward_terms`.
 
     Returns:
       The reward, with the broadcast of the design and task batch shapes. NaN for a design with a
@@ -378,11 +360,9 @@ def reward(
 
     Works under ``jax.jit``, ``jax.vmap`` and ``jax.grad`` (in design, task and weights).
     """
-    if criteria is not None or not isinstance(kind, str):
-        _split_design(design)
-        n, weights = _resolve(task, n_points, weights, temperature)
-        problem = _criteria_problem(task, n, weights, temperature, criteria, kind)
-        return reward_from_terms(_problem_terms_jit(design, problem), problem.kind)
+    if not isinstance(kind, str):
+        pairs = composition(kind, tuple(f for f in Terms._fields if f != "criteria"))
+        return reward_from_terms(reward_terms(design, task, n_points, weights, temperature), pairs)
     _checks.check_choice("reward kind", kind, REWARD_KINDS)
     check_relative(task, kind)
     return reward_from_terms(reward_terms(design, task, n_points, weights, temperature), kind)

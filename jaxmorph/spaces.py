@@ -60,8 +60,10 @@ class Space:
         r2, weight = problem.task.radii_sq(problem.n_points)
         return self.terms(design, problem.task, problem.weights, problem.temperature, r2, weight)
 
-    #: Whether the space can score :class:`~jaxmorph.criteria.Criterion` terms.
+    #: Whether the space can score :class:`~jaxmorph.criteria.Criterion` and dynamics terms.
     supports_criteria: ClassVar[bool] = False
+    #: The arm's number of links.
+    n_links: ClassVar[int] = 2
 
     @property
     def term_names(self) -> tuple[str, ...]:
@@ -132,18 +134,11 @@ class BoxSpace(Space):
         object.__setattr__(self, "low", _f64(low))
         object.__setattr__(self, "high", _f64(high))
 
-    supports_criteria: ClassVar[bool] = True
+    supports_criteria: ClassVar[bool] = True  # through the general 2R pipeline (Problem.terms)
 
     @property
     def effective_dims(self) -> tuple[int, ...]:
         return (0, 1)
-
-    def problem_terms(self, design, problem):
-        if not problem.criteria:
-            return super().problem_terms(design, problem)
-        from jaxmorph.cell import free_arm_terms  # the points pipeline scores the criteria
-
-        return free_arm_terms(design, problem)
 
     def units_per_action(self, dtype):
         """Half the range of each component: ``(high - low) / 2``."""
