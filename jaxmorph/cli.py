@@ -263,12 +263,16 @@ def _run_file(method: str, path: str, seeds, budget, x64: bool) -> int:
         designs = np.asarray(problem.design(a), np.float64)
     cols = [f"{DESIGN_NAMES[i]} [{units[i]}]" for i in space.free]
     width = max(10, *(len(c) for c in cols))
+    extra = [c.name for c in problem.criteria]
+    if problem.dynamics is not None:
+        extra += list(problem.dynamics.names(space.n_links))
     if gt is not None:
         opt = float(rewards[0])
         print(f"ground truth (dense grid + zoom in float64, {gt.n_evals} evaluations, {how}): "
               + "  ".join(f"{DESIGN_NAMES[i]}={designs[0, i]:.5f} {units[i]}" for i in space.free)
               + f"  reward={opt:.6f}  coverage={terms.coverage[0]:.4f}")
         rewards, designs = rewards[1:], designs[1:]
+        gt_extra = {e: terms.criteria[e][0] for e in extra}
         terms = jax.tree_util.tree_map(lambda x: x[1:], terms)
     else:
         print(f"no ground truth: the problem has {len(space.effective_dims)} design variables "
@@ -288,6 +292,15 @@ def _run_file(method: str, path: str, seeds, budget, x64: bool) -> int:
             row += f" {max(gap, 0.0):9.2e}" + ("*" if gap < 0 else "")
         print(row + f" {terms.coverage[k]:8.4f} {terms.lost_unreachable[k]:8.4f} {terms.lost_joint_limit[k]:8.4f} "
               f"{terms.lost_collision[k]:8.4f}")
+    if extra:
+        print("and their further terms" + (" (the motor requirement: peak_torque_i [N m] and peak_speed_i [rad/s] of "
+                                           "joint i; energy [J] per cycle)" if problem.dynamics is not None else ""))
+        w = {e: max(9, len(e)) for e in extra}
+        print(f"{'seed':>6} " + " ".join(f"{e:>{w[e]}}" for e in extra))
+        rows = ([("truth", -1)] if gt is not None else []) + [(str(s), k) for k, s in enumerate(seeds)]
+        for label, k in rows:
+            vals = gt_extra if k < 0 else {e: terms.criteria[e][k] for e in extra}
+            print(f"{label:>6} " + " ".join(f"{float(vals[e]):>{w[e]}.5g}" for e in extra))
     if above:
         print(f"* scores above the ground truth (by up to {max(g for _, g in above):.1e}), which is a grid search "
               "(401 x 401 cells, 4001 in 1-D, refined around its 8 best to 1e-10 in action units) that can miss a "

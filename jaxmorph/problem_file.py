@@ -35,8 +35,28 @@ schema (every table but ``[task]`` is optional; a key not listed is an error, ne
     center = [0.45, 0.2]             #   corners) | halfplane: point, normal (into the free side)
     radius = 0.05
 
+    [[criteria]]                     # optional, one table per criterion (jaxmorph.Criterion)
+    measure = "inverse_condition"    # yoshikawa | inverse_condition | min_singular |
+                                     #   velocity_along | force_along
+    aggregate = "min"                # mean | min | smooth_min | cvar [mean]
+    # alpha = 0.1                    # cvar: the worst fraction [0.1]
+    # temperature = 0.01             # smooth_min: its temperature (the measure's units)
+    # name = "worst_conditioning"    # the term's name [<measure>_<aggregate>]
+
+    [dynamics]                       # optional: torques along the timed path (jaxmorph.Dynamics)
+    period = 2.0                     # seconds per cycle, or speed = ... (m/s); exactly one
+    torque_limit = 10.0              # optional, N m: one number or one per joint
+    speed_limit = 6.0                # optional, rad/s: one number or one per joint
+    [dynamics.mass]                  # optional (jaxmorph.MassModel) [its defaults]
+    density = 2700.0                 # kg/m^3; also outer_radius, inner_radius (m), motor_mass
+    payload = 1.0                    #   (kg: one number or one per joint), payload (kg) and
+    gravity = 9.81                   #   gravity (m/s^2 along -y; 0: a horizontal plane)
+
     [reward]
     kind = "hybrid"                  # raw | norm | band | hybrid | relative [hybrid]
+    # [reward.terms]                 # or a composed reward instead of kind: term = weight, over
+    # inverse_condition_min = 1.0    #   the terms, the criteria and the dynamics terms
+    # unreach_penalty = -1.0
     n_points = 720                   # path samples [720; all points for points]
     temperature = 0.001              # optional: smooth feasibility (metres)
     [reward.weights]                 # optional, each key optional [the paper's: 5, 5, 5, 0.5]
@@ -69,6 +89,8 @@ from typing import Any, Callable
 import numpy as np
 
 from jaxmorph.cell import BRANCHES, ArmSpace
+from jaxmorph.criteria import Criterion
+from jaxmorph.dynamics import Dynamics, MassModel
 from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH
 from jaxmorph.problem import Problem
 from jaxmorph.reward import REWARD_KINDS, Weights
@@ -492,8 +514,44 @@ def _scene(f: _File, doc: dict) -> Scene | None:
 _WEIGHTS = ("unr", "inner", "outer", "length")
 
 
+_CRITERION_KEYS = ("measure", "aggregate", "alpha", "temperature", "name")
+_MASS_KEYS = ("density", "outer_radius", "inner_radius", "motor_mass", "payload", "gravity")
+
+
+def _number_or_list(f: _File, value: Any, key: str):
+    if isinstance(value, list):
+        return [_number(f, x, f"{key}[{i}]") for i, x in enumerate(value)]
+    return _number(f, value, key)
+
+
+def _criteria(f: _File, doc: dict) -> tuple:
+    tables = _array(f, doc.get("criteria", []), "criteria", what="tables [[criteria]]")
+    out = []
+    for i, t in enumerate(tables):
+        key = f"criteria[{i}]"
+        t = _table(f, t, key, _CRITERION_KEYS, ("measure",))
+        kw = {k: _string(f, t[k], f"{key}.{k}") for k in ("measure", "aggregate", "name") if k in t}
+        kw.update({k: _number(f, t[k], f"{key}.{k}") for k in ("alpha", "temperature") if k in t})
+        out.append(_build(f, lambda: Criterion(**kw), {k: f"{key}.{k}" for k in _CRITERION_KEYS}, key))
+    return tuple(out)
+
+
+def _dynamics(f: _File, doc: dict):
+    if "dynamics" not in doc:
+        return None
+    d = _table(f, doc["dynamics"], "dynamics", ("speed", "period", "torque_limit", "speed_limit", "mass"))
+    kw = {k: _number(f, d[k], f"dynamics.{k}") for k in ("speed", "period") if k in d}
+    kw.update({k: _number_or_list(f, d[k], f"dynamics.{k}") for k in ("torque_limit", "speed_limit") if k in d})
+    m = _table(f, d.get("mass", {}), "dynamics.mass", _MASS_KEYS)
+    values = {k: _number_or_list(f, m[k], f"dynamics.mass.{k}") for k in _MASS_KEYS if k in m}
+    mass = _build(f, lambda: MassModel(**values), {f"model.{k}": f"dynamics.mass.{k}" for k in _MASS_KEYS},
+                  "dynamics.mass")
+    names = {k: f"dynamics.{k}" for k in ("speed", "period", "torque_limit", "speed_limit")}
+    return _build(f, lambda: Dynamics(mass=mass, **kw), names, "dynamics")
+
+
 def _parse(f: _File, doc: dict) -> Problem:
-    _table(f, doc, "", ("name", "task", "arm", "scene", "reward"))
+    _table(f, doc, "", ("name", "task", "arm", "scene", "criteria", "dynamics", "reward"))
     name = _string(f, doc["name"], "name") if "name" in doc else None
     task = _task(f, doc)
     arm = _arm(f, doc)
@@ -502,8 +560,17 @@ def _parse(f: _File, doc: dict) -> Problem:
     names.update({f"limits[{i}]": f"arm.limits[{i}]" for i in range(2)})
     space = _build(f, lambda: ArmSpace(**arm, scene=scene), names, "arm")
 
-    r = _table(f, doc.get("reward", {}), "reward", ("kind", "n_points", "temperature", "weights"))
-    kw: dict[str, Any] = {"kind": _string(f, r.get("kind", "hybrid"), "reward.kind", REWARD_KINDS)}
+    criteria = _criteria(f, doc)
+    dynamics = _dynamics(f, doc)
+    r = _table(f, doc.get("reward", {}), "reward", ("kind", "terms", "n_points", "temperature", "weights"))
+    if "kind" in r and "terms" in r:
+        raise f.error("reward.terms", "give either reward.kind or [reward.terms] (a composed reward), not both")
+    if "terms" in r:
+        t = _table(f, r["terms"], "reward.terms", tuple(r["terms"]) if isinstance(r["terms"], dict) else ())
+        kind: Any = {k: _number(f, v, f"reward.terms.{k}") for k, v in t.items()}
+    else:
+        kind = _string(f, r.get("kind", "hybrid"), "reward.kind", REWARD_KINDS)
+    kw: dict[str, Any] = {"kind": kind, "criteria": criteria, "dynamics": dynamics}
     if "n_points" in r:
         kw["n_points"] = _integer(f, r["n_points"], "reward.n_points")
         if isinstance(task, Points) and kw["n_points"] != task.n_points:
@@ -517,7 +584,10 @@ def _parse(f: _File, doc: dict) -> Problem:
         kw["weights"] = _build(f, lambda: Weights(**values), {f"weights.{k}": f"reward.weights.{k}" for k in _WEIGHTS},
                                "reward.weights")
     names = {"reward kind": "reward.kind", "kind=": "reward.kind", "n_points": "reward.n_points",
-             "temperature": "reward.temperature"}
+             "temperature": "reward.temperature", "criteria": "criteria", "dynamics": "dynamics"}
+    if isinstance(kind, dict):
+        names.update({f"term {k!r}": f"reward.terms.{k}" for k in kind})
+        names.update({f"kind[{k!r}]": f"reward.terms.{k}" for k in kind})
     return _build(f, lambda: Problem(task, space, name=name, **kw), names, "reward")
 
 
