@@ -228,5 +228,8 @@ def _search(problem, dims, resolution, n_starts, zoom, window, tol, x64, chunk) 
                 best_x, best_v = x, v
         action = np.zeros(problem.dim)
         action[list(dims)] = best_x
-        design = problem.space.canonical(problem.design(jnp.asarray(action, dtype)))
+        design = problem.design(jnp.asarray(action, dtype))
+        # swapping the links is a symmetry of the paper's terms only, not of criteria or torques
+        design = problem.space.canonical(design) if not (problem.criteria or problem.dynamics) else np.array(
+            design, np.float64)
         return GroundTruth(action=action, design=design, reward=float(best_v), n_evals=n_evals)
