@@ -112,6 +112,8 @@ def _safe_div(num, den):
 
 
 def _rows(j):
+    if jnp.ndim(j) < 2:
+        raise ValueError(f"J must have shape (..., m, n) with m = 2 or 3 rows, got shape {jnp.shape(j)}")
     m = jnp.shape(j)[-2]
     if m not in (2, 3):
         raise ValueError(f"J must have 2 rows (a position task) or 3 (an SE(2) task), got shape {jnp.shape(j)}")
@@ -209,11 +211,31 @@ def _unit(u, m):
 
 def velocity_along(j, u) -> jax.Array:
     """Tip speed along the direction ``u`` ``(..., m)`` per unit joint-speed norm:
-    ``1 / sqrt(u^T (J J^T)^-1 u) = w / sqrt(u^T adj(J J^T) u)``; 0 where the arm cannot move along
-    ``u`` (singular, and ``u`` off the range of ``J``)."""
+    ``1 / sqrt(u^T (J J^T)^-1 u) = w / sqrt(u^T adj(J J^T) u)``. At a singular posture it is
+    ``1 / |J^+ u|`` where ``u`` lies in the range of ``J`` (``u^T adj(J J^T) u = 0``; the gradient
+    there is taken as 0) and 0 where it does not (the arm cannot move along ``u``). Near a singular
+    posture the value changes steeply with the direction: it is discontinuous there."""
     m = _rows(j)
     u = _unit(u, m)
-    return _safe_div(yoshikawa(j), _safe_sqrt(_adjugate_form(_gram(j), u)))
+    g = _gram(j)
+    den = _adjugate_form(g, u)
+    regular = _safe_div(yoshikawa(j), _safe_sqrt(den))
+    return jnp.where(den > 0, regular, jax.lax.stop_gradient(_in_range_speed(g, u)))
+
+
+def _in_range_speed(g, u):
+    """``1 / sqrt(u^T G^+ u)`` for ``u`` in the range of a singular ``G``, 0 for ``u`` off it."""
+    if g.shape[-1] == 2:  # rank 1 (or 0): G = lambda v v^T, G^+ = G / lambda^2, u = +-v in the range
+        lam = g[..., 0, 0] + g[..., 1, 1]
+        ugu = jnp.einsum("...i,...ij,...j->...", u, g, u)
+        return _safe_div(lam, _safe_sqrt(ugu)) * (ugu >= (1 - 1e-6) * lam)
+    lam, v = jnp.linalg.eigh(g)
+    tol = 1e-9 * jnp.maximum(lam[..., -1:], jnp.finfo(g.dtype).tiny)
+    keep = lam > tol
+    c = jnp.einsum("...ji,...j->...i", v, u)  # u in the eigenvector basis
+    inside = jnp.sum(jnp.where(keep, 0.0, c * c), -1) <= 1e-9
+    form = jnp.sum(jnp.where(keep, c * c / jnp.where(keep, lam, 1.0), 0.0), -1)
+    return jnp.where(inside & jnp.any(keep, -1), 1.0 / _safe_sqrt(jnp.where(form > 0, form, 1.0)), 0.0)
 
 
 def force_along(j, u) -> jax.Array:
@@ -258,6 +280,12 @@ def aggregate(x, weight, how: str = "mean", alpha: float = 0.1, temperature: flo
     ``feasible`` (its feasibility in [0, 1]; default 1); 0 where no sample counts. ``alpha``: the
     CVaR fraction in (0, 1]; ``temperature``: the smooth minimum's."""
     _checks.check_choice("aggregate", how, AGGREGATES)
+    if how == "cvar" and _checks.is_checkable(alpha):
+        a = _checks.as_real("alpha", alpha)
+        if not 0 < a <= 1:
+            raise ValueError(f"alpha must lie in (0, 1], got {alpha!r}")
+    if how == "smooth_min" and temperature is not None:
+        _checks.check_positive_finite("temperature", temperature)
     x = jnp.asarray(x)
     weight = jnp.broadcast_to(jnp.asarray(weight, jnp.result_type(x, float)), x.shape)
     if feasible is None:
@@ -285,7 +313,7 @@ def aggregate(x, weight, how: str = "mean", alpha: float = 0.1, temperature: flo
     budget = alpha * total
     before = jnp.cumsum(ws, -1) - ws
     take = jnp.clip(budget[..., None] - before, 0.0, ws)
-    return _safe_div(jnp.sum(take * xs, -1), budget)
+    return _safe_div(jnp.sum(jnp.where(take > 0, take * xs, 0.0), -1), budget)
 
 
 @dataclasses.dataclass(frozen=True)
