@@ -184,37 +184,30 @@ def link_inertials(lengths, model: MassModel = MassModel()) -> tuple[jax.Array, 
 # --------------------------------------------------------------------------------------------
 
 
-def _cross(a, b):
-    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
-
-
-def _perp(a):
-    return jnp.stack([-a[..., 1], a[..., 0]], -1)
-
-
 def _rnea1(lengths, q, qd, qdd, rho, ro, ri, motor, payload, g, base_angle):
-    """Joint torques ``(n,)`` of one arm at one state (module doc)."""
+    """Joint torques ``(n,)`` of one arm at one state (module doc), written on scalar x and y
+    components (under ``vmap`` every quantity is one array over the batch, which XLA's CPU backend
+    vectorises best)."""
     mass, com, izz = _inertials1(lengths, rho, ro, ri, motor, payload)
-    theta = base_angle + jnp.cumsum(q)
-    w = jnp.cumsum(qd)
-    al = jnp.cumsum(qdd)
-    e = jnp.stack([jnp.cos(theta), jnp.sin(theta)], -1)  # (n, 2)
     n = lengths.shape[0]
-    # forward pass (a loop over the links: n is static and small)
-    a = jnp.stack([jnp.zeros_like(g), g])  # base acceleration: +g along the world's +y
-    acc_com = []
-    for i in range(n):
-        ac = a + al[i] * _perp(com[i] * e[i]) - w[i] ** 2 * com[i] * e[i]
-        acc_com.append(ac)
-        a = a + al[i] * _perp(lengths[i] * e[i]) - w[i] ** 2 * lengths[i] * e[i]
-    # backward pass
-    f = jnp.zeros_like(a)
-    t = jnp.zeros_like(g)
+    theta, w, al = base_angle, 0.0, 0.0
+    ax, ay = jnp.zeros_like(g), g  # base acceleration: +g along the world's +y
+    links = []
+    for i in range(n):  # forward pass (n is static and small)
+        theta, w, al = theta + q[i], w + qd[i], al + qdd[i]
+        ex, ey = jnp.cos(theta), jnp.sin(theta)
+        w2 = w * w
+        # a point at distance d along the link: a + al perp(d e) - w^2 d e, perp(x, y) = (-y, x)
+        acx, acy = ax - com[i] * (al * ey + w2 * ex), ay + com[i] * (al * ex - w2 * ey)
+        links.append((ex, ey, acx, acy, al))
+        ax, ay = ax - lengths[i] * (al * ey + w2 * ex), ay + lengths[i] * (al * ex - w2 * ey)
+    fx, fy, t = 0.0, 0.0, 0.0
     taus = [None] * n
-    for i in reversed(range(n)):
-        fi = mass[i] * acc_com[i]
-        t = izz[i] * al[i] + _cross(com[i] * e[i], fi) + _cross(lengths[i] * e[i], f) + t
-        f = fi + f
+    for i in reversed(range(n)):  # backward pass: f_i = M_i a_ci + f_{i+1}; moments about joint i
+        ex, ey, acx, acy, al = links[i]
+        fix, fiy = mass[i] * acx, mass[i] * acy
+        t = izz[i] * al + com[i] * (ex * fiy - ey * fix) + lengths[i] * (ex * fy - ey * fx) + t
+        fx, fy = fix + fx, fiy + fy
         taus[i] = t
     return jnp.stack(taus)
 
