@@ -227,7 +227,7 @@ def test_a_jacobian_without_a_row_axis_is_a_value_error_naming_j():
 
 
 def test_jacobian_and_measures_equal_the_robotics_toolbox(rng, x64):
-    rtb = pytest.importorskip("roboticstoolbox")
+    import roboticstoolbox as rtb
     xy = [True, True, False, False, False, False]
     se2 = [True, True, False, False, False, True]
     for n in (2, 3, 4, 5):

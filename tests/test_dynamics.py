@@ -17,7 +17,7 @@ import pytest
 
 from jaxmorph import dynamics as dyn
 
-pin = pytest.importorskip("pinocchio")
+import pinocchio as pin  # noqa: E402  (in the dev extra: a missing checker is an error, not a skip)
 
 # Compiled once per argument structure and shape, shared by the tests below.
 rnea = jax.jit(dyn.inverse_dynamics)
@@ -377,3 +377,118 @@ def test_gradient_of_torque_criteria_matches_finite_differences(x64):
     fd = np.stack([(f(lengths.at[i].add(h)) - f(lengths.at[i].add(-h))) / (2 * h) for i in range(2)], -1)
     assert np.all(np.isfinite(jac))
     np.testing.assert_allclose(jac, fd, rtol=1e-6, atol=1e-7 * np.abs(fd).max())
+
+
+# --------------------------------------------------------------------------------------------
+# Dynamics terms of a problem, against Pinocchio along a spectrally differentiated path
+# --------------------------------------------------------------------------------------------
+
+
+def _spectral(q, order):
+    """Derivatives ``d^order q / ds^order`` of unwrapped joint angles ``q`` ``(N, k)`` at ``s = j / N``
+    of a closed path, by FFT: a joint that winds (turns ``2 pi w`` per cycle) is ``2 pi w s`` plus a
+    periodic part."""
+    n = q.shape[0]
+    step = np.angle(np.exp(1j * (q[0] - q[-1])))  # the last sample back to the first, wrapped
+    wind = q[-1] - q[0] + step  # the turn of each joint over a cycle
+    s = np.arange(n)[:, None] / n
+    f = q - wind * s
+    k = np.fft.fftfreq(n, 1.0 / n) * 2j * np.pi
+    if n % 2 == 0:
+        k[n // 2] = 0.0  # the Nyquist mode carries no derivative
+    d = np.real(np.fft.ifft((k[:, None] ** order) * np.fft.fft(f, axis=0), axis=0))
+    return d + wind if order == 1 else d
+
+
+def test_problem_dynamics_terms_equal_pinocchio_along_the_path(x64):
+    """An ArmSpace problem with a placed, turned base and Dynamics: its peak and RMS torques, peak
+    speeds and energy equal those of an independent pipeline: the elbow-up IK in NumPy, the joint
+    rates by FFT differentiation of q(s) and the analytic time law of the ellipse, Pinocchio's
+    rnea, and the sums written out here."""
+    import jaxmorph as jm
+
+    a, b, c, base, turn, n, period = 0.12, 0.08, (0.25, 0.15), (0.02, -0.03), 0.4, 360, 1.5
+    raw = (2700.0, 0.02, 0.012, (0.0, 0.6), 0.8, 9.81)
+    mass = dyn.MassModel(density=raw[0], outer_radius=raw[1], inner_radius=raw[2], motor_mass=raw[3],
+                         payload=raw[4], gravity=raw[5])
+    space = jm.ArmSpace(lengths=((0.1, 0.6), (0.1, 0.6)), base=base, base_angle=turn)
+    prob = jm.Problem(jm.Ellipse(a, b, center=c), space, n_points=n,
+                      dynamics=dyn.Dynamics(mass, period=period, torque_limit=(3.0, 1.0)))
+    l1, l2 = 0.34, 0.21
+    design = np.array([l1, l2, *base, turn, 0.0, 0.0])
+    terms = jax.jit(prob.terms)(space.from_design(jnp.asarray(design)))
+    assert float(terms.coverage) == 1.0
+    # the path, its derivatives in s, and the time law at a constant speed v = perimeter / period
+    s = np.arange(n) / n
+    t = 2 * np.pi * s
+    p = np.stack([c[0] + a * np.cos(t), c[1] + b * np.sin(t)], -1)
+    ps = 2 * np.pi * np.stack([-a * np.sin(t), b * np.cos(t)], -1)
+    pss = -(2 * np.pi) ** 2 * np.stack([a * np.cos(t), b * np.sin(t)], -1)
+    speed_s = np.linalg.norm(ps, axis=-1)
+    v = np.mean(speed_s) / period  # the periodic trapezoid rule is spectrally accurate here
+    sdot = v / speed_s
+    sddot = -sdot * v * np.sum(ps * pss, -1) / speed_s**3
+    # elbow-up IK in the base frame (theta2 <= 0), angles unwrapped along the path
+    rel = p - np.array(base)
+    r2 = np.sum(rel**2, -1)
+    th2 = -np.arccos((r2 - l1**2 - l2**2) / (2 * l1 * l2))
+    th1 = np.arctan2(rel[:, 1], rel[:, 0]) - np.arctan2(l2 * np.sin(th2), l1 + l2 * np.cos(th2)) - turn
+    q = np.unwrap(np.stack([th1, th2], -1), axis=0)
+    qs, qss = _spectral(q, 1), _spectral(q, 2)
+    qd = qs * sdot[:, None]
+    qdd = qss * (sdot**2)[:, None] + qs * sddot[:, None]
+    model = pinocchio_arm([l1, l2], *raw, base_angle=turn)
+    data = model.createData()
+    tau = np.array([pin.rnea(model, data, q[k], qd[k], qdd[k]) for k in range(n)])
+    dt = (1.0 / n) / sdot
+    expect = {
+        "peak_torque_1": np.abs(tau[:, 0]).max(), "peak_torque_2": np.abs(tau[:, 1]).max(),
+        "rms_torque_1": np.sqrt(np.sum(dt * tau[:, 0] ** 2) / np.sum(dt)),
+        "rms_torque_2": np.sqrt(np.sum(dt * tau[:, 1] ** 2) / np.sum(dt)),
+        "peak_speed_1": np.abs(qd[:, 0]).max(), "peak_speed_2": np.abs(qd[:, 1]).max(),
+        "energy": np.sum(dt[:, None] * np.abs(tau * qd)),
+    }
+    expect["peak_torque"] = max(expect["peak_torque_1"], expect["peak_torque_2"])
+    expect["torque_excess"] = max(expect["peak_torque_1"] / 3.0 - 1, 0) + max(expect["peak_torque_2"] / 1.0 - 1, 0)
+    assert expect["torque_excess"] > 0  # the limits bind
+    for k, want in expect.items():
+        np.testing.assert_allclose(float(terms.criteria[k]), want, rtol=1e-6, err_msg=k)
+
+
+def test_nlink_dynamics_terms_equal_pinocchio_on_the_ik_postures(x64):
+    """A 3-link problem's dynamics terms equal Pinocchio's rnea on the postures the library's IK
+    gives along the path (two warm-started cycles, the second timed), with the joint rates by FFT
+    differentiation and the analytic time law of the circle: the terms' own timing and RNEA are
+    checked, the IK is the library's. They agree to 3e-5: the 4th-order differences of the terms
+    against the spectral ones, on postures solved to the IK's tolerance."""
+    import jaxmorph as jm
+    from jaxmorph.arms import IKConfig, _ik_path, default_posture
+
+    radius, center, n, period = 0.3, (0.12, 0.0), 256, 2.0
+    lengths = np.array([0.25, 0.2, 0.15])
+    raw = (2700.0, 0.02, 0.0, (0.0, 0.5, 0.3), 0.4, 9.81)
+    mass = dyn.MassModel(density=raw[0], outer_radius=raw[1], inner_radius=raw[2], motor_mass=raw[3],
+                         payload=raw[4], gravity=raw[5])
+    prob = jm.arms.problem(jm.Circle(radius, center=center), n=3, n_points=n,
+                           dynamics=dyn.Dynamics(mass, period=period))
+    terms = jax.jit(prob.terms)(prob.space.from_design(jnp.asarray(lengths)))
+    assert float(terms.coverage) == 1.0
+    pts = np.asarray(jm.Circle(radius, center=center).sample(n))
+    r = np.linalg.norm(pts, axis=-1)
+    cfg = IKConfig(segment=n)
+    targets = jnp.stack([jnp.asarray(r), jnp.zeros(n)], -1)
+    q1 = _ik_path(jnp.asarray(lengths), targets, default_posture(3), cfg)
+    q = np.array(_ik_path(jnp.asarray(lengths), targets, q1[-1], cfg))
+    q[:, 0] += np.arctan2(pts[:, 1], pts[:, 0])  # the postures turned back onto the points
+    q = np.unwrap(q, axis=0)
+    sdot = np.full(n, 1.0 / period)  # a circle at uniform parameter: s advances at 1 / period
+    qd = _spectral(q, 1) * sdot[:, None]
+    qdd = _spectral(q, 2) * (sdot**2)[:, None]
+    model = pinocchio_arm(lengths, *raw)
+    data = model.createData()
+    tau = np.array([pin.rnea(model, data, q[k], qd[k], qdd[k]) for k in range(n)])
+    for i in range(3):
+        scale = np.abs(tau[:, i]).max()
+        np.testing.assert_allclose(float(terms.criteria[f"peak_torque_{i + 1}"]), scale, rtol=1e-4)
+        rms = np.sqrt(np.mean(tau[:, i] ** 2))
+        np.testing.assert_allclose(float(terms.criteria[f"rms_torque_{i + 1}"]), rms, rtol=1e-4)
