@@ -229,6 +229,48 @@ def _show(path: str, design, out) -> int:
     return 0
 
 
+def _export(path: str, design, fmt, out) -> int:
+    """``jaxmorph export``: write a problem file's arm at a design as URDF or MJCF
+    (:mod:`jaxmorph.export`; default design: the ground-truth optimum, <= 2 design variables)."""
+    import numpy as np
+
+    from jaxmorph import export, ground_truth
+
+    suffixes = {".urdf": "urdf", ".xml": "mjcf", ".mjcf": "mjcf"}
+    if fmt is None:
+        fmt = suffixes.get(Path(out).suffix.lower(), "mjcf") if out is not None else "mjcf"
+    problem = _load_file(path)
+    space = problem.space
+    if design is not None:
+        try:
+            values = np.array([float(v) for v in design])
+        except ValueError:
+            _die(f"--design must be numbers, got {design!r}")
+        if values.shape == (space.dim,):
+            full = np.asarray(space.low, np.float64).copy()
+            full[list(space.free)] = values
+            values = full
+        elif values.shape != (len(space.low),):
+            plural = "" if space.dim == 1 else "s"
+            _die(f"--design takes {space.dim} value{plural} (the design variables) or {len(space.low)} "
+                 f"(the full design), got {len(values)}")
+        design = values
+    elif space.dim > 2:
+        _die(f"without --design the export is of the ground-truth optimum, which needs at most 2 design variables; "
+             f"this problem has {space.dim}: pass --design")
+    else:
+        design = ground_truth.optimum(problem, x64=True).design
+    out = Path(out) if out is not None else Path(path).with_suffix(".urdf" if fmt == "urdf" else ".xml")
+    try:
+        getattr(export, fmt)(design, problem, path=out)
+    except (ValueError, TypeError) as exc:
+        _die(str(exc))
+    except OSError as exc:
+        _die(_io_error(exc))
+    print(f"wrote {out} ({fmt.upper()}: " + " ".join(f"{v:.6g}" for v in design) + ")")
+    return 0
+
+
 def _run_file(method: str, path: str, seeds, budget, x64: bool) -> int:
     """``method`` on the problem of a problem file (:mod:`jaxmorph.problem_file`): per seed the BEST
     design, its float64 reward, coverage and the shares lost, and the gap to the ground truth when
@@ -474,6 +516,16 @@ def main(argv=None) -> int:
     p_show.add_argument("--out", default=None, metavar="FILE.png", help="where to write the PNG (default: PROBLEM.png)")
     _add_cache(p_show)
 
+    p_export = sub.add_parser("export", help="write a problem file's arm at a design as URDF or MJCF (with its cell)")
+    p_export.add_argument("file", metavar="PROBLEM.toml", help="a problem file (see docs/problem-files.md)")
+    p_export.add_argument("--design", nargs="+", default=None, metavar="X",
+                          help="the design, as for `jaxmorph show`: one value per design variable, or the full "
+                               "7-vector; default: the ground-truth optimum (<= 2 design variables)")
+    p_export.add_argument("--format", default=None, choices=("urdf", "mjcf"),
+                          help="urdf or mjcf (default: from the --out suffix, .urdf or .xml; else mjcf)")
+    p_export.add_argument("--out", default=None, metavar="FILE", help="where to write (default: PROBLEM.xml / .urdf)")
+    _add_cache(p_export)
+
     sub.add_parser("methods", help="list the available methods")
 
     p_gt = sub.add_parser("ground-truth", help="true optima and the paper's baselines for ellipse and rectangle")
@@ -521,6 +573,8 @@ def _command(args, argv) -> int:
         return _run(args.method, args.problem or "ellipse", _seeds(args.seeds), args.budget, args.x64)
     if args.command == "show":
         return _show(args.file, args.design, args.out)
+    if args.command == "export":
+        return _export(args.file, args.design, args.format, args.out)
     if args.command == "methods":
         import jaxmorph as jm
 
