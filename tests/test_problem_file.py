@@ -213,12 +213,12 @@ def test_key_lines_finds_every_key_on_the_line_it_is_written_on():
 
 ERRORS = [
     # unknown keys, with the allowed ones listed
-    ('name = "shelf cell"', 'nmae = "shelf cell"', "nmae", "allowed: name, task, arm, scene, reward"),
+    ('name = "shelf cell"', 'nmae = "shelf cell"', "nmae", "allowed: name, task, arm, scene, criteria, dynamics, reward"),
     ("width = 0.30", "widht = 0.30", "task.widht", "kind, width, height, center"),
     ("branch = \"best\"", "brunch = \"best\"", "arm.brunch", "limits_unit"),
     ("normal = [0.0, 2.0]", "norm = [0.0, 2.0]", "scene.obstacle[2].norm", "point, normal"),
     ("unr = 4.0", "unrr = 4.0", "reward.weights.unrr", "unr, inner, outer, length"),
-    ('kind = "norm"', 'knd = "norm"', "reward.knd", "kind, n_points, temperature, weights"),
+    ('kind = "norm"', 'knd = "norm"', "reward.knd", "kind, terms, n_points, temperature, weights"),
     # wrong types
     ("width = 0.30", 'width = "0.30"', "task.width", "must be a number"),
     ("lengths = [[0.05, 0.60], [0.05, 0.60]]", "lengths = 0.3", "arm.lengths", "must be an array"),
