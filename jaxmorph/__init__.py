@@ -97,3 +97,8 @@ __all__ += ["configure_cpu", "cpu_runtime_info"]
 from jaxmorph.cache import cache_info, disable_cache, enable_cache  # noqa: E402
 
 __all__ += ["cache_info", "disable_cache", "enable_cache"]
+
+from jaxmorph import export  # noqa: E402
+from jaxmorph.export import LoadedArm, load_mjcf, load_urdf  # noqa: E402
+
+__all__ += ["LoadedArm", "export", "load_mjcf", "load_urdf"]
