@@ -102,3 +102,16 @@ from jaxmorph import export  # noqa: E402
 from jaxmorph.export import LoadedArm, load_mjcf, load_urdf  # noqa: E402
 
 __all__ += ["LoadedArm", "export", "load_mjcf", "load_urdf"]
+
+from jaxmorph import pareto  # noqa: E402
+
+
+def optimize_front(method, problem, seeds=(0,), budget=None, reference=None, **overrides):
+    """The Pareto front of ``problem``'s objectives: :func:`jaxmorph.methods.front.optimize_front`
+    (imported on first use, like every method)."""
+    from jaxmorph.methods.front import optimize_front as run
+
+    return run(method, problem, seeds=seeds, budget=budget, reference=reference, **overrides)
+
+
+__all__ += ["optimize_front", "pareto"]

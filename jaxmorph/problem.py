@@ -15,7 +15,7 @@ import numpy as np
 
 from jaxmorph import _checks
 from jaxmorph.cell import free_arm_terms
-from jaxmorph.criteria import check_criteria, composition
+from jaxmorph.criteria import check_criteria, compose, composition
 from jaxmorph.reward import REWARD_KINDS, Weights, check_relative, reward_from_terms
 from jaxmorph.spaces import BoxSpace, PhiSpace, Space
 from jaxmorph.tasks import Circle, Ellipse, Rectangle, Task, default_n_points
@@ -43,6 +43,10 @@ class Problem:
       dynamics: optional :class:`~jaxmorph.dynamics.Dynamics`: the path timed at a constant tip
         speed, with the joint torques, speeds and energy as more terms (in ``terms.criteria``; a
         closed path task is needed).
+      objectives: optional vector objectives for :func:`jaxmorph.optimize_front`: a sequence of
+        ``(name, sense)`` with ``sense`` ``"max"`` or ``"min"`` and ``name`` a term of the problem,
+        or ``(name, sense, {term: weight})``, an objective composed from terms like a reward.
+        :meth:`objective_values` evaluates them.
 
     Calling the problem on actions of shape ``(..., dim)`` returns rewards of shape ``(...)``.
 
@@ -61,6 +65,7 @@ class Problem:
     name: str | None = struct.field(pytree_node=False, default=None)
     criteria: tuple = struct.field(pytree_node=False, default=())
     dynamics: Any = None
+    objectives: tuple = struct.field(pytree_node=False, default=())
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -86,6 +91,7 @@ class Problem:
             _checks.check_choice("reward kind", self.kind, REWARD_KINDS)
             check_relative(self.task, self.kind)
         object.__setattr__(self, "kind", composition(self.kind, names))
+        object.__setattr__(self, "objectives", _check_objectives(self.objectives, names))
         object.__setattr__(self, "criteria", criteria)
         weights = Weights() if self.weights is None else self.weights
         if not isinstance(weights, Weights):
@@ -122,6 +128,41 @@ class Problem:
     def __call__(self, action: jax.Array) -> jax.Array:
         """Rewards of actions ``(..., dim)`` -> ``(...)``."""
         return reward_from_terms(self.terms(action), self.kind)
+
+    def objective_values(self, action: jax.Array) -> jax.Array:
+        """The vector objectives of actions ``(..., dim)`` -> ``(..., m)``, in their own units and
+        senses (see ``objectives``)."""
+        if not self.objectives:
+            raise ValueError("this problem has no objectives: give Problem(..., objectives=[(name, 'max' | 'min'), ...])")
+        terms = self.terms(action)
+        return jax.numpy.stack([compose(terms, pairs) for _, _, pairs in self.objectives], -1)
+
+    @property
+    def objective_signs(self) -> tuple[float, ...]:
+        """+1 for an objective to maximise, -1 for one to minimise."""
+        return tuple(1.0 if sense == "max" else -1.0 for _, sense, _ in self.objectives)
+
+
+def _check_objectives(objectives, names) -> tuple:
+    """``objectives`` as a tuple of ``(name, sense, pairs)``, each checked against the term ``names``."""
+    if isinstance(objectives, dict):
+        objectives = list(objectives.items())
+        objectives = [(k, *v) if isinstance(v, tuple) else (k, v) for k, v in objectives]
+    out, seen = [], set()
+    for item in objectives:
+        if not isinstance(item, (tuple, list)) or len(item) not in (2, 3) or not isinstance(item[0], str):
+            raise ValueError(f"objectives: each entry must be (name, 'max' | 'min') or (name, sense, {{term: weight}}), "
+                             f"got {item!r}")
+        name, sense = item[0], item[1]
+        _checks.check_choice(f"objectives[{name!r}] sense", sense, ("max", "min"))
+        pairs = composition({name: 1.0} if len(item) == 2 else item[2], names)
+        if name in seen:
+            raise ValueError(f"objectives: the name {name!r} appears more than once")
+        seen.add(name)
+        out.append((name, sense, pairs))
+    if len(out) == 1:
+        raise ValueError("objectives: a front needs at least two objectives, got one (optimise it as the reward)")
+    return tuple(out)
 
 
 def _check_dynamics(dynamics, space, task) -> tuple[str, ...]:

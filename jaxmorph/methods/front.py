@@ -1,0 +1,356 @@
+"""Pareto fronts: NSGA-II and a batch of Chebyshev scalarisations, jitted and vmapped over seeds.
+
+A problem with ``objectives`` (:class:`~jaxmorph.problem.Problem`) has a vector of ``m`` named
+criteria, each to maximise or minimise. :func:`optimize_front` runs a front method for every seed
+in one compiled call and returns, per seed, the non-dominated designs among everything it
+evaluated, their objective vectors, the hypervolume against a stated reference point and the knee
+point (:mod:`jaxmorph.pareto`).
+
+**NSGA-II** (``"nsga2"``; Deb et al. 2002) on the action box ``[-1, 1]^d``: a population of
+``pop_size`` (default 40); each generation makes ``pop_size`` children by binary tournaments
+(lower rank, then larger crowding distance), simulated binary crossover (probability 0.9 per pair,
+each variable with probability 0.5, distribution index ``eta_c = 20``) and polynomial mutation
+(probability ``1/d`` per variable, ``eta_m = 20``), both in their bounded forms; parents and
+children are ranked by fast non-dominated sorting and the best ``pop_size`` by (rank, crowding
+distance) survive. These are the usual defaults (pymoo's too). The budget is
+``pop_size * (generations + 1)`` evaluations.
+
+**Chebyshev batch** (``"chebyshev"``): ``n_weights`` weight vectors ``w`` (a simplex lattice, the
+ends included), each a scalar problem, maximise
+``-(max_i w_i (z_i - f_i) / s_i + rho sum_i w_i (z_i - f_i) / s_i)`` (augmented Chebyshev, with
+``f`` turned to maximisation, ``rho = 1e-3``), solved by an inner method (CMA-ES by default, or
+``"gradient"``: L-BFGS on the differentiable reward). The ideal point ``z`` and the scales ``s``
+come from ``probe`` uniform random designs evaluated first (``z`` the best of each objective plus
+1% of its range, ``s`` its range). All weight vectors are one ``vmap`` axis, like the seeds. The
+budget is ``probe + n_weights * (evaluations per weight)``.
+
+MO-CMA-ES and SMS-EMOA are not provided: both need the hypervolume contribution of every point at
+every step (SMS-EMOA) or a per-individual step-size adaptation whose bookkeeping does not batch
+well; the two methods above cover the use (a whole front, and points at chosen trade-offs).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxmorph import _checks, pareto
+from jaxmorph.methods import core, registry
+from jaxmorph.problem import Problem
+
+__all__ = ["FRONT_METHODS", "Front", "FrontResult", "NSGA2Config", "ChebyshevConfig", "optimize_front",
+           "dominates_matrix", "ranks"]
+
+FRONT_METHODS = ("nsga2", "chebyshev")
+
+
+@dataclasses.dataclass(frozen=True)
+class NSGA2Config:
+    pop_size: int = 40
+    crossover_prob: float = 0.9
+    eta_c: float = 20.0
+    mutation_prob: float | None = None  # None: 1 / dim
+    eta_m: float = 20.0
+
+
+@dataclasses.dataclass(frozen=True)
+class ChebyshevConfig:
+    n_weights: int = 16
+    inner: str = "cmaes"
+    probe: int = 64
+    rho: float = 1e-3
+
+
+# --------------------------------------------------------------------------------------------
+# Domination and NSGA-II's parts (all objectives maximised: g = sign * f)
+# --------------------------------------------------------------------------------------------
+
+
+def dominates_matrix(g):
+    """``D[i, j]``: row ``i`` dominates row ``j`` (maximisation), for ``g`` ``(k, m)``; a row with a
+    NaN dominates nothing and is dominated by every finite row."""
+    ok = jnp.all(jnp.isfinite(g), -1)
+    ge = jnp.all(g[:, None, :] >= g[None, :, :], -1)
+    gt = jnp.any(g[:, None, :] > g[None, :, :], -1)
+    return (ge & gt & ok[:, None] & ok[None, :]) | (ok[:, None] & ~ok[None, :])
+
+
+def ranks(g):
+    """Non-domination rank (0 = the first front) of each row of ``g`` ``(k, m)``."""
+    k = g.shape[0]
+    dom = dominates_matrix(g)
+
+    def body(i, carry):
+        rank, left = carry
+        dominated = jnp.any(dom & left[:, None], 0)
+        front = left & ~dominated
+        return jnp.where(front, i, rank), left & ~front
+
+    rank, _ = jax.lax.fori_loop(0, k, body, (jnp.full((k,), k, jnp.int32), jnp.ones((k,), bool)))
+    return rank
+
+
+def crowding(g, rank):
+    """NSGA-II's crowding distance of each row within its front (ends of a front: inf); each
+    objective's differences are scaled by its range over all rows."""
+    k, m = g.shape
+    g = jnp.where(jnp.isfinite(g), g, 0.0)
+    dist = jnp.zeros((k,), g.dtype)
+    for j in range(m):
+        order = jnp.lexsort((g[:, j], rank))
+        v, r = g[order, j], rank[order]
+        span = jnp.maximum(jnp.max(g[:, j]) - jnp.min(g[:, j]), 1e-30)
+        prev_same = jnp.concatenate([jnp.array([False]), r[1:] == r[:-1]])
+        next_same = jnp.concatenate([r[:-1] == r[1:], jnp.array([False])])
+        gap = (jnp.roll(v, -1) - jnp.roll(v, 1)) / span
+        d = jnp.where(prev_same & next_same, gap, jnp.inf)
+        dist = dist.at[order].add(d)
+    return dist
+
+
+def _sbx(key, a, b, eta, prob, lo=-1.0, hi=1.0):
+    """Bounded simulated binary crossover of parents ``a``, ``b`` ``(d,)`` (Deb and Agrawal)."""
+    k1, k2, k3, k4 = jax.random.split(key, 4)
+    d = a.shape[-1]
+    y1, y2 = jnp.minimum(a, b), jnp.maximum(a, b)
+    diff = jnp.maximum(y2 - y1, 1e-14)
+    u = jax.random.uniform(k1, (d,), a.dtype)
+
+    def betaq(beta):
+        alpha = 2.0 - beta ** -(eta + 1.0)
+        return jnp.where(u <= 1.0 / alpha, (u * alpha) ** (1.0 / (eta + 1.0)),
+                         (1.0 / (2.0 - u * alpha)) ** (1.0 / (eta + 1.0)))
+
+    c1 = 0.5 * ((y1 + y2) - betaq(1.0 + 2.0 * (y1 - lo) / diff) * diff)
+    c2 = 0.5 * ((y1 + y2) + betaq(1.0 + 2.0 * (hi - y2) / diff) * diff)
+    c1, c2 = jnp.clip(c1, lo, hi), jnp.clip(c2, lo, hi)
+    swap = jax.random.bernoulli(k2, 0.5, (d,))
+    c1, c2 = jnp.where(swap, c2, c1), jnp.where(swap, c1, c2)
+    var = jax.random.bernoulli(k3, 0.5, (d,)) & (y2 - y1 > 1e-14)
+    pair = jax.random.bernoulli(k4, prob)
+    use = var & pair
+    return jnp.where(use, c1, a), jnp.where(use, c2, b)
+
+
+def _mutate(key, x, eta, prob, lo=-1.0, hi=1.0):
+    """Bounded polynomial mutation of ``x`` ``(d,)`` (Deb 2001)."""
+    k1, k2 = jax.random.split(key)
+    u = jax.random.uniform(k1, x.shape, x.dtype)
+    d1, d2 = (x - lo) / (hi - lo), (hi - x) / (hi - lo)
+    p = 1.0 / (eta + 1.0)
+    left = (2 * u + (1 - 2 * u) * (1 - d1) ** (eta + 1)) ** p - 1
+    right = 1 - (2 * (1 - u) + 2 * (u - 0.5) * (1 - d2) ** (eta + 1)) ** p
+    y = x + jnp.where(u < 0.5, left, right) * (hi - lo)
+    return jnp.where(jax.random.bernoulli(k2, prob, x.shape), jnp.clip(y, lo, hi), x)
+
+
+def _signed(problem, actions):
+    return problem.objective_values(actions) * jnp.asarray(problem.objective_signs, actions.dtype)
+
+
+def _nsga2(cfg: NSGA2Config, generations: int, problem, key):
+    p, d = cfg.pop_size, problem.dim
+    pm = (1.0 / d) if cfg.mutation_prob is None else cfg.mutation_prob
+    key, k0 = jax.random.split(key)
+    dtype = jnp.result_type(float)
+    pop = jax.random.uniform(k0, (p, d), dtype, -1.0, 1.0)
+    g = _signed(problem, pop)
+
+    def generation(carry, k):
+        pop, g = carry
+        rank = ranks(g)
+        crowd = crowding(g, rank)
+        kt, kc, km = jax.random.split(k, 3)
+        pairs = jax.random.randint(kt, (2, p, 2), 0, p)  # two tournaments per child pair
+
+        def winner(ij):
+            i, j = ij[0], ij[1]
+            better = (rank[i] < rank[j]) | ((rank[i] == rank[j]) & (crowd[i] >= crowd[j]))
+            return jnp.where(better, i, j)
+
+        mothers = jax.vmap(winner)(pairs[0])
+        fathers = jax.vmap(winner)(pairs[1])
+        half = p // 2 + p % 2
+        c1, c2 = jax.vmap(lambda kk, a, b: _sbx(kk, a, b, cfg.eta_c, cfg.crossover_prob))(
+            jax.random.split(kc, half), pop[mothers[:half]], pop[fathers[:half]])
+        kids = jnp.concatenate([c1, c2])[:p]
+        kids = jax.vmap(lambda kk, x: _mutate(kk, x, cfg.eta_m, pm))(jax.random.split(km, p), kids)
+        gk = _signed(problem, kids)
+        both, gb = jnp.concatenate([pop, kids]), jnp.concatenate([g, gk])
+        rb = ranks(gb)
+        cb = crowding(gb, rb)
+        keep = jnp.lexsort((-cb, rb))[:p]
+        return (both[keep], gb[keep]), (kids, gk)
+
+    (pop, g), _ = jax.lax.scan(generation, (pop, g), jax.random.split(key, generations))
+    return pop, g
+
+
+class _Scalarised(Problem):
+    """The augmented Chebyshev scalarisation of a problem's objectives, as a reward to maximise."""
+
+    chebyshev: Any = None  # (weights (m,), ideal (m,), scale (m,), rho)
+
+    def __call__(self, action):
+        w, z, s, rho = self.chebyshev
+        f = _signed(self, action)
+        t = w * (z - f) / s
+        return -(jnp.max(t, -1) + rho * jnp.sum(t, -1))
+
+
+def _lattice(m: int, n: int) -> np.ndarray:
+    """At least ``n`` weight vectors on the simplex (a lattice with the ends), ``(K, m)``."""
+    h = 1
+    while True:
+        pts = [c for c in np.ndindex(*([h + 1] * m)) if sum(c) == h]
+        if len(pts) >= n:
+            return np.asarray(pts, np.float64) / h
+        h += 1
+
+
+def _chebyshev(cfg: ChebyshevConfig, inner, inner_steps: int, problem, key):
+    m, d = len(problem.objectives), problem.dim
+    kp, ks = jax.random.split(key)
+    dtype = jnp.result_type(float)
+    probe = jax.random.uniform(kp, (cfg.probe, d), dtype, -1.0, 1.0)
+    gp = _signed(problem, probe)
+    finite = jnp.all(jnp.isfinite(gp), -1, keepdims=True)
+    best = jnp.max(jnp.where(finite, gp, -jnp.inf), 0)
+    worst = jnp.min(jnp.where(finite, gp, jnp.inf), 0)
+    scale = jnp.maximum(best - worst, 1e-12)
+    ideal = best + 0.01 * scale
+    weights = jnp.asarray(_lattice(m, cfg.n_weights), dtype)
+    weights = jnp.maximum(weights, 1e-6)  # a zero weight would leave its objective free
+
+    def one(w, k):
+        sp = _Scalarised(**{f.name: getattr(problem, f.name) for f in dataclasses.fields(Problem)},
+                         chebyshev=(w, ideal, scale, jnp.asarray(cfg.rho, dtype)))
+        out = core.solve(inner, sp, k, inner_steps)
+        return out["best_action"]
+
+    best_actions = jax.vmap(one)(weights, jax.random.split(ks, weights.shape[0]))
+    return best_actions, _signed(problem, best_actions)
+
+
+# --------------------------------------------------------------------------------------------
+# The front door
+# --------------------------------------------------------------------------------------------
+
+
+class Front(NamedTuple):
+    """One seed's front: its ``k`` non-dominated points."""
+
+    actions: np.ndarray  #: ``(k, dim)``
+    designs: np.ndarray  #: ``(k, design dim)``
+    objectives: np.ndarray  #: ``(k, m)`` in the objectives' own units and senses
+    hypervolume: float  #: against :attr:`FrontResult.reference`
+    knee: int  #: index of the knee point in the arrays above
+
+
+@dataclasses.dataclass(frozen=True)
+class FrontResult:
+    """Fronts of every seed (float64 NumPy, each point re-scored in float64)."""
+
+    method: str
+    names: tuple  #: the objectives' names
+    senses: tuple  #: ``"max"`` / ``"min"`` per objective
+    reference: np.ndarray  #: the hypervolume's reference point ``(m,)``
+    fronts: tuple  #: one :class:`Front` per seed
+    n_evals: int  #: evaluations per seed
+
+    @property
+    def hypervolumes(self) -> np.ndarray:
+        return np.array([f.hypervolume for f in self.fronts])
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def _run(method: str, cfg, steps: int, problem, keys):
+    if method == "nsga2":
+        return jax.vmap(lambda k: _nsga2(cfg, steps, problem, k))(keys)
+    inner, inner_steps = steps
+    return jax.vmap(lambda k: _chebyshev(cfg, registry.get_method(inner), inner_steps, problem, k))(keys)
+
+
+def _reference(problem, objectives) -> np.ndarray:
+    """A default reference point: each objective's worst value over every seed's front, moved by
+    10% of its range (1 where the range is 0) beyond it."""
+    signs = np.asarray(problem.objective_signs)
+    g = np.concatenate(objectives) * signs
+    lo, hi = np.nanmin(g, 0), np.nanmax(g, 0)
+    span = np.where(hi > lo, hi - lo, 1.0)
+    return (lo - 0.1 * span) * signs
+
+
+def optimize_front(method: str, problem: Problem, seeds=(0,), budget: int | None = None, reference=None,
+                   **overrides) -> FrontResult:
+    """The Pareto front of ``problem``'s ``objectives`` by ``method`` (one of :data:`FRONT_METHODS`),
+    every seed in one compiled call.
+
+    Args:
+      method: ``"nsga2"`` or ``"chebyshev"`` (module doc).
+      problem: a :class:`~jaxmorph.problem.Problem` with at least two ``objectives``.
+      seeds: integer seeds.
+      budget: evaluations per seed (default 2,000); never exceeded.
+      reference: the hypervolume's reference point, in the objectives' units (default: 10% of
+        each objective's range beyond its worst value over all seeds' fronts; stated in the result).
+      **overrides: fields of :class:`NSGA2Config` or :class:`ChebyshevConfig`.
+
+    Returns:
+      :class:`FrontResult`: per seed the non-dominated points among every design evaluated, their
+      objectives re-scored in float64, the hypervolume (exact, ``m`` = 2 or 3) and the knee.
+    """
+    if not isinstance(problem, Problem):
+        raise TypeError(f"problem must be a jaxmorph.Problem, got {type(problem).__name__}")
+    if not problem.objectives:
+        raise ValueError("problem has no objectives: give Problem(..., objectives=[(name, 'max' | 'min'), ...])")
+    _checks.check_choice("method", method, FRONT_METHODS)
+    budget = 2000 if budget is None else _checks.check_int("budget", budget)
+    cls = NSGA2Config if method == "nsga2" else ChebyshevConfig
+    unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(cls)})
+    if unknown:
+        raise TypeError(f"unknown override(s) {unknown} for {method!r}; accepted: "
+                        f"{', '.join(f.name for f in dataclasses.fields(cls))}")
+    cfg = cls(**overrides)
+    if method == "nsga2":
+        _checks.check_int("pop_size", cfg.pop_size, minimum=4)
+        steps = budget // cfg.pop_size - 1
+        if steps < 1:
+            raise ValueError(f"budget={budget} is too small for NSGA-II with pop_size={cfg.pop_size}: it needs at "
+                             f"least 2 x pop_size = {2 * cfg.pop_size} evaluations")
+        n_evals = cfg.pop_size * (steps + 1)
+    else:
+        _checks.check_int("n_weights", cfg.n_weights, minimum=2)
+        inner = registry.get_method(cfg.inner)
+        k = len(_lattice(len(problem.objectives), cfg.n_weights))
+        per = (budget - cfg.probe) // k
+        inner_steps = (per - inner.init_evals) // inner.evals_per_step
+        if inner_steps < 1:
+            raise ValueError(f"budget={budget} is too small for {k} weight vectors of {cfg.inner!r} after "
+                             f"{cfg.probe} probes")
+        steps = (cfg.inner, inner_steps)
+        n_evals = cfg.probe + k * (inner.init_evals + inner_steps * inner.evals_per_step)
+    keys = core.keys_from_seeds(seeds)
+    seen_a, _ = _run(method, cfg, steps, problem, keys)
+    seen_a = np.asarray(seen_a, np.float64)
+    score = jax.jit(lambda p, a: (p.objective_values(a), p.design(a)))
+    per_seed = []
+    with jax.enable_x64(True):
+        for a in seen_a:
+            f, d = score(problem, jnp.asarray(a))
+            f, d = np.asarray(f, np.float64), np.asarray(d, np.float64)
+            keep = pareto.nondominated(f, problem.objective_signs)
+            per_seed.append((a[keep], d[keep], f[keep]))
+    ref = _reference(problem, [f for _, _, f in per_seed]) if reference is None else np.asarray(reference, np.float64)
+    if ref.shape != (len(problem.objectives),) or not np.all(np.isfinite(ref)):
+        raise ValueError(f"reference must be {len(problem.objectives)} finite numbers, got {reference!r}")
+    fronts = []
+    for a, d, f in per_seed:
+        hv = pareto.hypervolume(f, problem.objective_signs, ref) if f.shape[1] in (2, 3) else float("nan")
+        fronts.append(Front(a, d, f, hv, pareto.knee(f, problem.objective_signs) if len(f) else -1))
+    return FrontResult(method, tuple(n for n, _, _ in problem.objectives), tuple(s for _, s, _ in problem.objectives),
+                       ref, tuple(fronts), n_evals)

@@ -1,0 +1,178 @@
+"""Pareto fronts: exact hypervolume, non-dominated filtering, the knee, the front methods against
+the closed-form front of a centred circle, and vector objectives of a problem."""
+
+from __future__ import annotations
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxmorph as jm
+from jaxmorph import pareto
+from jaxmorph.methods import front as fr
+
+
+def _hv_inclusion_exclusion(g, ref):
+    """The volume of the union of the boxes [g_i, ref] (minimisation), by inclusion-exclusion over
+    every non-empty subset: exact, independent of the sweep."""
+    g = g[np.all(g < ref, 1)]
+    total = 0.0
+    for k in range(1, len(g) + 1):
+        for sub in itertools.combinations(range(len(g)), k):
+            corner = np.max(g[list(sub)], 0)
+            total += (-1) ** (k + 1) * np.prod(np.maximum(ref - corner, 0))
+    return total
+
+
+@pytest.mark.parametrize("m", [2, 3])
+def test_hypervolume_equals_inclusion_exclusion(rng, m):
+    for _ in range(20):
+        k = rng.integers(1, 9)
+        f = rng.uniform(0, 1, (k, m))
+        signs = rng.choice([-1.0, 1.0], m)
+        ref_min = np.full(m, 1.1)  # in minimised coordinates; some points may lie beyond it
+        f_min = f.copy()
+        f_min[rng.uniform(size=k) < 0.2] = 1.2  # points that do not dominate the reference
+        objectives = -signs * f_min  # back to the stated senses
+        reference = -signs * ref_min
+        want = _hv_inclusion_exclusion(f_min, ref_min)
+        assert pareto.hypervolume(objectives, signs, reference) == pytest.approx(want, rel=1e-12, abs=1e-15)
+
+
+def test_hypervolume_of_a_known_staircase_and_bad_input():
+    # minimise both: points (1, 3), (2, 2), (3, 1) against (4, 4): 3 + 2 + 1 = 6
+    f = np.array([[1.0, 3.0], [2.0, 2.0], [3.0, 1.0]])
+    assert pareto.hypervolume(f, (-1, -1), (4, 4)) == 6.0
+    # maximise the first: the same set mirrored
+    assert pareto.hypervolume(-f * [1, 1] * [-1, 1] * -1, (1, -1), (-4, 4)) == 6.0
+    with pytest.raises(ValueError, match="2 or 3 objectives"):
+        pareto.hypervolume(np.zeros((2, 4)), (1, 1, 1, 1), np.zeros(4))
+    with pytest.raises(ValueError, match="reference"):
+        pareto.hypervolume(f, (-1, -1), (4, np.nan))
+    with pytest.raises(ValueError, match="signs"):
+        pareto.hypervolume(f, (-1, 0), (4, 4))
+
+
+def test_nondominated_equals_a_brute_force_check(rng):
+    for _ in range(10):
+        f = rng.integers(0, 5, (30, 3)).astype(float)  # ties on purpose
+        signs = np.array([1.0, -1.0, 1.0])
+        f[3] = np.nan
+        keep = pareto.nondominated(f, signs)
+        g = -signs * f
+        for i in range(len(f)):
+            if not np.all(np.isfinite(g[i])):
+                assert not keep[i]
+                continue
+            dominated = any(np.all(g[j] <= g[i]) and np.any(g[j] < g[i]) for j in range(len(f))
+                            if np.all(np.isfinite(g[j])))
+            first_copy = not any(np.array_equal(g[j], g[i]) for j in range(i))
+            assert keep[i] == (not dominated and first_copy)
+
+
+def test_the_knee_of_a_convex_front_is_its_corner():
+    # minimise both; the front (0, 1), (0.1, 0.1), (1, 0) has its knee at (0.1, 0.1)
+    f = np.array([[0.0, 1.0], [0.5, 0.4], [0.1, 0.1], [1.0, 0.0]])
+    assert pareto.knee(f, (-1, -1)) == 2
+    # three objectives: the point nearest the ideal corner, far from the plane of the extremes
+    f3 = np.array([[0, 1, 1], [1, 0, 1], [1, 1, 0], [0.2, 0.2, 0.2]], float)
+    assert pareto.knee(f3, (-1, -1, -1)) == 3
+
+
+def test_jax_ranks_and_domination_equal_numpy(rng):
+    g = rng.integers(0, 4, (25, 2)).astype(np.float32)
+    rank = np.asarray(jax.jit(fr.ranks)(jnp.asarray(g)))
+    left = np.ones(len(g), bool)
+    level = 0
+    while left.any():  # peel fronts with the NumPy filter (signs +1: maximise)
+        idx = np.flatnonzero(left)
+        sub = g[idx]
+        keep = np.array([not any(np.all(sub[j] >= sub[i]) and np.any(sub[j] > sub[i]) for j in range(len(sub)))
+                         for i in range(len(sub))])
+        assert np.all(rank[idx[keep]] == level)
+        left[idx[keep]] = False
+        level += 1
+
+
+# --------------------------------------------------------------------------------------------
+# The front methods on the centred circle: best mean w at total length S is (R/2) sqrt(S^2 - R^2)
+# --------------------------------------------------------------------------------------------
+
+R = 0.3
+
+
+@pytest.fixture(scope="module")
+def circle_problem():
+    return jm.Problem(jm.Circle(R), jm.BoxSpace(), kind="raw", n_points=16,
+                      objectives=[("w_bar", "max"), ("r_max", "min")])
+
+
+def _relative_errors(front):
+    """Each point's shortfall from the closed-form front at its total length, relative to the
+    front's largest manipulability (the value itself vanishes at S = R)."""
+    f = front.objectives
+    s, w = f[:, 1], f[:, 0]
+    true = (R / 2) * np.sqrt(np.maximum(s**2 - R**2, 0))
+    assert np.all(w <= true + 1e-6 * true.max())  # nothing beats the closed form
+    return np.abs(w - true)[s > R] / true.max()
+
+
+@pytest.mark.parametrize("method, kw, max_rel, median_rel", [
+    ("chebyshev", dict(inner="gradient"), 1e-6, 1e-6),
+    ("chebyshev", dict(n_weights=8), 2e-2, 2e-4),
+    ("nsga2", dict(), 5e-2, 1e-2),
+], ids=["chebyshev-lbfgs", "chebyshev-cmaes", "nsga2"])
+def test_front_methods_find_the_circle_front(circle_problem, method, kw, max_rel, median_rel):
+    res = fr.optimize_front(method, circle_problem, seeds=(0, 1), budget=2000, **kw)
+    assert res.n_evals <= 2000 and res.names == ("w_bar", "r_max") and res.senses == ("max", "min")
+    for front in res.fronts:
+        rel = _relative_errors(front)
+        assert len(rel) >= 6
+        assert rel.max() <= max_rel and np.median(rel) <= median_rel
+        # every point is non-dominated, and the hypervolume is that of the points (exact)
+        assert np.all(pareto.nondominated(front.objectives, (1, -1)))
+        assert front.hypervolume == pytest.approx(pareto.hypervolume(front.objectives, (1, -1), res.reference))
+        assert 0 <= front.knee < len(front.objectives)
+
+
+def test_the_hypervolume_is_bounded_by_the_true_fronts(circle_problem):
+    """The area under the closed-form front (an integral) bounds every found front's hypervolume;
+    the L-BFGS batch's front, on the curve, has the staircase area of the curve at its lengths."""
+    ref = (0.0, 1.3)
+    res = fr.optimize_front("chebyshev", circle_problem, seeds=(0,), budget=2000, inner="gradient", reference=ref)
+    s = np.linspace(R, 1.2, 200001)
+    w = (R / 2) * np.sqrt(s**2 - R**2)
+    true_hv = np.trapezoid(w, s) + (1.3 - 1.2) * w[-1]  # the area dominated by the whole curve
+    front = res.fronts[0]
+    assert front.hypervolume <= true_hv * (1 + 1e-9)
+    on_curve = np.stack([(R / 2) * np.sqrt(np.maximum(front.objectives[:, 1] ** 2 - R**2, 0)),
+                         front.objectives[:, 1]], -1)
+    assert front.hypervolume == pytest.approx(pareto.hypervolume(on_curve, (1, -1), ref), rel=1e-9)
+    nsga = fr.optimize_front("nsga2", circle_problem, seeds=(0,), budget=2000, reference=ref)
+    assert 0.8 * true_hv <= nsga.fronts[0].hypervolume <= true_hv
+
+
+def test_objectives_of_a_problem_and_their_errors(circle_problem):
+    a = jnp.asarray(np.random.default_rng(0).uniform(-1, 1, (5, 3)), jnp.float32)
+    f = jax.jit(circle_problem.objective_values)(a)
+    t = jax.jit(circle_problem.terms)(a)
+    np.testing.assert_array_equal(f, np.stack([t.w_bar, t.r_max], -1))
+    composed = circle_problem.replace(objectives=[("dex", "max", {"w_bar": 1.0, "unreach_penalty": -2.0}),
+                                                  ("r_max", "min")])
+    np.testing.assert_allclose(jax.jit(composed.objective_values)(a)[:, 0], t.w_bar - 2 * t.unreach_penalty,
+                               rtol=1e-6)
+    with pytest.raises(ValueError, match="sense"):
+        circle_problem.replace(objectives=[("w_bar", "up"), ("r_max", "min")])
+    with pytest.raises(ValueError, match="'nope'"):
+        circle_problem.replace(objectives=[("nope", "max"), ("r_max", "min")])
+    with pytest.raises(ValueError, match="at least two"):
+        circle_problem.replace(objectives=[("w_bar", "max")])
+    with pytest.raises(ValueError, match="no objectives"):
+        fr.optimize_front("nsga2", jm.problems.paper("ellipse"))
+    with pytest.raises(ValueError, match="too small"):
+        fr.optimize_front("nsga2", circle_problem, budget=50)
+    with pytest.raises(TypeError, match="unknown override"):
+        fr.optimize_front("nsga2", circle_problem, budget=400, popsize=10)
