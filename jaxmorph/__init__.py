@@ -115,3 +115,8 @@ def optimize_front(method, problem, seeds=(0,), budget=None, reference=None, **o
 
 
 __all__ += ["optimize_front", "pareto"]
+
+from jaxmorph import robust  # noqa: E402
+from jaxmorph.robust import RobustProblem, Tolerances, robust_terms, sensitivity  # noqa: E402
+
+__all__ += ["RobustProblem", "Tolerances", "robust", "robust_terms", "sensitivity"]
