@@ -281,7 +281,7 @@ def _check_name(name) -> str:
 
 def _write(text: str, path) -> str:
     if path is not None:
-        from jaxmorph.report import atomic_write
+        from jaxmorph._io import atomic_write
 
         atomic_write(path, text)
     return text

@@ -126,7 +126,7 @@ def plot_front(front, problem, path=None, n_arms: int = 3):
       problem: the problem it was found for (its ``objectives`` name the axes).
       path: where to write the PNG (atomically), if given.
     """
-    from jaxmorph.report import _plt, _save
+    from jaxmorph._io import _plt, _save
 
     _checks.check_int("n_arms", n_arms, minimum=0)
     plt = _plt()

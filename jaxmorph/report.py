@@ -9,18 +9,17 @@ Matplotlib is imported only when a figure is drawn, with the non-interactive Agg
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import io
 import math
 import os
-import secrets
 from pathlib import Path
 from typing import Iterable
 
 import numpy as np
 
 from jaxmorph import experiments as ex
+from jaxmorph._io import _plt, _save, atomic_write  # noqa: F401  (atomic_write re-exported)
 
 __all__ = [
     "atomic_write", "csv_text", "write_csv", "per_seed_name", "write_per_seed", "write_ground_truth",
@@ -48,32 +47,6 @@ FIGURES = {
 
 # ----------------------------------------------------------------------------------------------
 # files
-
-
-def atomic_write(path: str | os.PathLike, data: str | bytes) -> Path:
-    """Write ``data`` to ``path`` atomically: a temporary file in the same folder, flushed and
-    fsynced, then ``os.replace``. On any error (or Ctrl-C) the temporary file is removed and
-    ``path`` keeps its previous content (or stays absent)."""
-    path = Path(path)
-    raw = data.encode("utf-8") if isinstance(data, str) else bytes(data)
-    tmp = path.parent / f".{path.name[:64]}.{secrets.token_hex(8)}.tmp"  # short: any accepted name fits
-    try:  # created with mode 0666, which the kernel narrows by the umask: the usual mode of a new file
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    except OSError as exc:
-        raise OSError(exc.errno, exc.strerror, str(path)) from exc
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(raw)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        if isinstance(exc, OSError) and exc.errno is not None and exc.filename != str(path):  # name the file
-            raise OSError(exc.errno, exc.strerror, str(path)) from exc
-        raise
-    return path
 
 
 def _cell(v) -> str:
@@ -274,22 +247,6 @@ _COLORS = {
     "bo": "tab:brown", "cmaes": "tab:red", "gradient": "tab:cyan", "random": "tab:olive",
 }
 _MARKERS = {"sac": "o", "ddpg": "s", "ppo": "^", "grid": "x", "pso": "D", "bo": "v", "cmaes": "P", "gradient": "*"}
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path) -> Path:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
-    _plt().close(fig)
-    return atomic_write(path, buf.getvalue())
 
 
 def _sd(x, axis: int = 0):
