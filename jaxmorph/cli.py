@@ -271,6 +271,65 @@ def _export(path: str, design, fmt, out) -> int:
     return 0
 
 
+def _front(path: str, objectives, method: str, seeds, budget, out, figure) -> int:
+    """``jaxmorph front``: the Pareto front of a problem file's terms (:func:`jaxmorph.optimize_front`),
+    every seed's non-dominated designs written as CSV, the first seed's front drawn."""
+    import numpy as np
+
+    from jaxmorph import pareto
+    from jaxmorph._io import atomic_write
+    from jaxmorph.cell import DESIGN_NAMES
+    from jaxmorph.methods.front import FRONT_METHODS, optimize_front
+
+    if method not in FRONT_METHODS:
+        _die(f"--method must be one of {', '.join(FRONT_METHODS)}, got {method!r}")
+    pairs = []
+    for item in objectives:
+        name, _, sense = item.partition(":")
+        if sense not in ("max", "min") or not name:
+            _die(f"--objectives takes TERM:max or TERM:min, got {item!r}")
+        pairs.append((name, sense))
+    problem = _load_file(path)
+    try:
+        problem = problem.replace(objectives=pairs)
+    except ValueError as exc:
+        _die(f"--objectives: {exc}")
+    if budget is not None and budget < 1:
+        _die(f"--budget must be >= 1, got {budget}")
+    t0 = time.perf_counter()
+    try:
+        res = optimize_front(method, problem, seeds=seeds, budget=budget)
+    except ValueError as exc:
+        _die(str(exc))
+    elapsed = time.perf_counter() - t0
+    space = problem.space
+    names = [DESIGN_NAMES[i] for i in space.free]
+    print(f"{method} on {problem.name!r} ({path}): objectives " + ", ".join(f"{n} ({s})" for n, s in pairs)
+          + f"; {len(seeds)} seeds x {res.n_evals} evaluations in one jit call: {elapsed:.2f} s (incl. compile)")
+    print(f"hypervolume against the reference point {np.array2string(res.reference, precision=6)} (each objective's "
+          "worst over the fronts, 10% of its range beyond)")
+    lines = ["seed," + ",".join(names) + "," + ",".join(n for n, _ in pairs) + ",knee"]
+    for s, front in zip(seeds, res.fronts):
+        order = np.argsort(front.objectives[:, 0])
+        for i in order:
+            lines.append(f"{s}," + ",".join(f"{front.designs[i, j]:.10g}" for j in space.free) + ","
+                         + ",".join(f"{v:.10g}" for v in front.objectives[i]) + f",{int(i == front.knee)}")
+        k = front.knee
+        print(f"seed {s}: {len(front.objectives)} points, hypervolume {front.hypervolume:.6g}; knee "
+              + "  ".join(f"{n}={front.designs[k, j]:.5f}" for n, j in zip(names, space.free)) + "  "
+              + "  ".join(f"{n}={v:.6g}" for (n, _), v in zip(pairs, front.objectives[k])))
+    out = Path(out) if out is not None else Path(path).with_suffix(".front.csv")
+    try:
+        atomic_write(out, "\n".join(lines) + "\n")
+        print(f"wrote {out}")
+        if figure is not None:
+            pareto.plot_front(res.fronts[0], problem, path=figure)
+            print(f"wrote {figure}")
+    except OSError as exc:
+        _die(_io_error(exc))
+    return 0
+
+
 def _run_file(method: str, path: str, seeds, budget, x64: bool) -> int:
     """``method`` on the problem of a problem file (:mod:`jaxmorph.problem_file`): per seed the BEST
     design, its float64 reward, coverage and the shares lost, and the gap to the ground truth when
@@ -526,6 +585,17 @@ def main(argv=None) -> int:
     p_export.add_argument("--out", default=None, metavar="FILE", help="where to write (default: PROBLEM.xml / .urdf)")
     _add_cache(p_export)
 
+    p_front = sub.add_parser("front", help="the Pareto front of a problem file's terms (NSGA-II or Chebyshev batch)")
+    p_front.add_argument("file", metavar="PROBLEM.toml", help="a problem file (see docs/problem-files.md)")
+    p_front.add_argument("--objectives", nargs="+", required=True, metavar="TERM:SENSE",
+                         help="two or three of the problem's terms, each TERM:max or TERM:min (e.g. w_bar:max r_max:min)")
+    p_front.add_argument("--method", default="nsga2", help="nsga2 (default) or chebyshev")
+    p_front.add_argument("--seeds", nargs="+", default=["1"], help="integer seeds")
+    p_front.add_argument("--budget", type=int, default=None, help="evaluations per seed (default 2000)")
+    p_front.add_argument("--out", default=None, metavar="FILE.csv", help="the fronts as CSV (default: PROBLEM.front.csv)")
+    p_front.add_argument("--figure", default=None, metavar="FILE.png", help="draw the first seed's front here")
+    _add_cache(p_front)
+
     sub.add_parser("methods", help="list the available methods")
 
     p_gt = sub.add_parser("ground-truth", help="true optima and the paper's baselines for ellipse and rectangle")
@@ -575,6 +645,8 @@ def _command(args, argv) -> int:
         return _show(args.file, args.design, args.out)
     if args.command == "export":
         return _export(args.file, args.design, args.format, args.out)
+    if args.command == "front":
+        return _front(args.file, args.objectives, args.method, _seeds(args.seeds), args.budget, args.out, args.figure)
     if args.command == "methods":
         import jaxmorph as jm
 

@@ -176,3 +176,24 @@ def test_objectives_of_a_problem_and_their_errors(circle_problem):
         fr.optimize_front("nsga2", circle_problem, budget=50)
     with pytest.raises(TypeError, match="unknown override"):
         fr.optimize_front("nsga2", circle_problem, budget=400, popsize=10)
+
+
+def test_the_front_command_writes_every_seeds_front_as_csv(tmp_path, capsys):
+    from jaxmorph import cli
+
+    toml = tmp_path / "circle.toml"
+    toml.write_text('[task]\nkind = "circle"\nradius = 0.3\n[reward]\nkind = "raw"\nn_points = 16\n')
+    out, fig = tmp_path / "front.csv", tmp_path / "front.png"
+    code = cli.main(["front", str(toml), "--objectives", "w_bar:max", "r_max:min", "--seeds", "1", "2",
+                     "--budget", "400", "--out", str(out), "--figure", str(fig)])
+    assert code == 0 and fig.stat().st_size > 0
+    rows = np.genfromtxt(out, delimiter=",", names=True)
+    assert set(np.unique(rows["seed"])) == {1.0, 2.0}
+    for s in (1.0, 2.0):
+        r = rows[rows["seed"] == s]
+        f = np.stack([r["w_bar"], r["r_max"]], -1)
+        assert np.all(pareto.nondominated(f, (1, -1))) and r["knee"].sum() == 1
+        np.testing.assert_allclose(r["L1"] + r["L2"], r["r_max"], rtol=1e-9)  # the designs are the points'
+    assert "hypervolume" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        cli.main(["front", str(toml), "--objectives", "w_bar:up", "r_max:min"])

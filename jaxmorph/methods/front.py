@@ -85,31 +85,37 @@ def ranks(g):
     k = g.shape[0]
     dom = dominates_matrix(g)
 
-    def body(i, carry):
-        rank, left = carry
+    def body(carry):
+        i, rank, left = carry
         dominated = jnp.any(dom & left[:, None], 0)
         front = left & ~dominated
-        return jnp.where(front, i, rank), left & ~front
+        return i + 1, jnp.where(front, i, rank), left & ~front
 
-    rank, _ = jax.lax.fori_loop(0, k, body, (jnp.full((k,), k, jnp.int32), jnp.ones((k,), bool)))
+    # peel one front per iteration, until every row has its rank (usually far fewer than k fronts)
+    _, rank, _ = jax.lax.while_loop(lambda c: jnp.any(c[2]), body,
+                                    (jnp.int32(0), jnp.full((k,), k, jnp.int32), jnp.ones((k,), bool)))
     return rank
 
 
 def crowding(g, rank):
     """NSGA-II's crowding distance of each row within its front (ends of a front: inf); each
-    objective's differences are scaled by its range over all rows."""
+    objective's gap between a row's neighbours in its front is scaled by the objective's range over
+    all rows. Neighbours are found by masked minima over all pairs (no sort: faster on a CPU for
+    the population sizes of NSGA-II)."""
     k, m = g.shape
     g = jnp.where(jnp.isfinite(g), g, 0.0)
+    same = (rank[:, None] == rank[None, :]) & ~jnp.eye(k, dtype=bool)
+    idx = jnp.arange(k)
     dist = jnp.zeros((k,), g.dtype)
     for j in range(m):
-        order = jnp.lexsort((g[:, j], rank))
-        v, r = g[order, j], rank[order]
-        span = jnp.maximum(jnp.max(g[:, j]) - jnp.min(g[:, j]), 1e-30)
-        prev_same = jnp.concatenate([jnp.array([False]), r[1:] == r[:-1]])
-        next_same = jnp.concatenate([r[:-1] == r[1:], jnp.array([False])])
-        gap = (jnp.roll(v, -1) - jnp.roll(v, 1)) / span
-        d = jnp.where(prev_same & next_same, gap, jnp.inf)
-        dist = dist.at[order].add(d)
+        v = g[:, j]
+        # the neighbour above: the smallest value above v_i (ties broken by index, as a sort would)
+        above = same & ((v[None, :] > v[:, None]) | ((v[None, :] == v[:, None]) & (idx[None, :] > idx[:, None])))
+        below = same & ((v[None, :] < v[:, None]) | ((v[None, :] == v[:, None]) & (idx[None, :] < idx[:, None])))
+        up = jnp.min(jnp.where(above, v[None, :], jnp.inf), 1)
+        down = jnp.max(jnp.where(below, v[None, :], -jnp.inf), 1)
+        span = jnp.maximum(jnp.max(v) - jnp.min(v), 1e-30)
+        dist = dist + jnp.where(jnp.isfinite(up) & jnp.isfinite(down), (up - down) / span, jnp.inf)
     return dist
 
 
@@ -161,10 +167,10 @@ def _nsga2(cfg: NSGA2Config, generations: int, problem, key):
     pop = jax.random.uniform(k0, (p, d), dtype, -1.0, 1.0)
     g = _signed(problem, pop)
 
+    rank = ranks(g)
+
     def generation(carry, k):
-        pop, g = carry
-        rank = ranks(g)
-        crowd = crowding(g, rank)
+        pop, g, rank, crowd = carry  # the survivors' ranks and crowding, from their selection
         kt, kc, km = jax.random.split(k, 3)
         pairs = jax.random.randint(kt, (2, p, 2), 0, p)  # two tournaments per child pair
 
@@ -185,9 +191,10 @@ def _nsga2(cfg: NSGA2Config, generations: int, problem, key):
         rb = ranks(gb)
         cb = crowding(gb, rb)
         keep = jnp.lexsort((-cb, rb))[:p]
-        return (both[keep], gb[keep]), (kids, gk)
+        return (both[keep], gb[keep], rb[keep], cb[keep]), None
 
-    (pop, g), _ = jax.lax.scan(generation, (pop, g), jax.random.split(key, generations))
+    init = (pop, g, rank, crowding(g, rank))
+    (pop, g, _, _), _ = jax.lax.scan(generation, init, jax.random.split(key, generations))
     return pop, g
 
 
@@ -276,6 +283,11 @@ def _run(method: str, cfg, steps: int, problem, keys):
     return jax.vmap(lambda k: _chebyshev(cfg, registry.get_method(inner), inner_steps, problem, k))(keys)
 
 
+@jax.jit
+def _score(problem, actions):
+    return problem.objective_values(actions), problem.design(actions)
+
+
 def _reference(problem, objectives) -> np.ndarray:
     """A default reference point: each objective's worst value over every seed's front, moved by
     10% of its range (1 where the range is 0) beyond it."""
@@ -337,11 +349,10 @@ def optimize_front(method: str, problem: Problem, seeds=(0,), budget: int | None
     keys = core.keys_from_seeds(seeds)
     seen_a, _ = _run(method, cfg, steps, problem, keys)
     seen_a = np.asarray(seen_a, np.float64)
-    score = jax.jit(lambda p, a: (p.objective_values(a), p.design(a)))
     per_seed = []
     with jax.enable_x64(True):
         for a in seen_a:
-            f, d = score(problem, jnp.asarray(a))
+            f, d = _score(problem, jnp.asarray(a))
             f, d = np.asarray(f, np.float64), np.asarray(d, np.float64)
             keep = pareto.nondominated(f, problem.objective_signs)
             per_seed.append((a[keep], d[keep], f[keep]))

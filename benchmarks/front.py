@@ -1,0 +1,120 @@
+"""Pareto fronts on the paper's ellipse: jaxmorph's NSGA-II (10 seeds in one call) against pymoo's.
+
+Run:  python benchmarks/front.py [--seeds 10] [--budget 2000] [--quick] [--figure docs/figures/front_ellipse.png]
+
+Two objectives of the paper's ellipse (N = 720) over its 2R box: dexterity ``w_bar - D_unr``
+(mean manipulability, less the paper's penalty for unreachable samples), to maximise, and the total
+length ``L1 + L2``, to minimise. Both NSGA-IIs use 40 individuals and the same budget of
+evaluations per seed and the same operators (SBX eta 20, polynomial mutation eta 20); pymoo's
+evaluates our jitted objectives (float32, batched per generation), so the comparison is of the
+optimisers' loops, not of the reward. Our fronts are re-scored in float64, pymoo's kept as our
+float32 objective scored them (a difference of float32 rounding); each front's exact hypervolume is
+taken against one reference point. Printed: the median hypervolume over the seeds
+and the wall times (ours: one compiled call for all seeds, compile shown apart; pymoo: its seeds one
+after another), and how long pymoo takes to reach our median hypervolume, if it does.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(__file__))
+from _common import header  # noqa: E402
+
+import jaxmorph as jm  # noqa: E402
+from jaxmorph import pareto  # noqa: E402
+from jaxmorph.methods import front as fr  # noqa: E402
+
+REFERENCE = (0.0, 1.3)  # dexterity 0, total length 1.3 m (past the box's 1.2 m)
+
+
+def problem():
+    return jm.problems.paper("ellipse", objectives=[("dexterity", "max", {"w_bar": 1.0, "unreach_penalty": -1.0}),
+                                                    ("length", "min", {"r_max": 1.0})])
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--budget", type=int, default=2000)
+    ap.add_argument("--quick", action="store_true", help="3 seeds, budget 800")
+    ap.add_argument("--figure", default=None, help="write the first seed's front here (PNG)")
+    args = ap.parse_args(argv)
+    seeds, budget = (3, 800) if args.quick else (args.seeds, args.budget)
+    print(header())
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+    from pymoo.core.problem import Problem as PymooProblem
+    from pymoo.optimize import minimize
+    import pymoo
+
+    prob = problem()
+    signs = np.asarray(prob.objective_signs)
+    print(f"pymoo {pymoo.__version__}; {seeds} seeds x {budget} evaluations; reference point {REFERENCE}")
+    t0 = time.perf_counter()
+    res = fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=budget, reference=REFERENCE)
+    t_first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    res = fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=budget, reference=REFERENCE)
+    t_ours = time.perf_counter() - t0
+    ours_hv = res.hypervolumes
+
+    objective = jax.jit(prob.objective_values)
+
+    class Ellipse(PymooProblem):
+        def __init__(self):
+            super().__init__(n_var=3, n_obj=2, xl=-1.0, xu=1.0)
+
+        def _evaluate(self, x, out, *a, **k):
+            out["F"] = -np.asarray(objective(jnp.asarray(x, jnp.float32)), np.float64) * signs
+
+    Ellipse()._evaluate(np.zeros((40, 3)), {})  # compile our objective before timing pymoo
+    gens = budget // 40
+    peer_f, peer_t, reach_t = [], [], []
+    target = float(np.median(ours_hv))
+    for s in range(seeds):
+        history = []
+
+        def callback(algorithm, history=history, t_start=[None]):
+            if t_start[0] is None:
+                t_start[0] = time.perf_counter()
+            history.append((time.perf_counter(), -algorithm.opt.get("F") * signs))
+
+        t0 = time.perf_counter()
+        out = minimize(Ellipse(), NSGA2(pop_size=40), ("n_gen", gens), seed=s, verbose=False, callback=callback)
+        peer_t.append(time.perf_counter() - t0)
+        peer_f.append(-np.asarray(out.F, np.float64) * signs)
+        for t, f_gen in history:  # the first generation whose front reaches our median hypervolume
+            if pareto.hypervolume(f_gen, signs, REFERENCE) >= target:
+                reach_t.append(t - t0)
+                break
+    peer_hv = []
+    for f in peer_f:  # pymoo's final fronts, as our float32 objective scored them
+        keep = pareto.nondominated(f, signs)
+        peer_hv.append(pareto.hypervolume(f[keep], signs, REFERENCE))
+    peer_hv = np.asarray(peer_hv)
+    print(f"\n{'':<28} {'median HV':>10} {'min HV':>10} {'max HV':>10} {'wall [s]':>10}")
+    print(f"{'jaxmorph nsga2 (one call)':<28} {np.median(ours_hv):10.6f} {ours_hv.min():10.6f} {ours_hv.max():10.6f} "
+          f"{t_ours:10.3f}   (first call incl. compile {t_first:.2f} s)")
+    print(f"{'pymoo NSGA2 (seed by seed)':<28} {np.median(peer_hv):10.6f} {peer_hv.min():10.6f} {peer_hv.max():10.6f} "
+          f"{sum(peer_t):10.3f}")
+    print(f"pymoo's wall time / ours (same budget, {seeds} seeds): {sum(peer_t) / t_ours:.1f}x")
+    if len(reach_t) == seeds:
+        print(f"pymoo reached our median hypervolume {target:.6f} in {sum(reach_t):.3f} s over the seeds "
+              f"({sum(reach_t) / t_ours:.1f}x ours)")
+    else:
+        print(f"pymoo reached our median hypervolume {target:.6f} in {len(reach_t)} of {seeds} seeds within the budget")
+    print(f"median hypervolume, ours - pymoo's: {np.median(ours_hv) - np.median(peer_hv):+.2e}")
+    if args.figure:
+        pareto.plot_front(res.fronts[0], prob, path=args.figure)
+        print(f"wrote {args.figure}")
+
+
+if __name__ == "__main__":
+    main()
