@@ -71,7 +71,6 @@ from brax.envs.wrappers import training as brax_training
 from jaxmorph import contextual
 from jaxmorph.problem import Problem
 from jaxmorph.problem import paper as _paper
-from jaxmorph.reward import reward_from_terms
 
 __all__ = [
     "MorphologyEnv", "RedrawTaskWrapper", "wrap", "policy_design", "PolicyDesign", "ENV_NAME",
@@ -160,7 +159,7 @@ class MorphologyEnv(Env):
         problem = self.problem_at(idx)
         design = problem.design(action)
         terms = problem.terms(action)
-        reward = reward_from_terms(terms, problem.kind).astype(_DTYPE)
+        reward = problem(action).astype(_DTYPE)  # the problem's own reward (a RobustProblem's, say)
         design = design.astype(_DTYPE)
         metrics = {  # keep what wrappers added (EvalWrapper keeps "reward" there)
             **state.metrics, **{name: design[i] for i, name in enumerate(self.design_names)},
