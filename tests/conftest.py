@@ -75,7 +75,7 @@ _XDIST_GROUPS = {
 }
 _MODULE_GROUPS = {
     "test_rl_common.py", "test_sharding.py", "test_runtime.py", "test_contextual.py", "test_envs.py",
-    "test_ppo.py", "test_gradient.py", "test_grid.py",
+    "test_ppo.py", "test_gradient.py", "test_grid.py", "test_front.py",
 }
 
 

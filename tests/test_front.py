@@ -142,7 +142,8 @@ def test_the_hypervolume_is_bounded_by_the_true_fronts(circle_problem):
     """The area under the closed-form front (an integral) bounds every found front's hypervolume;
     the L-BFGS batch's front, on the curve, has the staircase area of the curve at its lengths."""
     ref = (0.0, 1.3)
-    res = fr.optimize_front("chebyshev", circle_problem, seeds=(0,), budget=2000, inner="gradient", reference=ref)
+    # the seeds and budgets of the test above: its compiled programs are reused
+    res = fr.optimize_front("chebyshev", circle_problem, seeds=(0, 1), budget=2000, inner="gradient", reference=ref)
     s = np.linspace(R, 1.2, 200001)
     w = (R / 2) * np.sqrt(s**2 - R**2)
     true_hv = np.trapezoid(w, s) + (1.3 - 1.2) * w[-1]  # the area dominated by the whole curve
@@ -151,7 +152,7 @@ def test_the_hypervolume_is_bounded_by_the_true_fronts(circle_problem):
     on_curve = np.stack([(R / 2) * np.sqrt(np.maximum(front.objectives[:, 1] ** 2 - R**2, 0)),
                          front.objectives[:, 1]], -1)
     assert front.hypervolume == pytest.approx(pareto.hypervolume(on_curve, (1, -1), ref), rel=1e-9)
-    nsga = fr.optimize_front("nsga2", circle_problem, seeds=(0,), budget=2000, reference=ref)
+    nsga = fr.optimize_front("nsga2", circle_problem, seeds=(0, 1), budget=2000, reference=ref)
     assert 0.8 * true_hv <= nsga.fronts[0].hypervolume <= true_hv
 
 
