@@ -196,28 +196,34 @@ def _load_file(path: str):
         _die(str(exc))
 
 
-def _show(path: str, design, out) -> int:
-    """``jaxmorph show``: draw the cell of a problem file at a design (default: its optimum)."""
+def _full_design(space, design):
+    """``--design`` as a problem file's full design: its values for the design variables (the fixed
+    entries from the space) or the whole design vector; ``None`` stays ``None``."""
     import numpy as np
 
+    if design is None:
+        return None
+    try:
+        values = np.array([float(v) for v in design])
+    except ValueError:
+        _die(f"--design must be numbers, got {design!r}")
+    if values.shape == (space.dim,):
+        full = np.asarray(space.low, np.float64).copy()
+        full[list(space.free)] = values
+        return full
+    if values.shape != (len(space.low),):
+        plural = "" if space.dim == 1 else "s"
+        _die(f"--design takes {space.dim} value{plural} (the design variables) or {len(space.low)} "
+             f"(the full design), got {len(values)}")
+    return values
+
+
+def _show(path: str, design, out) -> int:
+    """``jaxmorph show``: draw the cell of a problem file at a design (default: its optimum)."""
     from jaxmorph import show
 
     problem = _load_file(path)
-    space = problem.space
-    if design is not None:
-        try:
-            values = np.array([float(v) for v in design])
-        except ValueError:
-            _die(f"--design must be numbers, got {design!r}")
-        if values.shape == (space.dim,):
-            full = np.asarray(space.low, np.float64).copy()
-            full[list(space.free)] = values
-            values = full
-        elif values.shape != (len(space.low),):
-            plural = "" if space.dim == 1 else "s"
-            _die(f"--design takes {space.dim} value{plural} (the design variables) or {len(space.low)} "
-                 f"(the full design), got {len(values)}")
-        design = values
+    design = _full_design(problem.space, design)
     out = Path(out) if out is not None else Path(path).with_suffix(".png")
     try:
         show.draw(problem, design, path=out)
@@ -232,8 +238,6 @@ def _show(path: str, design, out) -> int:
 def _export(path: str, design, fmt, out) -> int:
     """``jaxmorph export``: write a problem file's arm at a design as URDF or MJCF
     (:mod:`jaxmorph.export`; default design: the ground-truth optimum, <= 2 design variables)."""
-    import numpy as np
-
     from jaxmorph import export, ground_truth
 
     suffixes = {".urdf": "urdf", ".xml": "mjcf", ".mjcf": "mjcf"}
@@ -242,19 +246,7 @@ def _export(path: str, design, fmt, out) -> int:
     problem = _load_file(path)
     space = problem.space
     if design is not None:
-        try:
-            values = np.array([float(v) for v in design])
-        except ValueError:
-            _die(f"--design must be numbers, got {design!r}")
-        if values.shape == (space.dim,):
-            full = np.asarray(space.low, np.float64).copy()
-            full[list(space.free)] = values
-            values = full
-        elif values.shape != (len(space.low),):
-            plural = "" if space.dim == 1 else "s"
-            _die(f"--design takes {space.dim} value{plural} (the design variables) or {len(space.low)} "
-                 f"(the full design), got {len(values)}")
-        design = values
+        design = _full_design(space, design)
     elif space.dim > 2:
         _die(f"without --design the export is of the ground-truth optimum, which needs at most 2 design variables; "
              f"this problem has {space.dim}: pass --design")
