@@ -498,7 +498,7 @@ def _sensitivity(problem, design, idx):
         d = design.at[at].set(p)
         return _scalar_terms(design_terms(scoring, d), problem.kind)
 
-    return f(design[at]), jax.jacobian(f)(design[at])
+    return f(design[at]), jax.jacfwd(f)(design[at])  # few parameters, many terms: forward mode
 
 
 def sensitivity(design, problem: Problem) -> dict:
