@@ -98,12 +98,7 @@ from jaxmorph.cache import cache_info, disable_cache, enable_cache  # noqa: E402
 
 __all__ += ["cache_info", "disable_cache", "enable_cache"]
 
-from jaxmorph import export  # noqa: E402
-from jaxmorph.export import LoadedArm, load_mjcf, load_urdf  # noqa: E402
-
-__all__ += ["LoadedArm", "export", "load_mjcf", "load_urdf"]
-
-from jaxmorph import pareto  # noqa: E402
+__all__ += ["LoadedArm", "export", "load_mjcf", "load_urdf"]  # loaded on first use (see __getattr__)
 
 
 def optimize_front(method, problem, seeds=(0,), budget=None, reference=None, **overrides):
@@ -115,8 +110,31 @@ def optimize_front(method, problem, seeds=(0,), budget=None, reference=None, **o
 
 
 __all__ += ["optimize_front", "pareto"]
+__all__ += ["RobustProblem", "Tolerances", "robust", "robust_terms", "sensitivity"]  # loaded on first use
 
-from jaxmorph import robust  # noqa: E402
-from jaxmorph.robust import RobustProblem, Tolerances, robust_terms, sensitivity  # noqa: E402
+# Modules that a first run does not need are imported on first use of one of their names, so that
+# `import jaxmorph` stays close to `import jax` (PEP 562).
+_LAZY = {
+    "export": ("jaxmorph.export", None), "LoadedArm": ("jaxmorph.export", "LoadedArm"),
+    "load_mjcf": ("jaxmorph.export", "load_mjcf"), "load_urdf": ("jaxmorph.export", "load_urdf"),
+    "pareto": ("jaxmorph.pareto", None),
+    "robust": ("jaxmorph.robust", None), "RobustProblem": ("jaxmorph.robust", "RobustProblem"),
+    "Tolerances": ("jaxmorph.robust", "Tolerances"), "robust_terms": ("jaxmorph.robust", "robust_terms"),
+    "sensitivity": ("jaxmorph.robust", "sensitivity"),
+}
 
-__all__ += ["RobustProblem", "Tolerances", "robust", "robust_terms", "sensitivity"]
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        module, attr = _LAZY[name]
+        value = importlib.import_module(module)
+        value = value if attr is None else getattr(value, attr)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'jaxmorph' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
