@@ -21,6 +21,9 @@ Public API:
 * problem files (a work-cell problem in TOML, no Python needed): :mod:`jaxmorph.problem_file`
   (``load``, ``loads``);
 * the CPU thread layout (call before JAX starts): :func:`configure_cpu`, :func:`cpu_runtime_info`;
+* a designer network trained through the reward over a family of tasks (loaded on first use):
+  :func:`amortize`, :class:`EllipseFamily`, :class:`RectangleFamily`, :class:`CircleFamily`,
+  :class:`OrderedSpace`, :class:`Designer` (:mod:`jaxmorph.amortize`);
 * JAX's persistent compilation cache: :func:`enable_cache`, :func:`disable_cache`, :func:`cache_info`;
 * pytree dataclasses for a space, task or problem of your own: :mod:`jaxmorph.struct`
   (``@jm.struct.dataclass``; the library's own classes are made with it).
@@ -111,6 +114,7 @@ def optimize_front(method, problem, seeds=(0,), budget=None, reference=None, **o
 
 __all__ += ["optimize_front", "pareto"]
 __all__ += ["RobustProblem", "Tolerances", "robust", "robust_terms", "sensitivity"]  # loaded on first use
+__all__ += ["amortize", "CircleFamily", "Designer", "EllipseFamily", "OrderedSpace", "RectangleFamily"]  # first use
 
 # Modules that a first run does not need are imported on first use of one of their names, so that
 # `import jaxmorph` stays close to `import jax` (PEP 562).
@@ -121,6 +125,9 @@ _LAZY = {
     "robust": ("jaxmorph.robust", None), "RobustProblem": ("jaxmorph.robust", "RobustProblem"),
     "Tolerances": ("jaxmorph.robust", "Tolerances"), "robust_terms": ("jaxmorph.robust", "robust_terms"),
     "sensitivity": ("jaxmorph.robust", "sensitivity"),
+    "amortize": ("jaxmorph.amortize", None), "Designer": ("jaxmorph.amortize", "Designer"),
+    "EllipseFamily": ("jaxmorph.amortize", "EllipseFamily"), "RectangleFamily": ("jaxmorph.amortize", "RectangleFamily"),
+    "CircleFamily": ("jaxmorph.amortize", "CircleFamily"), "OrderedSpace": ("jaxmorph.amortize", "OrderedSpace"),
 }
 
 
