@@ -545,6 +545,9 @@ def warm_lbfgs(problem: Problem, action0, n_evals: int, config=None):
     a0 = jnp.asarray(action0, jnp.result_type(float))
     if a0.shape != (problem.dim,):
         raise ValueError(f"action0 must have shape ({problem.dim},), got {a0.shape}")
+    # the problem's numbers as arrays of the active precision (float64 under jax.enable_x64)
+    problem = jax.tree_util.tree_map(
+        lambda x: jnp.asarray(x, a0.dtype) if jnp.issubdtype(jnp.result_type(x), jnp.floating) else x, problem)
     return _warm_lbfgs_jit(problem, a0, n_evals, config)
 
 
