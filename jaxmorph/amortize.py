@@ -36,9 +36,9 @@ removes the jitter that sampling noise leaves in the weights. The designer's ans
 in float64 (:func:`jaxmorph.ground_truth.score`) against each task's own optimum.
 
 Where the optimum moves discontinuously across a family (two regimes of design whose rewards cross),
-a continuous network cannot follow the jump: it is accurate away from the switch and draws a
-steep but continuous transition across it, so the tasks near the switch get designs between the
-two regimes (``docs/amortize.md`` shows one).
+gradient ascent only moves each task's answer locally: the designer measured in ``docs/amortize.md``
+follows one regime across the whole family, exact where that regime is the best and short of the
+optimum by the regimes' difference where the other one is.
 """
 
 from __future__ import annotations
