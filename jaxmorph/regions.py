@@ -36,6 +36,9 @@ arc-length steps: open, ``n`` points from the first vertex to the last, both inc
 :class:`~jaxmorph.tasks.Rectangle`). ``band()`` is its exact radial extent and
 ``mean_sq_radius()`` the exact arc-length mean of ``|p|^2``.
 
+:class:`Spline` ``(control_points, closed=False)`` is the uniform Catmull-Rom spline through its
+control points (C1), resampled by arc length like a polyline, with analytic tangents.
+
 All are pytrees: their sizes, vertices and centre are leaves (``sampling`` and ``closed`` are
 static), and everything here is jit-able, so :class:`~jaxmorph.cell.ArmSpace` problems shift
 them to a moving base with ``task.replace(center=...)``.
@@ -43,6 +46,7 @@ them to a moving base with ``task.replace(center=...)``.
 
 from __future__ import annotations
 
+import functools
 from typing import Any, ClassVar
 
 import jax
@@ -53,7 +57,7 @@ from jaxmorph import _checks
 from jaxmorph import _struct as struct
 from jaxmorph.tasks import DEFAULT_N_POINTS, Task, _check_center, _check_n, _leaf, _set
 
-__all__ = ["DiscRegion", "AnnulusRegion", "RectangleRegion", "PolygonRegion", "Polyline", "SAMPLINGS"]
+__all__ = ["DiscRegion", "AnnulusRegion", "RectangleRegion", "PolygonRegion", "Polyline", "Spline", "SAMPLINGS"]
 
 #: Accepted values of a region's ``sampling``.
 SAMPLINGS = ("grid", "halton")
@@ -559,3 +563,214 @@ class Polyline(Task):
     def params(self):
         return jnp.stack(self.band(), -1)
 
+
+
+# ------------------------------------------------------------------------------------------------
+# Splines.
+# ------------------------------------------------------------------------------------------------
+
+# Gauss-Legendre nodes and weights on [0, 1] (8 points: exact for polynomials of degree 15)
+_GL_X = 0.5 * (np.polynomial.legendre.leggauss(8)[0] + 1.0)
+_GL_W = 0.5 * np.polynomial.legendre.leggauss(8)[1]
+#: Sub-intervals per spline segment of the arc-length table.
+_SPLINE_SUB = 16
+
+
+def _catmull_rom_coeffs(p, closed):
+    """The cubic coefficients ``(S, 4, 2)`` of the uniform Catmull-Rom segments through ``p``
+    ``(V, 2)``: ``C(u) = c0 + c1 u + c2 u^2 + c3 u^3`` on segment ``i`` (from ``p_i`` to
+    ``p_{i+1}``), ``u`` in [0, 1]."""
+    if closed:
+        ext = jnp.concatenate([p[-1:], p, p[:2]], 0)
+    else:
+        ext = jnp.concatenate([2 * p[:1] - p[1:2], p, 2 * p[-1:] - p[-2:-1]], 0)
+    p0, p1, p2, p3 = ext[:-3], ext[1:-2], ext[2:-1], ext[3:]
+    return jnp.stack([p1, 0.5 * (p2 - p0), p0 - 2.5 * p1 + 2 * p2 - 0.5 * p3, 0.5 * (3 * (p1 - p2) + p3 - p0)], 1)
+
+
+def _cr_eval(c, u):
+    """Points and derivatives ``(..., 2)`` of segments' coefficients ``c`` ``(..., 4, 2)`` at ``u`` ``(...)``."""
+    u = u[..., None]
+    pos = c[..., 0, :] + u * (c[..., 1, :] + u * (c[..., 2, :] + u * c[..., 3, :]))
+    vel = c[..., 1, :] + u * (2 * c[..., 2, :] + 3 * u * c[..., 3, :])
+    return pos, vel
+
+
+def _speed(c, u):
+    v = _cr_eval(c, u)[1]
+    return jnp.sqrt(jnp.sum(v * v, -1))
+
+
+def _arc_table(c):
+    """Cumulative arc length ``(S * K + 1,)`` at the sub-interval ends of every segment."""
+    k = _SPLINE_SUB
+    x, w = jnp.asarray(_GL_X, c.dtype), jnp.asarray(_GL_W, c.dtype)
+    u = (jnp.arange(k, dtype=c.dtype)[:, None] + x[None, :]) / k  # (K, 8)
+    sp = _speed(c[:, None, None], u[None])  # (S, K, 8)
+    pieces = jnp.sum(sp * w, -1).reshape(-1) / k
+    return jnp.concatenate([jnp.zeros((1,), c.dtype), jnp.cumsum(pieces)])
+
+
+def _spline_locate(c, n, closed):
+    """Each of the ``n`` equal-arc-length samples' segment and parameter ``u`` (Newton on the arc
+    length from the table, 4 steps)."""
+    k = _SPLINE_SUB
+    table = _arc_table(c)
+    total = table[-1]
+    idx = jnp.arange(n, dtype=c.dtype)
+    s = idx * total / n if closed else idx * total / (n - 1)
+    j = jnp.clip(jnp.searchsorted(table, s, side="right", method="compare_all") - 1, 0, table.shape[0] - 2)
+    seg, sub = j // k, j % k
+    a = sub.astype(c.dtype) / k  # the sub-interval's start (in u)
+    cs = c[seg]
+    x, w = jnp.asarray(_GL_X, c.dtype), jnp.asarray(_GL_W, c.dtype)
+    frac = (s - table[j]) / jnp.maximum(table[j + 1] - table[j], jnp.finfo(c.dtype).tiny)
+    def newton(_, u):  # the arc length from the sub-interval's start to u, by Gauss-Legendre on [a, u]
+        h = u - a
+        partial = h * jnp.sum(_speed(cs[:, None], a[:, None] + h[:, None] * x) * w, -1)
+        sp = _speed(cs, u)
+        return jnp.clip(u - (table[j] + partial - s) / jnp.maximum(sp, jnp.finfo(c.dtype).tiny), a, a + 1.0 / k)
+
+    return seg, jax.lax.fori_loop(0, 4, newton, a + frac / k)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _spline_sample(p, n, closed):
+    """The ``n`` samples and unit tangents ``(..., n, 2)`` of splines through ``p`` ``(..., V, 2)``
+    (compiled once per shape: eagerly, its many small operations would each compile)."""
+
+    def one(p):
+        c = _catmull_rom_coeffs(p, closed)
+        seg, u = _spline_locate(c, n, closed)
+        pts, v = _cr_eval(c[seg], u)
+        if not closed:
+            pts = pts.at[-1].set(p[-1]).at[0].set(p[0])
+        norm = jnp.sqrt(jnp.sum(v * v, -1, keepdims=True))
+        return pts, v / jnp.where(norm > 0, norm, 1.0)
+
+    return jnp.vectorize(one, signature="(v,d)->(n,d),(n,d)")(p)
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _spline_extent(p, closed):
+    """``(min |C|, max |C|, arc-length mean of |C|^2, length)`` ``(..., 4)`` of splines through ``p``."""
+
+    def one(p):
+        c = _catmull_rom_coeffs(p, closed)
+        m = 64
+        u = jnp.broadcast_to(jnp.arange(m + 1, dtype=p.dtype) / m, (c.shape[0], m + 1))
+        cc = jnp.broadcast_to(c[:, None], (c.shape[0], m + 1) + c.shape[1:])
+
+        def f(u):
+            pos, vel = _cr_eval(cc, u)
+            acc = 2 * cc[..., 2, :] + 6 * u[..., None] * cc[..., 3, :]
+            return (jnp.sum(pos * pos, -1), 2 * jnp.sum(pos * vel, -1),
+                    2 * (jnp.sum(vel * vel, -1) + jnp.sum(pos * acc, -1)))
+
+        def refine(u, sign):  # Newton steps toward the local minima (sign 1) or maxima (-1) of |C|^2
+            def body(_, u):
+                _, g, h = f(u)
+                h = sign * h
+                step = jnp.where(h > 0, sign * g / jnp.where(h > 0, h, 1.0), 0.0)
+                return jnp.clip(u - jnp.clip(step, -1.0 / m, 1.0 / m), 0.0, 1.0)
+
+            return jax.lax.fori_loop(0, 6, body, u)
+
+        r2 = f(u)[0]
+        lo = jnp.minimum(jnp.min(r2), jnp.min(f(refine(u, 1.0))[0]))
+        hi = jnp.maximum(jnp.max(r2), jnp.max(f(refine(u, -1.0))[0]))
+        k = _SPLINE_SUB
+        x, w = jnp.asarray(_GL_X, p.dtype), jnp.asarray(_GL_W, p.dtype)
+        uq = ((jnp.arange(k, dtype=p.dtype)[:, None] + x[None, :]) / k)[None]
+        pos, vel = _cr_eval(c[:, None, None], uq)
+        sp = jnp.sqrt(jnp.sum(vel * vel, -1))
+        length = jnp.sum(sp * w) / k
+        msr = jnp.sum(sp * jnp.sum(pos * pos, -1) * w) / jnp.sum(sp * w)
+        return jnp.stack([jnp.sqrt(lo), jnp.sqrt(hi), msr, length])
+
+    return jnp.vectorize(one, signature="(v,d)->(k)")(p)
+
+
+@struct.dataclass(eq=False)
+class Spline(Task):
+    """A smooth path through ``control_points + center`` (``(..., V, 2)``; ``V >= 2``, ``V >= 3``
+    when ``closed``): the uniform Catmull-Rom spline, which passes through every control point
+    with a continuous tangent (C1), its piece from ``p_i`` to ``p_{i+1}`` the cubic with
+    tangents ``(p_{i+1} - p_{i-1}) / 2`` at its ends. An open spline's end pieces use the
+    reflected points ``2 p_0 - p_1`` and ``2 p_{V-1} - p_{V-2}``; a closed one wraps around.
+
+    Sampled by arc length, as :class:`Polyline` (open: ``n`` points from the first control point
+    to the last, both included; closed: ``n`` points at ``k P / n``): a table of the arc length
+    at 16 sub-intervals per piece, each by 8-point Gauss-Legendre quadrature of the speed
+    ``|C'(u)|``, then four Newton steps on the arc length per sample (equal spacing to about
+    1e-12 of the length in float64). ``tangents(n)`` are the analytic ``C'(u) / |C'(u)|``.
+    ``band()`` is the radial extent (a dense scan of ``|C|^2`` refined by Newton steps) and
+    ``mean_sq_radius()`` the arc-length mean of ``|p|^2`` (by the same quadrature).
+    """
+
+    control_points: Any
+    closed: bool = struct.static(False)
+    center: Any = None
+    kind_index: ClassVar[int] = 3
+
+    def __post_init__(self):
+        if not isinstance(self.closed, (bool, np.bool_)):
+            raise TypeError(f"closed must be True or False, got {self.closed!r}")
+        v = self.control_points
+        minimum = 3 if self.closed else 2
+        if _checks.is_concrete(v):
+            arr = _checks.as_float_array("control_points", v)
+            if arr.ndim < 2 or arr.shape[-1] != 2 or arr.shape[-2] < minimum:
+                raise ValueError(f"control_points must have shape (..., V, 2) with V >= {minimum} "
+                                 f"({'closed' if self.closed else 'open'} spline), got shape {arr.shape}")
+            _checks.check_finite("control_points", arr)
+            ring = np.concatenate([arr, arr[..., :1, :]], -2) if self.closed else arr
+            if np.any(np.linalg.norm(np.diff(ring, axis=-2), axis=-1) == 0):
+                raise ValueError("control_points: consecutive points must differ"
+                                 + (" (and the last must not repeat the first of a closed spline)" if self.closed else "")
+                                 + f", got {arr.tolist() if arr.size <= 12 else 'shape ' + str(arr.shape)}")
+            v = _leaf(arr)
+        _set(self, control_points=v, center=_check_center(self.center))
+        try:
+            self.batch_shape
+        except ValueError:
+            raise ValueError(f"Spline: control_points (..., V, 2) and center (..., 2) must broadcast together, got "
+                             f"shapes {jnp.shape(self.control_points)} and {jnp.shape(self.center)}") from None
+
+    @property
+    def batch_shape(self):
+        shapes = [jnp.shape(self.control_points)[:-2]]
+        if self.center is not None:
+            shapes.append(jnp.shape(self.center)[:-1])
+        return jnp.broadcast_shapes(*shapes)
+
+    def _points(self):
+        v = jnp.asarray(self.control_points)
+        return v if self.center is None else v + jnp.asarray(self.center)[..., None, :]
+
+    def sample(self, n=DEFAULT_N_POINTS):
+        n = _check_n(n)
+        if not self.closed and n < 2:
+            raise ValueError(f"n_points must be >= 2 for an open Spline (both ends are samples), got {n}")
+        return _spline_sample(self._points(), n, self.closed)[0]
+
+    def tangents(self, n=DEFAULT_N_POINTS):
+        """The unit tangents ``C'(u) / |C'(u)|`` at the ``n`` samples (direction of travel)."""
+        n = _check_n(n)
+        if not self.closed and n < 2:
+            raise ValueError(f"n_points must be >= 2 for an open Spline (both ends are samples), got {n}")
+        return _spline_sample(self._points(), n, self.closed)[1]
+
+    def length(self):
+        """The path's length (metres; the perimeter when closed)."""
+        return _spline_extent(self._points(), self.closed)[..., 3]
+
+    def band(self):
+        e = _spline_extent(self._points(), self.closed)
+        return e[..., 0], e[..., 1]
+
+    def mean_sq_radius(self):
+        return _spline_extent(self._points(), self.closed)[..., 2]
+
+    def params(self):
+        return jnp.stack(self.band(), -1)
