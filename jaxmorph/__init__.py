@@ -4,15 +4,16 @@ Public API:
 
 * tasks: :class:`Circle`, :class:`Ellipse`, :class:`Rectangle`, :class:`Points`; areas and paths
   (:mod:`jaxmorph.regions`): :class:`DiscRegion`, :class:`AnnulusRegion`, :class:`RectangleRegion`,
-  :class:`PolygonRegion`, :class:`Polyline`;
+  :class:`PolygonRegion`, :class:`Polyline`, :class:`Spline`;
 * the reward: :func:`reward`, :func:`reward_terms`, :func:`reward_checked`, :class:`Weights`;
 * kinematics: :mod:`jaxmorph.kinematics`;
 * design spaces: :class:`BoxSpace`, :class:`PhiSpace`; problems: :class:`Problem`,
   :mod:`jaxmorph.problems`;
 * methods: :func:`optimize`, :func:`sweep`, :func:`available`, :func:`get_method`, :class:`Result`;
 * n-link planar arms (kinematics, DLS IK, reward, :class:`NLinkSpace`): :mod:`jaxmorph.arms`;
-* a 2R arm in a work cell (joint limits, elbow branch, base placement, obstacles):
-  :class:`ArmSpace` (:mod:`jaxmorph.cell`), :class:`Scene` of :class:`Disc`, :class:`Polygon`,
+* an arm in a work cell (joint limits, elbow branch, base placement, obstacles; for n >= 3 links
+  self-collision and tool orientation, :mod:`jaxmorph.nlink_cell`): :class:`ArmSpace`
+  (:mod:`jaxmorph.cell`), :class:`Scene` of :class:`Disc`, :class:`Polygon`,
   :class:`HalfPlane` (:mod:`jaxmorph.scene`);
 * design criteria beyond Yoshikawa (1/kappa, sigma_min, task-direction speed and force; mean, min,
   smooth minimum, CVaR) and composed rewards: :class:`Criterion` (:mod:`jaxmorph.criteria`);
@@ -37,7 +38,7 @@ from jaxmorph.reward import REWARD_KINDS, Terms, Weights, reward, reward_checked
 from jaxmorph.spaces import BoxSpace, PhiSpace
 from jaxmorph.tasks import DEFAULT_N_POINTS, Circle, Ellipse, Points, Rectangle, Task
 from jaxmorph import regions
-from jaxmorph.regions import AnnulusRegion, DiscRegion, PolygonRegion, Polyline, RectangleRegion
+from jaxmorph.regions import AnnulusRegion, DiscRegion, PolygonRegion, Polyline, RectangleRegion, Spline
 
 __version__ = "0.1.0"
 
@@ -56,6 +57,7 @@ __all__ = [
     "REWARD_KINDS",
     "Rectangle",
     "RectangleRegion",
+    "Spline",
     "Task",
     "Terms",
     "Weights",
@@ -77,11 +79,11 @@ from jaxmorph.arms import NLinkSpace  # noqa: E402
 
 __all__ += ["NLinkSpace", "arms"]
 
-from jaxmorph import cell, scene  # noqa: E402
+from jaxmorph import cell, nlink_cell, scene  # noqa: E402
 from jaxmorph.cell import ArmSpace  # noqa: E402
 from jaxmorph.scene import Disc, HalfPlane, Polygon, Scene  # noqa: E402
 
-__all__ += ["ArmSpace", "Disc", "HalfPlane", "Polygon", "Scene", "cell", "scene"]
+__all__ += ["ArmSpace", "Disc", "HalfPlane", "Polygon", "Scene", "cell", "nlink_cell", "scene"]
 
 from jaxmorph import criteria, dynamics  # noqa: E402
 from jaxmorph.criteria import Criterion  # noqa: E402

@@ -1,5 +1,7 @@
 """A 2R arm in a real cell: joint limits, the elbow branch, base placement, joint offsets, link
-capsules and obstacles, as a design space every method optimises unchanged.
+capsules and obstacles, as a design space every method optimises unchanged. (Given n >= 3 link
+lengths, :class:`ArmSpace` is an n-link cell, with self-collision and tool orientation:
+:mod:`jaxmorph.nlink_cell`.)
 
 :class:`ArmSpace` is a :class:`~jaxmorph.spaces.Space`. Its design is the vector
 ``(L1, L2, base_x, base_y, base_angle, offset1, offset2)``; each entry is fixed (a number) or a
@@ -66,6 +68,11 @@ __all__ = ["ArmSpace", "CellTerms", "BRANCHES", "DESIGN_NAMES", "STATUS_NAMES", 
 DESIGN_NAMES = ("L1", "L2", "base_x", "base_y", "base_angle", "offset1", "offset2")
 #: Accepted values of ``branch``.
 BRANCHES = ("up", "down", "best")
+
+# The n-link pipeline (jaxmorph.nlink_cell) registers its entry points here when it is imported
+# (jaxmorph/__init__ imports it). This module cannot import it: it builds on jaxmorph.arms, which
+# imports jaxmorph.problem, which imports this module.
+_NLINK: dict = {}
 
 
 class CellTerms(NamedTuple):
@@ -307,14 +314,22 @@ class ArmSpace(Space):
       offsets: each joint's offset (radians: ``theta_i = q_i + offset_i``), fixed or bounded;
         default 0.
       limits: joint limits ``[q_min, q_max]`` (radians) per joint, ``None`` for a free joint:
-        ``None`` (both free) or a sequence of two entries, each ``None`` or ``(q_min, q_max)``.
+        ``None`` (all free) or a sequence of one entry per joint, each ``None`` or ``(q_min, q_max)``.
       radius: the links' capsule radius in metres (>= 0).
       scene: a :class:`~jaxmorph.scene.Scene` of obstacles and the clearance; default none.
       branch: ``"up"`` (the paper's), ``"down"`` or ``"best"`` (see the module doc).
       pipeline: ``"auto"`` (the fast path where it applies) or ``"points"`` (every point solved,
         always; for checks and benchmarks).
+      orientation: for n >= 3 links only: ``None`` (a position task), a fixed world angle of the
+        last link (radians), or ``"tangent"`` (the path's direction plus ``orientation_offset``).
+      rotation_length: the characteristic length (metres, > 0) weighing the tool angle against
+        position in the n-link IK and manipulability (default 0.1 m).
+      ik: the n-link IK's :class:`~jaxmorph.arms.IKConfig` (default ``IKConfig()``).
 
-    Bad values raise ValueError naming the argument.
+    ``lengths`` with ``n >= 3`` entries makes an n-link cell (:mod:`jaxmorph.nlink_cell`: the
+    design ``(L1..Ln, base_x, base_y, base_angle, offset1..offsetn)``, ``space.design_names``, one
+    offset and one limit per joint, self-collision of non-adjacent links, optional tool
+    orientation); with two it is the 2R arm above. Bad values raise ValueError naming the argument.
     """
 
     low: Any
@@ -326,18 +341,29 @@ class ArmSpace(Space):
     limited: tuple = struct.field(pytree_node=False)
     branch: str = struct.field(pytree_node=False)
     fast_path: bool = struct.field(pytree_node=False)
+    n: int = struct.field(pytree_node=False)  #: number of links
+    orientation: Any = struct.field(pytree_node=False)  #: None, "fixed" or "tangent" (n >= 3)
+    tool_angle: float = struct.field(pytree_node=False)  #: the fixed angle, or the tangent's offset [rad]
+    rotation_length: float = struct.field(pytree_node=False)  #: weighs rotation against translation [m]
+    ik: Any = struct.field(pytree_node=False)  #: the n-link IK's settings (:class:`~jaxmorph.arms.IKConfig`)
 
     def __init__(self, lengths=None, base=None, base_angle=None, offsets=None, limits=None, radius=0.0,
-                 scene: Scene | None = None, branch: str = "up", pipeline: str = "auto"):
+                 scene: Scene | None = None, branch: str = "up", pipeline: str = "auto", orientation=None,
+                 orientation_offset=0.0, rotation_length=0.1, ik=None):
+        n = _n_links(lengths)
         rows = np.concatenate([
-            _bounds("lengths", lengths, ((0.05, 0.60), (0.05, 0.60)), 2),
+            _bounds("lengths", lengths, ((0.05, 0.60), (0.05, 0.60)), n),
             _bounds("base", base, 0.0, 2),
             _bounds("base_angle", base_angle, 0.0, 1),
-            _bounds("offsets", offsets, 0.0, 2),
+            _bounds("offsets", offsets, 0.0, n),
         ])
-        if np.any(rows[:2, 0] < MIN_LENGTH) or np.any(rows[:2, 1] > MAX_LENGTH):
-            raise ValueError(f"lengths must lie in [{MIN_LENGTH:g}, {MAX_LENGTH:g}] m, got {rows[:2].tolist()}")
-        lim, limited = _limits(limits)
+        if np.any(rows[:n, 0] < MIN_LENGTH) or np.any(rows[:n, 1] > MAX_LENGTH):
+            raise ValueError(f"lengths must lie in [{MIN_LENGTH:g}, {MAX_LENGTH:g}] m, got {rows[:n].tolist()}")
+        lim, limited = _limits(limits, n)
+        mode, tool_angle = _orientation(orientation, orientation_offset, n)
+        _checks.check_positive_finite("rotation_length", rotation_length)
+        if ik is not None or n >= 3:  # the n-link IK's settings (unused by 2R)
+            ik = _NLINK["ik_config"](ik)
         _checks.check_nonnegative_finite("radius", radius)
         scene = Scene() if scene is None else scene
         if not isinstance(scene, Scene):
@@ -348,22 +374,38 @@ class ArmSpace(Space):
         if not free:
             raise ValueError("an ArmSpace needs at least one design variable (a (low, high) pair), got none")
         # the fast path: base fixed at the origin, joint 1 free, no obstacles (decided here, statically)
-        invariant = bool(np.all(rows[2:4] == 0)) and not limited[0] and not scene.obstacles and pipeline == "auto"
+        invariant = (bool(np.all(rows[2:4] == 0)) and not limited[0] and not scene.obstacles and pipeline == "auto"
+                     and n == 2)
         values = dict(low=rows[:, 0], high=rows[:, 1], limits=lim, radius=np.float64(radius), scene=scene,
-                      free=free, limited=limited, branch=branch, fast_path=invariant)
+                      free=free, limited=limited, branch=branch, fast_path=invariant, n=n, orientation=mode,
+                      tool_angle=tool_angle, rotation_length=float(rotation_length), ik=ik)
         for k, v in values.items():
             object.__setattr__(self, k, v)
 
     def __repr__(self):
-        names = [DESIGN_NAMES[i] for i in self.free]
-        return f"ArmSpace(variables={names}, limited={self.limited}, branch={self.branch!r}, scene={len(self.scene.obstacles)} obstacles)"
+        names = [self.design_names[i] for i in self.free]
+        extra = f"n={self.n}, " if self.n != 2 else ""
+        return (f"ArmSpace({extra}variables={names}, limited={self.limited}, branch={self.branch!r}, "
+                f"scene={len(self.scene.obstacles)} obstacles)")
+
+    @property
+    def design_names(self) -> tuple[str, ...]:
+        """The entries of a design, in order: :data:`DESIGN_NAMES` for 2 links,
+        :func:`jaxmorph.nlink_cell.design_names` for n."""
+        if self.n == 2:
+            return DESIGN_NAMES
+        return _NLINK["design_names"](self.n)
+
+    @property
+    def n_links(self) -> int:
+        return self.n
 
     @property
     def dim(self) -> int:
         return len(self.free)
 
     def _full(self, action):
-        a = jnp.zeros(jnp.shape(action)[:-1] + (len(DESIGN_NAMES),), jnp.result_type(action, float))
+        a = jnp.zeros(jnp.shape(action)[:-1] + (len(self.low),), jnp.result_type(action, float))
         return a.at[..., np.array(self.free)].set(action)
 
     def to_design(self, action):
@@ -389,6 +431,8 @@ class ArmSpace(Space):
         return np.array(design, np.float64)  # swapping the links is no symmetry here (limits, base, obstacles)
 
     def problem_terms(self, design, problem) -> CellTerms:
+        if self.n >= 3:
+            return _NLINK["problem_terms"](self, design, problem)
         task = problem.task
         if tuple(task.batch_shape) != ():
             raise ValueError(f"an ArmSpace problem scores one task, but the task is a batch (shape {task.batch_shape})")
@@ -429,11 +473,45 @@ class ArmSpace(Space):
         return jax.tree_util.tree_map(lambda x: x.reshape(batch), out)
 
 
-def _limits(limits) -> tuple[np.ndarray, tuple[bool, bool]]:
+def _n_links(lengths) -> int:
+    """The number of links ``lengths`` gives: one per entry of a sequence (2 for a number or None)."""
+    if not isinstance(lengths, (tuple, list, np.ndarray)) or (isinstance(lengths, np.ndarray) and lengths.ndim == 0):
+        return 2
+    n = len(lengths)
+    if n < 2:
+        raise ValueError(f"lengths must have at least 2 entries (one per link), got {lengths!r}")
+    return n
+
+
+def _orientation(orientation, offset, n):
+    """``(mode, angle)``: ``(None, 0.0)``, ``("fixed", angle)`` or ``("tangent", offset)``."""
+    if orientation is None:
+        if _checks.is_concrete(offset) and float(np.asarray(offset)) != 0.0:
+            raise ValueError(f"orientation_offset needs orientation='tangent', got orientation=None and "
+                             f"orientation_offset={offset!r}")
+        return None, 0.0
+    if n < 3:
+        raise ValueError(f"orientation needs an arm of n >= 3 links (a 2R arm has no freedom left for the tool "
+                         f"angle), got orientation={orientation!r} with {n} links")
+    if isinstance(orientation, str):
+        _checks.check_choice("orientation", orientation, ("tangent",))
+        value = _checks.as_real("orientation_offset", offset)
+        _checks.check_finite("orientation_offset", value)
+        return "tangent", value
+    value = _checks.as_real("orientation", orientation)
+    _checks.check_finite("orientation", value)
+    if float(np.asarray(offset)) != 0.0:
+        raise ValueError(f"orientation_offset goes with orientation='tangent', got orientation={orientation!r} "
+                         f"(a fixed angle) and orientation_offset={offset!r}")
+    return "fixed", value
+
+
+def _limits(limits, n: int = 2) -> tuple[np.ndarray, tuple[bool, ...]]:
     if limits is None:
-        limits = (None, None)
-    if not isinstance(limits, (tuple, list)) or len(limits) != 2:
-        raise ValueError(f"limits must be None or two entries (one per joint), each None or (q_min, q_max), got {limits!r}")
+        limits = (None,) * n
+    if not isinstance(limits, (tuple, list)) or len(limits) != n:
+        raise ValueError(f"limits must be None or {n} entries (one per joint), each None or (q_min, q_max), got "
+                         f"{limits!r}")
     rows, limited = [], []
     for i, row in enumerate(limits):
         if row is None:
@@ -489,13 +567,16 @@ def sample_status(problem, design) -> dict:
     if not isinstance(space, ArmSpace):
         raise TypeError(f"problem must have an ArmSpace, got {type(space).__name__}")
     design = _checks.as_float_array("design", design)
-    if design.shape != (len(DESIGN_NAMES),):
-        raise ValueError(f"design must be a full design {DESIGN_NAMES} of shape (7,), got shape {design.shape}")
+    names = space.design_names
+    if design.shape != (len(names),):
+        raise ValueError(f"design must be a full design {names} of shape ({len(names)},), got shape {design.shape}")
     _checks.check_finite("design", design)
-    fixed = np.setdiff1d(np.arange(len(DESIGN_NAMES)), space.free)
+    fixed = np.setdiff1d(np.arange(len(names)), space.free)
     if not np.allclose(design[fixed], space.low[fixed], rtol=0, atol=1e-9):
-        raise ValueError(f"design: its fixed entries {[DESIGN_NAMES[i] for i in fixed]} must be the space's "
+        raise ValueError(f"design: its fixed entries {[names[i] for i in fixed]} must be the space's "
                          f"{space.low[fixed].tolist()}, got {design[fixed].tolist()}")
+    if space.n >= 3:
+        return _NLINK["sample_status"](problem, design)
     with jax.enable_x64(True):
         terms, code, joints, points = _status(problem, jnp.asarray(design))
         return dict(points=np.asarray(points, np.float64), joints=np.asarray(joints, np.float64),

@@ -270,7 +270,6 @@ def _front(path: str, objectives, method: str, seeds, budget, out, figure) -> in
 
     from jaxmorph import pareto
     from jaxmorph._io import atomic_write
-    from jaxmorph.cell import DESIGN_NAMES
     from jaxmorph.methods.front import FRONT_METHODS, optimize_front
 
     if method not in FRONT_METHODS:
@@ -295,7 +294,7 @@ def _front(path: str, objectives, method: str, seeds, budget, out, figure) -> in
         _die(str(exc))
     elapsed = time.perf_counter() - t0
     space = problem.space
-    names = [DESIGN_NAMES[i] for i in space.free]
+    names = [space.design_names[i] for i in space.free]
     print(f"{method} on {problem.name!r} ({path}): objectives " + ", ".join(f"{n} ({s})" for n, s in pairs)
           + f"; {len(seeds)} seeds x {res.n_evals} evaluations in one jit call: {elapsed:.2f} s (incl. compile)")
     print(f"hypervolume against the reference point {np.array2string(res.reference, precision=6)} (each objective's "
@@ -331,18 +330,19 @@ def _run_file(method: str, path: str, seeds, budget, x64: bool) -> int:
     import numpy as np
 
     from jaxmorph import ground_truth
-    from jaxmorph.cell import DESIGN_NAMES, ArmSpace
+    from jaxmorph.cell import ArmSpace
 
     problem = _load_file(path)
     space: ArmSpace = problem.space
     res, t_run = _optimize(method, problem, seeds, budget, x64)
-    units = ["m"] * 4 + ["rad"] * 3
+    design_names = space.design_names
+    units = ["m"] * (space.n + 2) + ["rad"] * (space.n + 1)
     print(f"{method} on {problem.name!r} ({path}): {problem.task!r}, reward {problem.kind!r}, "
           f"n_points {problem.n_points}; {len(seeds)} seeds x {res.n_evals} evaluations in one jit call "
           f"({'float64' if x64 else 'float32'}): {t_run:.2f} s (incl. compile)")
-    fixed = [i for i in range(len(DESIGN_NAMES)) if i not in space.free]
+    fixed = [i for i in range(len(design_names)) if i not in space.free]
     if fixed:
-        print("fixed: " + "  ".join(f"{DESIGN_NAMES[i]}={space.low[i]:g} {units[i]}" for i in fixed))
+        print("fixed: " + "  ".join(f"{design_names[i]}={space.low[i]:g} {units[i]}" for i in fixed))
     actions = np.asarray(res.best_action, np.float64)
     gt = None
     if len(space.effective_dims) <= 2:
@@ -354,7 +354,7 @@ def _run_file(method: str, path: str, seeds, budget, x64: bool) -> int:
         a = jnp.asarray(actions)
         terms = jax.tree_util.tree_map(np.asarray, jax.jit(lambda p, x: p.terms(x))(problem, a))
         designs = np.asarray(problem.design(a), np.float64)
-    cols = [f"{DESIGN_NAMES[i]} [{units[i]}]" for i in space.free]
+    cols = [f"{design_names[i]} [{units[i]}]" for i in space.free]
     width = max(10, *(len(c) for c in cols))
     extra = [c.name for c in problem.criteria]
     if problem.dynamics is not None:
@@ -362,7 +362,7 @@ def _run_file(method: str, path: str, seeds, budget, x64: bool) -> int:
     if gt is not None:
         opt = float(rewards[0])
         print(f"ground truth (dense grid + zoom in float64, {gt.n_evals} evaluations, {how}): "
-              + "  ".join(f"{DESIGN_NAMES[i]}={designs[0, i]:.5f} {units[i]}" for i in space.free)
+              + "  ".join(f"{design_names[i]}={designs[0, i]:.5f} {units[i]}" for i in space.free)
               + f"  reward={opt:.6f}  coverage={terms.coverage[0]:.4f}")
         rewards, designs = rewards[1:], designs[1:]
         gt_extra = {e: terms.criteria[e][0] for e in extra}

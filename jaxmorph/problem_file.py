@@ -8,25 +8,32 @@ schema (every table but ``[task]`` is optional; a key not listed is an error, ne
 
     [task]                           # the path the tip must follow (metres)
     kind = "rectangle"               # circle | ellipse | rectangle | points | disc_region |
-                                     #   annulus_region | rectangle_region | polygon_region | polyline
+                                     #   annulus_region | rectangle_region | polygon_region | polyline |
+                                     #   spline
     width = 0.30                     # circle: radius; ellipse: a, b; rectangle: width, height;
     height = 0.20                    #   points: xy = [[x, y], ...] (optional weights = [w, ...]);
                                      #   disc_region: radius; annulus_region: inner, outer;
                                      #   rectangle_region: width, height; polygon_region and
-                                     #   polyline: vertices = [[x, y], ...] (polyline: closed = false)
+                                     #   polyline: vertices = [[x, y], ...] (polyline: closed = false);
+                                     #   spline: control_points = [[x, y], ...] (closed = false)
     center = [0.25, 0.45]            # optional (not for points), default the origin
     # sampling = "grid"              # regions only: grid | halton [grid]
 
     [arm]                            # the design space (jaxmorph.ArmSpace); defaults in brackets
-    lengths = [[0.05, 0.60], [0.05, 0.60]]  # L1, L2: each a number (fixed) or [low, high] (a design
-                                            #   variable) [the paper's box]
+    lengths = [[0.05, 0.60], [0.05, 0.60]]  # L1 .. Ln (n >= 2 entries: n links), each a number
+                                            #   (fixed) or [low, high] (a design variable) [the
+                                            #   paper's box, 2 links]
     base = [0.0, 0.0]                # base x, y: each a number or [low, high] [the origin]
     base_angle = 0.0                 # a number or [low, high] [0]
-    offsets = [0.0, 0.0]             # joint offsets, each a number or [low, high] [0, 0]
-    limits = [[-3.0, 3.0], "free"]   # per joint [q_min, q_max] or "free" [both free]
-    limits_unit = "rad"              # "rad" or "deg": the unit of limits, base_angle and offsets
+    offsets = [0.0, 0.0]             # joint offsets, one per link, each a number or [low, high] [0]
+    limits = [[-3.0, 3.0], "free"]   # per joint [q_min, q_max] or "free" [all free]
+    limits_unit = "rad"              # "rad" or "deg": the unit of limits, base_angle, offsets and
+                                     #   the orientation's angles
     radius = 0.02                    # the links' capsule radius (metres) [0]
     branch = "up"                    # up | down | best [up]
+    # orientation = "tangent"        # n >= 3 only: a fixed tool angle (a number) or "tangent" [none]
+    # orientation_offset = 0.0       # with "tangent": added to the path's direction [0]
+    # rotation_length = 0.1          # metres weighing the tool angle against position [0.1]
 
     [scene]
     clearance = 0.01                 # metres every link capsule keeps from every obstacle [0]
@@ -95,7 +102,7 @@ from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH
 from jaxmorph.problem import Problem
 from jaxmorph.reward import REWARD_KINDS, Weights
 from jaxmorph.scene import Disc, HalfPlane, Polygon, Scene
-from jaxmorph.regions import SAMPLINGS, AnnulusRegion, DiscRegion, PolygonRegion, Polyline, RectangleRegion
+from jaxmorph.regions import SAMPLINGS, AnnulusRegion, DiscRegion, PolygonRegion, Polyline, RectangleRegion, Spline
 from jaxmorph.tasks import Circle, Ellipse, Points, Rectangle
 
 __all__ = ["load", "loads", "key_lines", "radians"]
@@ -401,9 +408,10 @@ _TASKS = {
     "rectangle_region": (RectangleRegion, ("width", "height")),
     "polygon_region": (PolygonRegion, ("vertices",)),
     "polyline": (Polyline, ("vertices",)),
+    "spline": (Spline, ("control_points",)),
 }
 # the optional keys of each kind (every other kind: center)
-_OPTIONAL = {"points": ("weights",), "polyline": ("closed", "center")}
+_OPTIONAL = {"points": ("weights",), "polyline": ("closed", "center"), "spline": ("closed", "center")}
 _REGION_KINDS = ("disc_region", "annulus_region", "rectangle_region", "polygon_region")
 
 
@@ -430,6 +438,8 @@ def _task(f: _File, doc: dict):
             args["weights"] = [_number(f, x, f"task.weights[{i}]") for i, x in enumerate(w)]
     elif "vertices" in sizes:
         args = {"vertices": _points(f, t["vertices"], "task.vertices", "vertex")}
+    elif "control_points" in sizes:
+        args = {"control_points": _points(f, t["control_points"], "task.control_points")}
     else:
         args = {k: _number(f, t[k], f"task.{k}") for k in sizes}
     if "center" in t:
@@ -443,7 +453,8 @@ def _task(f: _File, doc: dict):
     return _build(f, lambda: cls(**args), {k: f"task.{k}" for k in args}, "task")
 
 
-_ARM_KEYS = ("lengths", "base", "base_angle", "offsets", "limits", "limits_unit", "radius", "branch")
+_ARM_KEYS = ("lengths", "base", "base_angle", "offsets", "limits", "limits_unit", "radius", "branch", "orientation",
+             "orientation_offset", "rotation_length")
 
 
 def _arm(f: _File, doc: dict) -> dict:
@@ -452,9 +463,16 @@ def _arm(f: _File, doc: dict) -> dict:
     unit = _string(f, a.get("limits_unit", "rad"), "arm.limits_unit", ("rad", "deg"))
     angle = radians if unit == "deg" else None
     kw: dict[str, Any] = {}
+    n = 2
+    if "lengths" in a:
+        n = len(_array(f, a["lengths"], "arm.lengths", what="entries (one per link), each a number or [low, high]"))
+        if n < 2:
+            raise f.error("arm.lengths", f"must have 2 or more entries (one per link), got {n}")
     for name, scale in (("lengths", None), ("base", None), ("offsets", angle)):
         if name in a:
-            entries = _array(f, a[name], f"arm.{name}", 2, "entries, each a number or [low, high]")
+            count = 2 if name == "base" else n
+            what = "entries, each a number or [low, high]" + ("" if name == "base" else " (one per link)")
+            entries = _array(f, a[name], f"arm.{name}", count, what)
             kw[name] = [_bound(f, e, f"arm.{name}[{i}]", scale) for i, e in enumerate(entries)]
     for i, length in enumerate(kw.get("lengths", ())):
         if min(np.atleast_1d(length)) < MIN_LENGTH or max(np.atleast_1d(length)) > MAX_LENGTH:
@@ -463,7 +481,7 @@ def _arm(f: _File, doc: dict) -> dict:
     if "base_angle" in a:
         kw["base_angle"] = _bound(f, a["base_angle"], "arm.base_angle", angle)
     if "limits" in a:
-        rows = _array(f, a["limits"], "arm.limits", 2, 'entries, each [q_min, q_max] or "free"')
+        rows = _array(f, a["limits"], "arm.limits", n, 'entries (one per joint), each [q_min, q_max] or "free"')
         kw["limits"] = []
         for i, row in enumerate(rows):
             key = f"arm.limits[{i}]"
@@ -478,6 +496,18 @@ def _arm(f: _File, doc: dict) -> dict:
         kw["radius"] = _number(f, a["radius"], "arm.radius")
     if "branch" in a:
         kw["branch"] = _string(f, a["branch"], "arm.branch", BRANCHES)
+    if "orientation" in a:
+        o = a["orientation"]
+        if isinstance(o, str):
+            kw["orientation"] = _string(f, o, "arm.orientation", ("tangent",))
+        elif isinstance(o, bool) or not isinstance(o, (int, float)):
+            raise f.error("arm.orientation", f'must be a tool angle (a number) or "tangent", got {_show(o)}')
+        else:
+            kw["orientation"] = _number(f, o, "arm.orientation", angle)
+    if "orientation_offset" in a:
+        kw["orientation_offset"] = _number(f, a["orientation_offset"], "arm.orientation_offset", angle)
+    if "rotation_length" in a:
+        kw["rotation_length"] = _number(f, a["rotation_length"], "arm.rotation_length")
     return kw
 
 
@@ -557,7 +587,7 @@ def _parse(f: _File, doc: dict) -> Problem:
     arm = _arm(f, doc)
     scene = _scene(f, doc)
     names = {k: f"arm.{k}" for k in _ARM_KEYS}
-    names.update({f"limits[{i}]": f"arm.limits[{i}]" for i in range(2)})
+    names.update({f"limits[{i}]": f"arm.limits[{i}]" for i in range(len(arm.get("limits", ())))})
     space = _build(f, lambda: ArmSpace(**arm, scene=scene), names, "arm")
 
     criteria = _criteria(f, doc)

@@ -1,4 +1,4 @@
-"""A picture of a 2R arm in its work cell: :func:`draw`.
+"""A picture of an arm (2R or n links) in its work cell: :func:`draw`.
 
 The obstacles, the task path, the reachable annulus about the base, the arm at a few postures along
 the path (link capsules to scale) and every path sample coloured by what happens there
@@ -13,9 +13,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph import _checks, ground_truth
-from jaxmorph.cell import DESIGN_NAMES, STATUS_NAMES, ArmSpace, _status, sample_status
+from jaxmorph.cell import STATUS_NAMES, ArmSpace, _status, sample_status
 from jaxmorph.problem import Problem
-from jaxmorph.regions import AnnulusRegion, DiscRegion, PolygonRegion, Polyline, RectangleRegion
+from jaxmorph.regions import AnnulusRegion, DiscRegion, PolygonRegion, Polyline, RectangleRegion, Spline
 from jaxmorph.reward import reward_from_terms
 from jaxmorph.scene import Disc, HalfPlane, Polygon
 from jaxmorph.tasks import Points
@@ -43,7 +43,7 @@ def draw(problem, design=None, path=None, n_poses: int = 8):
 
     Args:
       problem: a :class:`~jaxmorph.problem.Problem` whose space is an ArmSpace.
-      design: the full design ``(7,)`` (see :data:`~jaxmorph.cell.DESIGN_NAMES`); ``None`` draws the
+      design: the full design (``space.design_names``: ``(7,)`` for 2R, ``(2n + 3,)`` for n links); ``None`` draws the
         ground-truth optimum (:func:`jaxmorph.ground_truth.optimum`, float64), for a space of at most
         two design variables.
       path: where to write the figure as a PNG (atomically), if given.
@@ -63,9 +63,13 @@ def draw(problem, design=None, path=None, n_poses: int = 8):
     s = sample_status(problem, design)  # checks the design
     design = np.asarray(design, np.float64)
     pts, joints, status = s["points"], s["joints"], s["status"]
-    l1, l2, base = design[0], design[1], design[2:4]
+    n = space.n
+    base = design[n:n + 2]
+    status_of = _status
+    if n >= 3:
+        from jaxmorph.nlink_cell import _status as status_of
     with jax.enable_x64(True):
-        reward = float(reward_from_terms(_status(problem, jnp.asarray(design))[0], problem.kind))
+        reward = float(reward_from_terms(status_of(problem, jnp.asarray(design))[0], problem.kind))
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 5.5))
     # the view: the path, the arm and the bounded obstacles, with a margin
@@ -90,14 +94,20 @@ def draw(problem, design=None, path=None, n_poses: int = 8):
                 ax.add_patch(plt.Polygon(part, closed=True, hatch="//", **obstacle))
     ax.add_patch(plt.Rectangle((0, 0), 0, 0, label="obstacle", **obstacle))  # one legend entry for all
     t = np.linspace(0, 2 * np.pi, 361)
-    for rad, lab in ((abs(l1 - l2), "r_min = |L1 − L2|"), (l1 + l2, "r_max = L1 + L2")):
+    if n == 2:
+        radii = ((abs(design[0] - design[1]), "r_min = |L1 − L2|"), (design[0] + design[1], "r_max = L1 + L2"))
+    else:
+        lengths = design[:n]
+        radii = ((max(0.0, lengths.max() - (lengths.sum() - lengths.max())), "r_min"), (lengths.sum(), "r_max = ΣL"))
+    for rad, lab in radii:
         ax.plot(base[0] + rad * np.cos(t), base[1] + rad * np.sin(t), "--", color="0.4", lw=1,
                 label=f"{lab} = {rad:.3f} m", zorder=2)
     task = problem.task
-    if isinstance(task, (Points, Polyline)) or not isinstance(task, (DiscRegion, AnnulusRegion, RectangleRegion,
-                                                                    PolygonRegion)):
+    if isinstance(task, (Points, Polyline, Spline)) or not isinstance(task, (DiscRegion, AnnulusRegion,
+                                                                            RectangleRegion, PolygonRegion)):
         # a path (a region shows as its coloured samples alone)
-        closed = not isinstance(task, (Points, Polyline)) or (isinstance(task, Polyline) and task.closed)
+        closed = not isinstance(task, (Points, Polyline, Spline)) or (isinstance(task, (Polyline, Spline))
+                                                                      and task.closed)
         ring = np.concatenate([pts, pts[:1]]) if closed else pts
         ax.plot(ring[:, 0], ring[:, 1], color="tab:green", lw=1, alpha=0.5, label="task path", zorder=2)
     ax.set_xlim(lo[0], hi[0])
@@ -113,13 +123,14 @@ def draw(problem, design=None, path=None, n_poses: int = 8):
         c = "tab:blue" if status[i] == 0 else _STATUS_COLORS[status[i]]
         ax.plot(joints[i, :, 0], joints[i, :, 1], "-", color=c, lw=lw, alpha=0.35, solid_capstyle="round", zorder=3)
         ax.plot(joints[i, :, 0], joints[i, :, 1], "o", color="k", ms=3, zorder=4)
-    ax.plot([], [], "-o", color="tab:blue", lw=3, ms=3, label=f"arm ({'elbow down' if s['down'] else 'elbow up'})")
+    side = ("elbow down" if s["down"] else "elbow up") if n == 2 else f"{n} links, {'down' if s['down'] else 'up'} start"
+    ax.plot([], [], "-o", color="tab:blue", lw=3, ms=3, label=f"arm ({side})")
     for code, (name, color) in enumerate(zip(STATUS_NAMES, _STATUS_COLORS)):
         share = float(np.mean(status == code))
         ax.scatter(pts[status == code, 0], pts[status == code, 1], s=9, color=color, zorder=5,
                    label=f"{name}: {share:.1%}")
     ax.plot(*base, "ks", ms=7, zorder=6)
-    values = ", ".join(f"{DESIGN_NAMES[i]} = {design[i]:.4f}" for i in space.free)
+    values = ", ".join(f"{space.design_names[i]} = {design[i]:.4f}" for i in space.free)
     ax.set_title(f"{values}\n{problem.kind} reward {reward:.4f}", fontsize=9)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
     if path is not None:

@@ -375,7 +375,7 @@ def test_bad_arm_spaces_are_refused_naming_the_argument():
         (dict(limits=[None]), "limits"),
         (dict(radius=-0.1), "radius"),
         (dict(lengths=((0.3, 0.1), 0.2)), "lengths"),
-        (dict(lengths=(0.1, 0.2, 0.3)), "lengths"),
+        (dict(lengths=(0.1,)), "lengths"),  # three or more are an n-link cell (tests/test_nlink_cell.py)
         (dict(base=(np.nan, 0.0)), "base"),
         (dict(branch="left"), "branch"),
         (dict(lengths=(0.3, 0.2)), "design variable"),
