@@ -4,7 +4,7 @@ Run:  python benchmarks/amortize.py [--quick] [--families ellipse rectangle] [--
       [--steps 3000] [--finetune 1000] [--batch 256] [--no-ppo] [--figure docs/figures/amortize.png]
 
 For each family (the paper's ellipse and rectangle, each as a distribution of sizes around the
-paper's task; ``jaxmorph.amortize.EllipseFamily()`` and ``RectangleFamily()``):
+paper's task; ``jaxmorph.designer.EllipseFamily()`` and ``RectangleFamily()``):
 
 1. ``--tasks`` unseen tasks drawn from the family (another key than any training draw); each one's
    optimum by ``jaxmorph.ground_truth.optimum`` (dense grid + zoom, float64, on the paper's box).
@@ -41,7 +41,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxmorph as jm
-from jaxmorph import amortize as am
+from jaxmorph import designer as am
 from jaxmorph import contextual as cx
 from jaxmorph.ground_truth import optimum, score
 from jaxmorph.methods import ppo

@@ -24,7 +24,7 @@ Public API:
 * the CPU thread layout (call before JAX starts): :func:`configure_cpu`, :func:`cpu_runtime_info`;
 * a designer network trained through the reward over a family of tasks (loaded on first use):
   :func:`amortize`, :class:`EllipseFamily`, :class:`RectangleFamily`, :class:`CircleFamily`,
-  :class:`OrderedSpace`, :class:`Designer` (:mod:`jaxmorph.amortize`);
+  :class:`OrderedSpace`, :class:`Designer` (:mod:`jaxmorph.designer`);
 * JAX's persistent compilation cache: :func:`enable_cache`, :func:`disable_cache`, :func:`cache_info`;
 * pytree dataclasses for a space, task or problem of your own: :mod:`jaxmorph.struct`
   (``@jm.struct.dataclass``; the library's own classes are made with it).
@@ -127,9 +127,9 @@ _LAZY = {
     "robust": ("jaxmorph.robust", None), "RobustProblem": ("jaxmorph.robust", "RobustProblem"),
     "Tolerances": ("jaxmorph.robust", "Tolerances"), "robust_terms": ("jaxmorph.robust", "robust_terms"),
     "sensitivity": ("jaxmorph.robust", "sensitivity"),
-    "amortize": ("jaxmorph.amortize", None), "Designer": ("jaxmorph.amortize", "Designer"),
-    "EllipseFamily": ("jaxmorph.amortize", "EllipseFamily"), "RectangleFamily": ("jaxmorph.amortize", "RectangleFamily"),
-    "CircleFamily": ("jaxmorph.amortize", "CircleFamily"), "OrderedSpace": ("jaxmorph.amortize", "OrderedSpace"),
+    "amortize": ("jaxmorph.designer", "amortize"), "Designer": ("jaxmorph.designer", "Designer"),
+    "EllipseFamily": ("jaxmorph.designer", "EllipseFamily"), "RectangleFamily": ("jaxmorph.designer", "RectangleFamily"),
+    "CircleFamily": ("jaxmorph.designer", "CircleFamily"), "OrderedSpace": ("jaxmorph.designer", "OrderedSpace"),
 }
 
 

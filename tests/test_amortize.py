@@ -1,4 +1,4 @@
-"""jaxmorph.amortize: families, the ordered space, a designer trained through the reward.
+"""jaxmorph.designer: families, the ordered space, a designer trained through the reward.
 
 A designer's answers are re-scored in float64 against each task's own optimum
 (:func:`jaxmorph.ground_truth.optimum`), never against the training objective. The networks and
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import jaxmorph as jm
-from jaxmorph import amortize as am
+from jaxmorph import designer as am
 from jaxmorph import contextual as cx
 from jaxmorph.ground_truth import optimum, score
 
@@ -201,5 +201,5 @@ def test_family_must_be_a_family():
 
 
 def test_lazy_export():
-    assert jm.EllipseFamily is am.EllipseFamily and jm.amortize.amortize is am.amortize
+    assert jm.EllipseFamily is am.EllipseFamily and jm.amortize is am.amortize
     assert callable(jm.amortize)  # the module is callable as the function: jm.amortize(family, ...)

@@ -424,7 +424,7 @@ def amortize(
       An :class:`Amortized` ``(designer, curve, n_evals, seconds)``.
     """
     if not isinstance(family, Family):
-        raise TypeError(f"family must be a jaxmorph.amortize Family (EllipseFamily, RectangleFamily, CircleFamily), "
+        raise TypeError(f"family must be a jaxmorph.designer Family (EllipseFamily, RectangleFamily, CircleFamily), "
                         f"got {family!r}")
     space = _space(space)
     steps = _checks.check_int("steps", steps)
@@ -578,15 +578,3 @@ def evals_to_gap(rewards, optimum: float, tol: float) -> int:
     best = np.maximum.accumulate(np.asarray(rewards, np.float64))
     hit = (float(optimum) - best) <= float(tol)
     return int(np.argmax(hit)) + 1 if hit.any() else -1
-
-
-# ``jaxmorph.amortize`` is both this module and the function: importing a submodule sets the
-# package's attribute of that name to the module, so ``jm.amortize`` is the module, made callable
-# as :func:`amortize` (``jm.amortize(family, ...)``; ``jm.amortize.EllipseFamily`` and the rest as
-# usual).
-class _CallableModule(__import__("types").ModuleType):
-    def __call__(self, *args, **kwargs) -> Amortized:
-        return amortize(*args, **kwargs)
-
-
-__import__("sys").modules[__name__].__class__ = _CallableModule
