@@ -181,6 +181,9 @@ def _full_design(design, space) -> np.ndarray:
     from jaxmorph.spaces import BoxSpace
 
     d = _checks.as_float_array("design", design)
+    if isinstance(space, ArmSpace) and space.n != 2:
+        raise ValueError(f"export writes a 2R ArmSpace, a BoxSpace or an NLinkSpace; this ArmSpace has {space.n} "
+                         "links (an n-link cell is not exported)")
     if isinstance(space, ArmSpace):
         want, what = (len(DESIGN_NAMES),), f"the full ArmSpace design {DESIGN_NAMES}"
     elif isinstance(space, BoxSpace):

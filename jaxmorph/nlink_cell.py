@@ -40,7 +40,11 @@ barrier's offset. Along a path the IK is warm-started from the previous
 sample, in segments solved in parallel, exactly as :func:`jaxmorph.arms.inverse_kinematics`;
 the first sample of a segment starts from the branch's posture (``"up"``: joints 2..n at
 ``-pi / n``, :func:`jaxmorph.arms.default_posture`; ``"down"``: at ``+pi / n``) projected into the
-limits, and joint 1 is first turned toward the target (then clipped to its limit).
+limits, and joint 1 is first turned toward the target (then clipped to its limit). A sample is
+judged on the posture reached from its predecessor (the arm tracks the path; it does not jump to
+another branch), so where a joint stops at its limit on the way, a sample that another branch could
+reach counts as lost to the joint limit (docs/nlink.md measures it against the Robotics Toolbox's
+global restarts).
 
 *Derivatives*: the iterations carry none; one damped Gauss-Newton step from the solution, over the
 joints not resting on a limit, does (the derivative of the minimum-norm posture correction, as in
