@@ -34,7 +34,7 @@ the active set as soon as its step points back inside. This was chosen over plai
 after an unconstrained step) and a log barrier: clamping keeps asking the frozen joint for motion
 it cannot make, so the others get a step computed for a different arm (on 400 random targets posed
 within the limits of a 4-link arm, each solved from the default start alone, the active set reached
-98.3 % of them, 93.5 % with the tool angle; clamping 91.5 % and 88.5 %), and a barrier keeps every
+98.2 % of them, 93.5 % with the tool angle; clamping 91.5 % and 88.5 %), and a barrier keeps every
 joint strictly inside its range, so a target that needs a joint at its stop converges only to the
 barrier's offset. Along a path the IK is warm-started from the previous
 sample, in segments solved in parallel, exactly as :func:`jaxmorph.arms.inverse_kinematics`;

@@ -82,6 +82,22 @@ def test_fk_and_se2_jacobian_equal_pinocchio(x64, rng, n):
         np.testing.assert_allclose(np.asarray(jac(jnp.asarray(design), jnp.asarray(q), 3)), j6[[0, 1, 5]], atol=1e-12)
 
 
+def test_null_space_gradient_of_the_se2_manipulability_is_its_derivative(x64, rng):
+    """The closed form the IK's null-space step uses, against central differences."""
+    n, ell = 5, 0.13
+    lengths, theta = rng.uniform(0.1, 0.4, n), rng.uniform(-3, 3, n)
+
+    def det(t):
+        j = np.asarray(jac(jnp.asarray(np.r_[lengths, np.zeros(n + 3)]), jnp.asarray(t), 3)) * [[1], [1], [ell]]
+        return np.linalg.det(j @ j.T)
+
+    j = np.asarray(jac(jnp.asarray(np.r_[lengths, np.zeros(n + 3)]), jnp.asarray(theta), 3)) * [[1], [1], [ell]]
+    g = np.asarray(nc._grad_det3(jnp.asarray(lengths), jnp.asarray(theta), jnp.asarray(j)))
+    h = 1e-6
+    fd = [(det(theta + h * e) - det(theta - h * e)) / (2 * h) for e in np.eye(n)]
+    np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-10)  # differences of an O(1e-3) determinant
+
+
 # ----------------------------------------------------------------------------------------------
 # Joint-limited IK against the Robotics Toolbox
 
