@@ -140,6 +140,13 @@ def _optimize(method: str, problem, seeds, budget, x64: bool):
     return res, time.perf_counter() - t0
 
 
+def _terms_and_rewards(problem, actions):
+    from jaxmorph.reward import reward_from_terms
+
+    terms = problem.terms(actions)
+    return terms, reward_from_terms(terms, problem.kind)  # what problem(actions) computes
+
+
 def _timed_optimum(problem):
     """The float64 ground truth of ``problem`` and a note on where it came from."""
     from jaxmorph.ground_truth import optimum
@@ -329,7 +336,6 @@ def _run_file(method: str, path: str, seeds, budget, x64: bool) -> int:
     import jax.numpy as jnp
     import numpy as np
 
-    from jaxmorph import ground_truth
     from jaxmorph.cell import ArmSpace
 
     problem = _load_file(path)
@@ -348,11 +354,13 @@ def _run_file(method: str, path: str, seeds, budget, x64: bool) -> int:
     if len(space.effective_dims) <= 2:
         gt, how = _timed_optimum(problem)
         actions = np.concatenate([gt.action[None], actions])
-    # one float64 program scores the ground truth and every seed alike, so their gaps are consistent
-    rewards = ground_truth.score(problem, actions)
+    # one float64 program gives the terms and the rewards of the ground truth and every seed alike,
+    # so their gaps are consistent (and the problem compiles once more, not twice)
     with jax.enable_x64(True):
         a = jnp.asarray(actions)
-        terms = jax.tree_util.tree_map(np.asarray, jax.jit(lambda p, x: p.terms(x))(problem, a))
+        terms, rewards = jax.jit(_terms_and_rewards)(problem, a)
+        terms = jax.tree_util.tree_map(np.asarray, terms)
+        rewards = np.asarray(rewards, np.float64)
         designs = np.asarray(problem.design(a), np.float64)
     cols = [f"{design_names[i]} [{units[i]}]" for i in space.free]
     width = max(10, *(len(c) for c in cols))

@@ -66,17 +66,20 @@ def _start(**kwargs) -> subprocess.Popen:
 
 @pytest.fixture(scope="module")
 def runs():
-    # the three interpreters run at once (each is mostly single-threaded compilation)
-    procs = {
-        "default": _start(),
-        "tuned": _start(threads=1, async_dispatch=False),
-        "devices": _start(devices=2, async_dispatch=True),
-    }
+    # The default layout runs first and fills the run's compilation cache (conftest.py); the
+    # one-thread layout compiles the same programs (the thread count is not a compile option), so
+    # it loads them, while two devices compile their own, at the same time.
     out = {}
-    for name, proc in procs.items():
+
+    def finish(name, proc):
         stdout, stderr = proc.communicate(timeout=300)
         assert proc.returncode == 0, f"{name}: {stderr[-3000:]}"
         out[name] = json.loads(stdout.strip().splitlines()[-1])
+
+    finish("default", _start())
+    later = {"tuned": _start(threads=1, async_dispatch=False), "devices": _start(devices=2, async_dispatch=True)}
+    for name, proc in later.items():
+        finish(name, proc)
     return out
 
 
