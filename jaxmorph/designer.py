@@ -28,8 +28,10 @@ The pieces:
 * :func:`warm_lbfgs`: the library's L-BFGS (:mod:`jaxmorph.methods.gradient`, the same line search
   and the same evaluation count) started from any action, e.g. a designer's answer.
 
-Training. The network's outputs go through ``tanh`` into the space's ``[-1, 1]`` actions (a
-sigmoid into each design bound), so every design is valid. Adam with a warm-up and a cosine decay
+Training. The network's outputs are clipped to the space's ``[-1, 1]`` actions, so every design
+is valid and a design on a bound is reached exactly (the gradient passes straight through the clip,
+and a small restoring term keeps an output near the bound it exceeds); ``output="tanh"`` maps them
+by ``tanh`` instead (a sigmoid into each design bound, which reaches a bound only in the limit). Adam with a warm-up and a cosine decay
 of the learning rate to ``lr * final_lr_ratio``, in the active precision (float32 by default);
 then an optional fine-tuning phase at a small constant learning rate on larger batches, which
 removes the jitter that sampling noise leaves in the weights. The designer's answers are scored

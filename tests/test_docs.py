@@ -18,9 +18,9 @@
   same way, without running.
 * Any other fenced block (no language, or another one) fails: every block is something that runs.
 
-The files run in one worker process, each in a fresh namespace; a file that sets JAX's process-wide
-state before JAX starts its backend (the CPU device count, the compilation cache) runs in a process
-of its own. HOME is a temporary directory, so that nothing is written to the user's cache.
+The files run in two worker processes of about equal cost, each file in a fresh namespace; a file
+that sets JAX's process-wide state before JAX starts its backend (the CPU device count, the
+compilation cache) runs in a process of its own. HOME is a temporary directory, so that nothing is written to the user's cache.
 """
 
 from __future__ import annotations
@@ -43,6 +43,9 @@ ROOT = Path(__file__).resolve().parent.parent
 DOCS = ["README.md"] + sorted(f"docs/{p.name}" for p in (ROOT / "docs").glob("*.md"))
 # Files that configure JAX before its backend starts: each runs in a process of its own.
 OWN_PROCESS = ("docs/sharding.md", "docs/cache.md")
+# The other files run in two worker processes of about equal cost (each file's blocks in order in
+# one of them), so that the two pytest-xdist workers can share the work: these, and the rest.
+FIRST_HALF = ("docs/problem-files.md", "docs/nlink.md", "docs/rl.md", "docs/amortize.md", "docs/fronts.md")
 PYTHON = ("python",)
 SHELL = ("bash", "sh", "console")
 FENCE = re.compile(r"^```([A-Za-z0-9_+-]*)[^\n]*\n(.*?)^```[ \t]*$", re.M | re.S)
@@ -252,7 +255,16 @@ def _worker(out: str, paths: list[str]) -> None:
 if __name__ != "__main__":
     import pytest
 
-    pytestmark = pytest.mark.xdist_group("docs")  # one worker runs the shared process once
+    def _group(path: str) -> tuple[str, ...]:
+        """The files that run in ``path``'s worker process."""
+        if path in OWN_PROCESS:
+            return (path,)
+        half = path in FIRST_HALF
+        return tuple(p for p in DOCS if p not in OWN_PROCESS and (p in FIRST_HALF) == half)
+
+    def _param(path: str):
+        # the files of one worker process are tested by one pytest worker, which starts it once
+        return pytest.param(path, marks=pytest.mark.xdist_group("docs:" + _group(path)[0]))
 
     _RESULTS: dict[tuple[str, ...], dict] = {}
 
@@ -274,10 +286,9 @@ if __name__ != "__main__":
             _RESULTS[group] = done
         return _RESULTS[group]
 
-    @pytest.mark.parametrize("path", DOCS)
+    @pytest.mark.parametrize("path", [_param(p) for p in DOCS])
     def test_code_blocks_run(path, tmp_path_factory):
-        group = (path,) if path in OWN_PROCESS else tuple(p for p in DOCS if p not in OWN_PROCESS)
-        r = _results(group, tmp_path_factory.getbasetemp())[path]
+        r = _results(_group(path), tmp_path_factory.getbasetemp())[path]
         assert r["ok"], f"{path}:{r['line']}: the block starting {r['first']!r} failed:\n{r['error']}"
 
     def test_every_file_has_blocks_and_only_runnable_ones():
