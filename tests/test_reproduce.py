@@ -482,8 +482,9 @@ def test_a_user_registered_method_gets_its_own_name_in_tables_and_figures(tmp_pa
     from jaxmorph.methods import registry
 
     monkeypatch.setitem(registry._REGISTRY, "my-search", registry.lookup("random"))  # a user's method
-    protocol = ex.Protocol(seeds=(1, 2), episodes=128, tasks=("ellipse",), shape_methods=("my-search", "cmaes"),
-                           label="user")
+    # the quick protocol's seeds and budget: its CMA-ES program (compiled by the quick run) is reused
+    protocol = ex.Protocol(seeds=ex.QUICK_SEEDS, episodes=ex.QUICK_EPISODES, tasks=("ellipse",),
+                           shape_methods=("my-search", "cmaes"), label="user")
     outcome = ex.run(protocol)
     paths = report.write_all(tmp_path, outcome)
     names = {p.name for p in paths}
