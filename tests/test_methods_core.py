@@ -19,13 +19,21 @@ def ellipse():
     return jm.problems.paper("ellipse")
 
 
+# Each distinct (method, seed count, budget) is a program of its own (seconds to compile), so the
+# runs of random search below share one shape where its value does not matter to the assertion:
+# two seeds and 320 evaluations (10 steps of 32). The seed counts 1 and 8 come with the test of
+# batch independence, and the progress runs (a program with a callback) share 2 seeds x 1600.
+BUDGET = 320
+PROGRESS_BUDGET = 32 * 50
+
+
 def test_result_shapes_and_consistency(ellipse):
-    res = jm.optimize("random", ellipse, seeds=(1, 2, 3), budget=640)
-    assert res.n_evals == 640 and res.n_seeds == 3
-    chex.assert_shape(res.best_action, (3, 3))
-    chex.assert_shape(res.best_design, (3, 3))
-    chex.assert_shape(res.curve, (3, 640))
-    chex.assert_shape(res.rewards, (3, 640))
+    res = jm.optimize("random", ellipse, seeds=(1, 2), budget=BUDGET)
+    assert res.n_evals == BUDGET and res.n_seeds == 2
+    chex.assert_shape(res.best_action, (2, 3))
+    chex.assert_shape(res.best_design, (2, 3))
+    chex.assert_shape(res.curve, (2, BUDGET))
+    chex.assert_shape(res.rewards, (2, BUDGET))
     rewards = np.asarray(res.rewards)
     # best-so-far curve is the running max of the evaluation rewards, and ends at BEST
     np.testing.assert_array_equal(np.asarray(res.curve), np.maximum.accumulate(rewards, axis=1))
@@ -38,7 +46,7 @@ def test_result_shapes_and_consistency(ellipse):
 
 @pytest.mark.parametrize(
     "name, kw, first",
-    [("random", dict(budget=320), 320), ("grid", dict(points=81), 81), ("cmaes", dict(budget=120), 12)],
+    [("random", dict(budget=BUDGET), BUDGET), ("grid", dict(points=81), 81), ("cmaes", dict(budget=120), 12)],
 )
 def test_a_seeds_run_alone_first_last_or_among_seven_others_differs_by_rounding_only(ellipse, name, kw, first):
     """A seed's evaluations before any feedback (``first``: all of them for random search and the
@@ -69,19 +77,19 @@ def test_same_key_identical_and_different_keys_differ(ellipse):
 
 
 def test_loop_compiles_once(ellipse):
-    jm.optimize("random", ellipse, seeds=(1, 2), budget=96)  # warm
+    jm.optimize("random", ellipse, seeds=(1, 2), budget=BUDGET)  # warm
     before = core._solve_seeds_jit._cache_size()
     for seeds in [(3, 4), (5, 6), (7, 8)]:
-        jm.optimize("random", ellipse, seeds=seeds, budget=96)
+        jm.optimize("random", ellipse, seeds=seeds, budget=BUDGET)
     # a new task of the same structure reuses the compiled loop too (the task is traced data)
     jm.optimize("random", jm.problems.paper("ellipse").replace(task=jm.Ellipse(0.35, 0.2), name="ellipse"),
-                seeds=(1, 2), budget=96)
+                seeds=(1, 2), budget=BUDGET)
     assert core._solve_seeds_jit._cache_size() == before
 
 
 def test_budget_never_exceeded(ellipse):
-    res = jm.optimize("random", ellipse, seeds=(0,), budget=100)  # batch 32 -> 3 steps
-    assert res.n_evals == 96 and res.curve.shape == (1, 96)
+    res = jm.optimize("random", ellipse, seeds=(0, 1), budget=BUDGET + 31)  # batch 32 -> 10 steps
+    assert res.n_evals == BUDGET and res.curve.shape == (2, BUDGET)
 
 
 def test_error_messages(ellipse):
@@ -111,7 +119,7 @@ def test_every_seed_in_range_has_its_own_key_and_the_rest_are_refused(ellipse):
     for s in (0, 1, 2**32 - 1):
         np.testing.assert_array_equal(keys[seeds.index(s)], jax.random.PRNGKey(s))
     assert len({tuple(k) for k in keys}) == len(seeds)
-    a = jm.optimize("random", ellipse, seeds=(0, 2**32), budget=64)
+    a = jm.optimize("random", ellipse, seeds=(0, 2**32), budget=BUDGET)
     assert not np.array_equal(np.asarray(a.best_action[0]), np.asarray(a.best_action[1]))
     for bad, exc, msg in [
         ((-1,), ValueError, r"seeds must lie in \[0, 2\*\*64 - 1\].*got -1"),
@@ -144,7 +152,7 @@ def test_budgets_a_run_cannot_hold_are_refused_by_name(ellipse):
 def test_canonicalize_and_gap(ellipse):
     d = jnp.array([[0.1, 0.3, 1.0], [0.3, 0.1, 2.0]])
     np.testing.assert_allclose(core.canonicalize(d), [[0.3, 0.1, 1.0], [0.3, 0.1, 2.0]])
-    res = jm.optimize("random", ellipse, seeds=(1, 2), budget=320)
+    res = jm.optimize("random", ellipse, seeds=(1, 2), budget=BUDGET)
     canon = res.canonical_designs()
     assert np.all(canon[:, 0] >= canon[:, 1])
     np.testing.assert_allclose(res.gap(1.0), 1.0 - np.asarray(res.best_reward))
@@ -212,7 +220,7 @@ def test_progress_off_compiles_no_callback_and_on_reports_lines(ellipse, capsys)
 
 def test_progress_reports_at_most_every_twentieth_of_the_run(ellipse, capsys):
     capsys.readouterr()
-    jm.optimize("random", ellipse, seeds=(0,), budget=32 * 50, progress=True)  # 50 steps
+    jm.optimize("random", ellipse, seeds=(0, 1), budget=PROGRESS_BUDGET, progress=True)  # 50 steps
     jax.effects_barrier()
     done = sorted(int(l.split(": ")[1].split("/")[0]) for l in capsys.readouterr().err.splitlines())
     # steps whose index crosses a multiple of 50 / 20 = 2.5 steps, and the last
@@ -229,14 +237,16 @@ def test_progress_on_a_terminal_redraws_one_bar(ellipse, monkeypatch):
 
     term = Terminal()
     monkeypatch.setattr(sys, "stderr", term)
-    res = jm.optimize("random", ellipse, seeds=(0, 1), budget=32 * 4, progress=True)  # 4 steps
+    # 50 steps (the runs of the test above): 20 reports, after steps 3, 5, 8, 10, 13, ..., 50
+    res = jm.optimize("random", ellipse, seeds=(0, 1), budget=PROGRESS_BUDGET, progress=True)
     jax.effects_barrier()
     out = term.getvalue()
     best = float(np.max(res.best_reward))
-    # four redraws of one line (carriage returns, no newline until the end), a full bar at the end
-    assert out.count("\r") == 4 and out.count("\n") == 1 and out.endswith(f"128/128 evaluations, best {best:.6g}\n")
-    assert "\rrandom on ellipse [" + "#" * 30 + "] 128/128" in out
-    assert "\rrandom on ellipse [" + "#" * 8 + "." * 22 + "] 32/128" in out  # a quarter of 30, rounded
+    # twenty redraws of one line (carriage returns, no newline until the end), a full bar at the end
+    assert out.count("\r") == 20 and out.count("\n") == 1 and out.endswith(f"1600/1600 evaluations, best {best:.6g}\n")
+    assert "\rrandom on ellipse [" + "#" * 30 + "] 1600/1600" in out
+    assert "\rrandom on ellipse [" + "#" * 8 + "." * 22 + "] 416/1600" in out  # 30 * 13/50 = 7.8, rounded
+    assert "\rrandom on ellipse [" + "#" * 2 + "." * 28 + "] 96/1600" in out  # 30 * 3/50 = 1.8, rounded
 
 
 # --------------------------------------------------------------------------------------------
@@ -260,14 +270,13 @@ def test_sweep_rows_are_the_single_runs(ellipse, x64):
     chex.assert_trees_all_close(_row(sw, 2), one, atol=1e-9, rtol=0)
     assert not np.allclose(np.asarray(sw.rewards[0]), np.asarray(sw.rewards[2]))
     assert not np.allclose(np.asarray(sw.rewards[1]), np.asarray(sw.rewards[2]))
-    # two fields at once, on another method: value h of each together make row h
-    sw = jm.methods.sweep("pso", ellipse, seeds=(5,), budget=120, inertia=[0.5, 0.9], c2=[1.0, 2.0])
-    one = jm.optimize("pso", ellipse, seeds=(5,), budget=120, inertia=0.9, c2=2.0)
+    # two fields at once, on another method, with a static field every row shares as an override
+    # (one sweep for both facts: each x64 program costs seconds): value h of each together make row h
+    sw = jm.methods.sweep("pso", ellipse, seeds=(5,), budget=120, overrides={"n_particles": 12},
+                          inertia=[0.5, 0.9], c2=[1.0, 2.0])
+    chex.assert_shape(sw.rewards, (2, 1, 120))
+    one = jm.optimize("pso", ellipse, seeds=(5,), budget=120, inertia=0.9, c2=2.0, n_particles=12)
     chex.assert_trees_all_close(_row(sw, 1), one, atol=1e-9, rtol=0)
-    # static fields every row shares come as overrides
-    sw = core.sweep("pso", ellipse, seeds=(5,), budget=120, overrides={"n_particles": 12}, inertia=[0.5, 0.9])
-    one = jm.optimize("pso", ellipse, seeds=(5,), budget=120, inertia=0.5, n_particles=12)
-    chex.assert_trees_all_close(_row(sw, 0), one, atol=1e-9, rtol=0)
 
 
 def test_sweep_refuses_what_it_cannot_vmap(ellipse):
