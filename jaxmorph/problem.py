@@ -168,7 +168,7 @@ def _check_objectives(objectives, names) -> tuple:
 def _check_dynamics(dynamics, space, task) -> tuple[str, ...]:
     """Validate a problem's :class:`~jaxmorph.dynamics.Dynamics`; return the names of its terms."""
     from jaxmorph.dynamics import Dynamics
-    from jaxmorph.regions import Polyline
+    from jaxmorph.regions import Polyline, Spline
     from jaxmorph.tasks import Points
 
     if not isinstance(dynamics, Dynamics):
@@ -176,9 +176,9 @@ def _check_dynamics(dynamics, space, task) -> tuple[str, ...]:
     if not space.supports_criteria:
         raise ValueError(f"dynamics need a space whose postures are solved ({type(space).__name__} has none): use "
                          "BoxSpace, ArmSpace or NLinkSpace")
-    closed = isinstance(task, (Circle, Ellipse, Rectangle, Points)) or (isinstance(task, Polyline) and task.closed)
+    closed = isinstance(task, (Circle, Ellipse, Rectangle, Points)) or (isinstance(task, (Polyline, Spline)) and task.closed)
     if not closed:
-        raise ValueError(f"dynamics time a closed path (Circle, Ellipse, Rectangle, Points, a closed Polyline), got a "
+        raise ValueError(f"dynamics time a closed path (Circle, Ellipse, Rectangle, Points, a closed Polyline or Spline), got a "
                          f"{type(task).__name__}")
     n = space.n_links
     for name in ("torque_limit", "speed_limit"):

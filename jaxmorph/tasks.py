@@ -116,7 +116,7 @@ class Task:
         """Unit tangents ``batch_shape + (n, 2)`` of the path at its ``n`` samples, in the direction
         of travel (the task direction of the directional criteria, :mod:`jaxmorph.criteria`)."""
         raise ValueError(f"{type(self).__name__} is not a path: it has no direction of travel at its samples "
-                         "(a directional criterion needs a Circle, Ellipse, Rectangle, Polyline or Points path)")
+                         "(a directional criterion needs a Circle, Ellipse, Rectangle, Polyline, Spline or Points path)")
 
     def radii_sq(self, n: int = DEFAULT_N_POINTS) -> tuple[jax.Array, jax.Array]:
         """Squared radii of the ``n`` samples, compressed by symmetry.

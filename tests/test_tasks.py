@@ -505,3 +505,21 @@ def test_points_with_wrong_n_raises():
         p.radii_sq(6)
     with pytest.raises(ValueError, match=r"n_points.*0"):
         p.sample(0)
+
+
+def test_a_closed_spline_is_timed_like_the_circle_it_traces():
+    # A closed Catmull-Rom spline through 256 points of a circle traces that circle (radial error
+    # O(h^4), curvature O(h^2)), so at one tip speed its torque terms are the circle's; an open
+    # spline is not a cycle and is refused.
+    R, t = 0.3, 2 * np.pi * np.arange(256) / 256
+    spline = jm.Spline(np.stack([R * np.cos(t), R * np.sin(t)], -1), closed=True)
+    dyn = jm.Dynamics(jm.MassModel(payload=1.0, gravity=9.81), speed=0.5)
+    space = jm.ArmSpace(lengths=((0.1, 0.4), (0.1, 0.4)))
+    names = ("peak_torque_1", "peak_torque_2", "rms_torque_1", "rms_torque_2", "peak_speed_1", "energy")
+    got = []
+    for task in (spline, jm.Circle(R)):
+        terms = jax.jit(jm.Problem(task, space, n_points=64, dynamics=dyn).terms)(jnp.array([[0.3, -0.2]]))
+        got.append([float(terms.criteria[k][0]) for k in names])
+    np.testing.assert_allclose(got[0], got[1], rtol=1e-4)
+    with pytest.raises(ValueError, match="closed Polyline or Spline"):
+        jm.Problem(jm.Spline(spline.control_points[:8]), space, dynamics=dyn)
