@@ -8,31 +8,36 @@ import optax
 import pytest
 
 import jaxmorph as jm
-from jaxmorph import ground_truth
 from jaxmorph.methods import core, get_method, gradient
 
+# The rewards the tests re-evaluate, compiled once per problem structure and dtype (an eager call
+# of a problem dispatches its ops one by one and costs seconds per new shape): every batch of
+# actions is padded to ROWS rows.
+_rewards = jax.jit(lambda problem, actions: problem(actions))
+ROWS = 64
 
 
-
-def _sorted_rows(a):
-    a = np.asarray(a)
-    return a[np.lexsort(a.T[::-1])]
+def reward(problem, actions, dtype=jnp.float32):
+    """The problem's rewards at ``actions`` (..., dim), as NumPy."""
+    a = np.asarray(actions, dtype)
+    flat = a.reshape(-1, a.shape[-1])
+    k = len(flat)
+    assert k <= ROWS
+    padded = np.concatenate([flat, np.zeros((ROWS - k, flat.shape[1]), dtype)])
+    return np.asarray(_rewards(problem, jnp.asarray(padded)))[:k].reshape(a.shape[:-1])
 
 
 def reward64(problem, actions):
     """The problem's reward at ``actions`` evaluated in float64 (an honest gap below 1e-6)."""
     with jax.enable_x64(True):
         p64 = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float64), problem)
-        return np.asarray(p64(jnp.asarray(np.asarray(actions), jnp.float64)))
+        return reward(p64, actions, jnp.float64)
 
 
 @pytest.fixture(scope="module")
-def truth64():
-    # a 101 x 101 grid plus zoom refinement in float64 (the optimum is interior and smooth)
-    return {
-        n: ground_truth.optimum(jm.problems.paper(n), resolution=101, x64=True).reward
-        for n in ("ellipse", "rectangle")
-    }
+def truth64(paper_truth):
+    # conftest's float64 dense grid with zoom refinement (the optimum is interior and smooth)
+    return paper_truth
 
 
 @pytest.fixture
@@ -54,9 +59,9 @@ def test_lbfgs_from_the_centre_reaches_1e6_within_60_counted_evaluations(truth64
     assert res.n_evals == 60 and res.rewards.shape == (1, 60)
     assert len(calls) == res.n_evals + 1
     # the first evaluation is the centre of the box
-    assert float(res.rewards[0, 0]) == pytest.approx(float(prob(jnp.zeros(3))), abs=1e-6)
+    assert float(res.rewards[0, 0]) == pytest.approx(float(reward(prob, np.zeros(3))), abs=1e-6)
     # the recorded rewards are the exact rewards at the recorded actions
-    r_calls = np.sort(np.asarray(prob(jnp.asarray(calls[:-1]))))
+    r_calls = np.sort(reward(prob, calls[:-1]))
     np.testing.assert_allclose(r_calls, np.sort(np.asarray(res.rewards[0])), atol=1e-6)
     # the gap, with BEST re-evaluated in float64 against the float64 dense-grid optimum
     gap = truth64[name] - reward64(prob, res.best_action[0])
@@ -104,11 +109,11 @@ def test_random_starts_are_vmapped_and_scored_with_the_exact_reward(truth64):
     assert res.n_evals == 100  # 4 at init + 24 steps x 4 starts
     # the 4 starts (the first 4 evaluations) are distinct random points, none the centre
     first = np.asarray(res.rewards[0, :4])
-    assert len(set(first.tolist())) == 4 and float(prob(jnp.zeros(3))) not in first.tolist()
+    assert len(set(first.tolist())) == 4 and np.min(np.abs(first - float(reward(prob, np.zeros(3))))) > 1e-6
     # BEST's reported reward is the exact reward (not the relaxed one used for the gradient)
-    np.testing.assert_allclose(np.asarray(prob(res.best_action)), np.asarray(res.best_reward), atol=1e-6)
+    np.testing.assert_allclose(reward(prob, res.best_action), np.asarray(res.best_reward), atol=1e-6)
     relaxed = prob.replace(temperature=3e-3)
-    assert abs(float(relaxed(res.best_action[0])) - float(res.best_reward[0])) > 1e-7
+    assert abs(float(reward(relaxed, res.best_action[0])) - float(res.best_reward[0])) > 1e-7
     assert truth64["rectangle"] - reward64(prob, res.best_action[0]) <= 1e-5
     # the same key gives identical results
     chex.assert_trees_all_equal(res, jm.optimize("gradient", prob, **kw))
