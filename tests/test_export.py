@@ -43,6 +43,15 @@ def _cases():
     ]
 
 
+# Compiled once per shape and shared (eager calls would compile every primitive on its own)
+_fk = jax.jit(forward_kinematics)
+_jac = jax.jit(jacobian)
+_inverse_dynamics = jax.jit(inverse_dynamics)
+_yoshikawa = jax.jit(yoshikawa)
+_link_inertials = jax.jit(link_inertials)
+_terms_at_design = jax.jit(lambda prob, d: prob.terms(prob.space.from_design(d)))
+_distance = jax.jit(jm.scene.segment_distance)
+
 CASES = _cases()
 IDS = [c[0] for c in CASES]
 
@@ -62,8 +71,8 @@ def _ours(design, space, q):
     c, s = np.cos(angle), np.sin(angle)
     rot = np.array([[c, -s], [s, c]])
     with jax.enable_x64(True):
-        tip = np.asarray(forward_kinematics(jnp.asarray(lengths), jnp.asarray(q), jnp.asarray(offsets)))
-        jac = np.asarray(jacobian(jnp.asarray(lengths), jnp.asarray(q), jnp.asarray(offsets)))
+        tip = np.asarray(_fk(jnp.asarray(lengths), jnp.asarray(q), jnp.asarray(offsets)))
+        jac = np.asarray(_jac(jnp.asarray(lengths), jnp.asarray(q), jnp.asarray(offsets)))
     return base + tip @ rot.T, rot @ jac
 
 
@@ -141,8 +150,8 @@ def test_pinocchio_kinematics_manipulability_and_rnea_equal_ours(case, files, rn
     q, qd, qdd = _random_q(rng, n, k), rng.normal(0, 2, (k, n)), rng.normal(0, 5, (k, n))
     tips, jacs = _ours(design, space, q)
     with jax.enable_x64(True):
-        tau = np.asarray(inverse_dynamics(lengths, q + offsets, qd, qdd, mass, angle))
-        w = np.asarray(yoshikawa(jnp.asarray(jacs)))
+        tau = np.asarray(_inverse_dynamics(lengths, q + offsets, qd, qdd, mass, angle))
+        w = np.asarray(_yoshikawa(jnp.asarray(jacs)))
     worst = np.zeros(4)
     for i in range(k):
         pq = _pin_q(model, q[i])
@@ -165,7 +174,7 @@ def test_export_then_load_gives_the_same_arm(case, fmt, files):
     arm = export.load_urdf(u) if fmt == "urdf" else export.load_mjcf(m)
     lengths, base, angle, offsets, limits = _expected(design, space)
     with jax.enable_x64(True):
-        mass_, com, izz = (np.asarray(x) for x in link_inertials(lengths, mass))
+        mass_, com, izz = (np.asarray(x) for x in _link_inertials(lengths, mass))
     for got, want in ((arm.lengths, lengths), (arm.base, base), (arm.base_angle, angle), (arm.offsets, offsets),
                       (arm.mass, mass_), (arm.com[:, 0], com), (arm.com[:, 1], 0 * com), (arm.izz, izz)):
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
@@ -183,8 +192,8 @@ def test_a_loaded_arm_seeds_an_optimisation_and_scores_as_exported(files):
     assert seeded.free == (0, 1) and np.all(np.abs(seeded.from_design(arm.design)) < 1)
     task = jm.Ellipse(0.2, 0.12, center=(0.3, 0.25))
     with jax.enable_x64(True):
-        ours = jm.Problem(task, space).terms(space.from_design(design))
-        theirs = jm.Problem(task, seeded).terms(seeded.from_design(arm.design))
+        ours = _terms_at_design(jm.Problem(task, space), jnp.asarray(design))
+        theirs = _terms_at_design(jm.Problem(task, seeded), jnp.asarray(arm.design))
     np.testing.assert_allclose(float(theirs.coverage), float(ours.coverage), atol=1e-12)
     np.testing.assert_allclose(float(theirs.w_bar), float(ours.w_bar), rtol=1e-9)
     three = export.load_urdf(files["3-link"][2])
@@ -220,7 +229,7 @@ def test_the_mjcf_holds_the_scene_and_its_clearance(files):
                 g2 = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle{k + 1}")
                 theirs = mujoco.mj_geomDistance(model, data, g1, g2, 10.0, None)
                 with jax.enable_x64(True):
-                    ours = float(jm.scene.segment_distance(ob, jnp.asarray(a), jnp.asarray(b))) - 0.015
+                    ours = float(_distance(ob, jnp.asarray(a), jnp.asarray(b))) - 0.015
                 assert abs(theirs - ours) < (1e-7 if ours > 0 else 2e-5), (link, k, theirs, ours)
 
 
