@@ -26,7 +26,9 @@ from jaxmorph.scene import Disc, HalfPlane, Polygon, Scene, segment_distance
 # included, change nothing in the program).
 rewards = jax.jit(lambda prob, a: prob(a))
 terms_of = jax.jit(lambda prob, a: prob.terms(a))
-grad_of = jax.jit(jax.grad(lambda a, prob: jnp.sum(prob(a))))
+terms_and_designs = jax.jit(lambda prob, a: (prob.terms(a), prob.design(a)))
+terms_at_design = jax.jit(lambda prob, d: prob.terms(prob.space.from_design(d)))
+posture = jax.jit(postures, static_argnums=2)
 distance = jax.jit(segment_distance)
 grad_distance = jax.jit(jax.grad(segment_distance, argnums=(1, 2)))
 
@@ -153,15 +155,15 @@ def test_segment_distances_equal_the_support_function_maximum(rng, x64):
 
 def test_half_plane_and_touching_cases(x64):
     floor = HalfPlane((0.0, -0.1), (0.0, 2.0))  # the normal is normalised
-    assert float(segment_distance(floor, jnp.array([0.0, 0.3]), jnp.array([1.0, 0.5]))) == pytest.approx(0.4)
-    assert float(segment_distance(floor, jnp.array([0.0, 0.3]), jnp.array([1.0, -0.5]))) == pytest.approx(-0.4)
+    assert float(distance(floor, jnp.array([0.0, 0.3]), jnp.array([1.0, 0.5]))) == pytest.approx(0.4)
+    assert float(distance(floor, jnp.array([0.0, 0.3]), jnp.array([1.0, -0.5]))) == pytest.approx(-0.4)
     square = Polygon([(0, 0), (0, 1), (1, 1), (1, 0)])  # clockwise: stored counter-clockwise
     np.testing.assert_allclose(square.vertices, [(1, 0), (1, 1), (0, 1), (0, 0)])
     # a segment lying on an edge touches (distance 0); one through the middle is 0.5 deep
-    assert float(segment_distance(square, jnp.array([0.2, 0.0]), jnp.array([0.8, 0.0]))) == 0.0
-    assert float(segment_distance(square, jnp.array([-1.0, 0.5]), jnp.array([2.0, 0.5]))) == pytest.approx(-0.5)
+    assert float(distance(square, jnp.array([0.2, 0.0]), jnp.array([0.8, 0.0]))) == 0.0
+    assert float(distance(square, jnp.array([-1.0, 0.5]), jnp.array([2.0, 0.5]))) == pytest.approx(-0.5)
     # corner region: the distance to the corner, not to an edge's line
-    assert float(segment_distance(square, jnp.array([2.0, 2.0]), jnp.array([3.0, 3.0]))) == pytest.approx(np.sqrt(2))
+    assert float(distance(square, jnp.array([2.0, 2.0]), jnp.array([3.0, 3.0]))) == pytest.approx(np.sqrt(2))
 
 
 def test_distance_gradients_are_finite_at_contacts_and_inside(x64):
@@ -199,7 +201,7 @@ def test_both_branches_reach_the_target_and_match_numpy(rng, x64):
     r = np.linalg.norm(pts - design[2:4], axis=-1)
     reach = (r > 0.14 + 1e-6) & (r < 0.48 - 1e-6)
     for down in (False, True):
-        theta, joints = postures(jnp.asarray(design), jnp.asarray(pts), down)
+        theta, joints = posture(jnp.asarray(design), jnp.asarray(pts), down)
         theta, joints = np.asarray(theta), np.asarray(joints)
         np.testing.assert_allclose(joints[reach, 2], pts[reach], atol=1e-12)  # the tip is on the target
         np.testing.assert_allclose(joints[:, 0], np.broadcast_to(design[2:4], (500, 2)))
@@ -233,8 +235,8 @@ def test_the_reward_terms_equal_a_numpy_implementation_on_random_cells(rng, x64)
                              radius=radius, scene=scene, branch="down" if down else "up")
             prob = jm.Problem(task, space, n_points=180)
             actions = jnp.asarray(rng.uniform(-1, 1, (6, space.dim)))
-            terms = terms_of(prob, actions)
-            designs = np.asarray(prob.design(actions))
+            terms, designs = terms_and_designs(prob, actions)
+            designs = np.asarray(designs)
             for i, d in enumerate(designs):
                 ref = np_terms(d, pts, limits, radius, discs, polys, planes, clearance, down)
                 got = [float(x[i]) for x in (terms.coverage, terms.wn_bar, terms.lost_unreachable,
@@ -257,7 +259,7 @@ def test_a_joint_1_limit_on_a_circle_leaves_the_quarter_counted_by_hand(x64):
     assert by_hand == 0.25  # delta is not a multiple of the 0.5-degree spacing
     space = ArmSpace(lengths=(l1, (0.1, 0.3)), limits=[(0.0, np.pi / 2), None])
     prob = jm.Problem(jm.Circle(R), space, kind="hybrid", n_points=N)
-    terms = terms_of(prob, space.from_design(jnp.array([l1, l2, 0, 0, 0, 0, 0.0])))
+    terms = terms_at_design(prob, jnp.array([l1, l2, 0, 0, 0, 0, 0.0]))
     assert float(terms.coverage) == by_hand
     assert float(terms.lost_joint_limit) == 0.75 and float(terms.lost_unreachable) == 0.0
 
@@ -276,7 +278,7 @@ def test_a_joint_2_limit_on_the_ellipse_matches_the_threshold_radius(x64):
         space = ArmSpace(lengths=((0.05, 0.6), (0.05, 0.6)), limits=[None, (qmin, 0.5)], scene=scene)
         assert space.fast_path is invariant
         prob = jm.problems.paper("ellipse", space=space)
-        terms = terms_of(prob, space.from_design(jnp.array([l1, l2, 0, 0, 0, 0, 0.0])))
+        terms = terms_at_design(prob, jnp.array([l1, l2, 0, 0, 0, 0, 0.0]))
         assert float(terms.coverage) == pytest.approx(expected, abs=1e-12)
 
 
@@ -305,6 +307,17 @@ def test_best_branch_keeps_the_better_of_up_and_down(rng):
     assert np.all(r["down"] >= r["up"]) and np.any(r["down"] > r["up"])
 
 
+@jax.jit
+def value_and_grads(actions, prob):
+    """Rewards of a batch of actions ``(k, 2)`` and each one's gradient ``(k, 2)``: forward mode, one
+    tangent per action coordinate, both in one program (cheaper to compile than reverse mode)."""
+    def along(v):
+        return jax.jvp(prob, (actions,), (jnp.broadcast_to(v, actions.shape),))
+
+    r, dr = jax.vmap(along)(jnp.eye(actions.shape[-1], dtype=actions.dtype))
+    return r[0], dr.T
+
+
 def test_smooth_feasibility_tends_to_the_exact_one_and_has_finite_gradients(x64):
     scene = Scene((Disc((0.2, 0.35), 0.05), Polygon([(-0.5, -0.5), (-0.2, -0.5), (-0.2, -0.3)]),
                    HalfPlane((0, -0.45), (0, 1))), clearance=0.01)
@@ -313,10 +326,11 @@ def test_smooth_feasibility_tends_to_the_exact_one_and_has_finite_gradients(x64)
     actions = jnp.asarray(np.random.default_rng(5).uniform(-1, 1, (16, 2)))
     r0 = np.asarray(rewards(exact, actions))
     errs = []
-    for t in (1e-3, 1e-5, 1e-7):  # one program: the temperature is data
-        errs.append(np.max(np.abs(np.asarray(rewards(exact.replace(temperature=t), actions)) - r0)))
+    for t in (1e-3, 1e-5, 1e-7):  # one program (the temperature is data): the rewards and their gradients
+        r, g = value_and_grads(actions, exact.replace(temperature=t))
+        assert np.all(np.isfinite(np.asarray(g))), t
+        errs.append(np.max(np.abs(np.asarray(r) - r0)))
     assert errs[-1] < 1e-3 and errs[0] > errs[-1]
-    assert np.all(np.isfinite(np.asarray(grad_of(actions, exact.replace(temperature=1e-3)))))
 
 
 def test_the_constrained_optimum_equals_a_numpy_dense_grid(x64):
