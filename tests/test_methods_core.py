@@ -26,6 +26,17 @@ def ellipse():
 BUDGET = 320
 PROGRESS_BUDGET = 32 * 50
 
+# Independent re-evaluations of the reward: one compiled program (an eager call of a problem
+# dispatches its ops one by one and costs seconds per new shape), every batch padded to 8 rows.
+_rewards = jax.jit(lambda problem, actions: problem(actions))
+
+
+def reward(problem, actions):
+    a = np.asarray(actions, np.float32)
+    flat = a.reshape(-1, a.shape[-1])
+    padded = np.concatenate([flat, np.zeros((8 - len(flat), flat.shape[1]), np.float32)])
+    return np.asarray(_rewards(problem, jnp.asarray(padded)))[: len(flat)].reshape(a.shape[:-1])
+
 
 def test_result_shapes_and_consistency(ellipse):
     res = jm.optimize("random", ellipse, seeds=(1, 2), budget=BUDGET)
@@ -39,8 +50,8 @@ def test_result_shapes_and_consistency(ellipse):
     np.testing.assert_array_equal(np.asarray(res.curve), np.maximum.accumulate(rewards, axis=1))
     np.testing.assert_array_equal(np.asarray(res.best_reward), rewards.max(axis=1))
     # BEST's reward is the problem's reward at BEST's action, re-evaluated independently
-    np.testing.assert_allclose(ellipse(res.best_action), res.best_reward, rtol=0, atol=1e-6)
-    np.testing.assert_allclose(ellipse(res.greedy_action), res.greedy_reward, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(reward(ellipse, res.best_action), res.best_reward, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(reward(ellipse, res.greedy_action), res.greedy_reward, rtol=0, atol=1e-6)
     np.testing.assert_allclose(ellipse.design(res.best_action), res.best_design, atol=1e-7)
 
 
@@ -188,7 +199,7 @@ def test_a_method_without_recommend_recommends_best(ellipse):
     np.testing.assert_allclose(np.asarray(res.greedy_reward), np.asarray(res.best_reward), atol=1e-6, rtol=0)
     zero = jm.optimize(_uniform_method(lambda s, p: jnp.zeros(p.dim)), ellipse, seeds=(1, 2), budget=40)
     np.testing.assert_array_equal(np.asarray(zero.greedy_action), np.zeros((2, 3)))
-    np.testing.assert_allclose(np.asarray(zero.greedy_reward), float(ellipse(jnp.zeros(3))), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(zero.greedy_reward), float(reward(ellipse, np.zeros(3))), atol=1e-6)
 
 
 # --------------------------------------------------------------------------------------------
