@@ -152,14 +152,18 @@ def test_training_compiles_once(ellipse, counted, singles):
     assert before >= 1 and len(traces) == before
 
 
-def test_a_sweep_row_is_the_run_with_that_rows_values(ellipse):
+def test_a_sweep_row_is_the_run_with_that_rows_values(ellipse, singles):
     """``core.sweep`` vmaps the default config over numeric fields: a row is the single run with
     that row's values, and rows differ. (At lr 1e-3 float64 rounding grows ~10x per update for the first updates and
-    two runs of the same computation agree only to ~1e-7; at 1e-4 and 3e-4 they agree to ~1e-13.)"""
+    two runs of the same computation agree only to ~1e-7; at 1e-4 and 3e-4 they agree to ~1e-13.)
+    The second row holds the defaults, so its single run is ``singles[0]`` (compiled once for the
+    tests above) rather than a run of its own."""
+    assert (ppo.PPOConfig().lr, ppo.PPOConfig().clip_eps) == (3e-4, 0.2)
     with jax.enable_x64(True):
-        sw = core.sweep("ppo", ellipse, seeds=(SEEDS[0],), budget=BUDGET, lr=[3e-4, 1e-4], clip_eps=[0.2, 0.3])
+        sw = core.sweep("ppo", ellipse, seeds=(SEEDS[0],), budget=BUDGET, overrides=CFG, lr=[1e-4, 3e-4],
+                        clip_eps=[0.3, 0.2])
     chex.assert_shape(sw.best_reward, (2, 1))
-    assert_same_run(row(sw, 1), optimize64("ppo", ellipse, seeds=(SEEDS[0],), budget=BUDGET, lr=1e-4, clip_eps=0.3))
+    assert_same_run(row(sw, 1), singles[0])
     assert not np.allclose(np.asarray(sw.rewards[0]), np.asarray(sw.rewards[1]))
 
 
