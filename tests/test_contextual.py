@@ -77,7 +77,9 @@ def test_evaluate_policy_rewards_each_design_on_its_own_task(base):
     tasks = cx.random_ellipses(jax.random.PRNGKey(3), 5)
     rng = np.random.default_rng(0)
     fixed = jnp.asarray(rng.uniform(-1, 1, (5, 3)), jnp.float32)
-    actions, rewards = cx.evaluate_policy(lambda c: fixed, base, tasks)
+    # under jit (one compiled program, not op-by-op dispatch of the pool's reward)
+    actions, rewards = jax.jit(lambda t: cx.evaluate_policy(lambda c: fixed, base, t))(tasks)
+    np.testing.assert_array_equal(actions, fixed)
     chex.assert_shape(rewards, (5,))
     for i in range(5):  # one single-task problem per design, built from scratch
         np.testing.assert_allclose(rewards[i], single_reward(tasks.a[i], tasks.b[i], fixed[i]), atol=1e-6)
@@ -143,7 +145,7 @@ def test_policy_designs_for_unseen_tasks_beat_naive_baselines(base, pool_run):
     g = np.linspace(-1, 1, 301)
     grid = np.stack([*np.meshgrid(g, g, indexing="ij"), np.zeros((301, 301))], -1).reshape(-1, 3)
     mean_task = base.replace(task=jm.Ellipse(0.40, 0.225))
-    u_single = grid[int(np.argmax(np.asarray(mean_task(jnp.asarray(grid, jnp.float32)))))]
+    u_single = grid[int(np.argmax(np.asarray(jax.jit(lambda x: mean_task(x))(jnp.asarray(grid, jnp.float32)))))]
     r_single = rewards(np.broadcast_to(u_single, (len(a), 3)))
 
     for s in range(res.n_seeds):
