@@ -46,6 +46,12 @@ def ellipse_context(a, b):
 REF_CHUNK = 64  # ref_reward evaluates fixed-size chunks: one compile of jm.reward for the whole file
 
 
+@jax.jit
+def _chunk_reward(design, a, b):
+    """jm.reward, r_hyb with N = 720, of ``REF_CHUNK`` designs, each on its own ellipse (a, b)."""
+    return jm.reward(design, jm.Ellipse(a, b), kind="hybrid", n_points=720)
+
+
 def ref_reward(action, a=0.40, b=0.25):
     """jm.reward of the box design of ``action`` on the ellipse (a, b): r_hyb, N = 720.
 
@@ -61,8 +67,8 @@ def ref_reward(action, a=0.40, b=0.25):
     for i in range(0, n, REF_CHUNK):
         pad = REF_CHUNK - len(action[i : i + REF_CHUNK])
         design = np.pad(box_design(action[i : i + REF_CHUNK]), ((0, pad), (0, 0)), mode="edge")
-        task = jm.Ellipse(*(jnp.asarray(np.pad(v[i : i + REF_CHUNK], (0, pad), mode="edge"), jnp.float32) for v in (a, b)))
-        r = jm.reward(jnp.asarray(design, jnp.float32), task, kind="hybrid", n_points=720)
+        ab = (jnp.asarray(np.pad(v[i : i + REF_CHUNK], (0, pad), mode="edge"), jnp.float32) for v in (a, b))
+        r = _chunk_reward(jnp.asarray(design, jnp.float32), *ab)
         out.append(np.asarray(r)[: REF_CHUNK - pad])
     out = np.concatenate(out)
     return float(out[0]) if single else out
