@@ -425,20 +425,30 @@ def test_dedupe_obs_is_the_every_row_update(agent, kw):
                              dedupe_obs=dedupe, **kw)
 
     def run(dedupe, n_steps=46):
-        """46 episodes (updates from the 40th on); the result and XLA's FLOP count."""
-        compiled = jax.jit(lambda k: core.solve(method(dedupe), prob, k, n_steps)).lower(key).compile()
+        """46 episodes (updates from the 40th on); the result and XLA's FLOP count. The one-row
+        program also returns the initial parameters (one compile less; its FLOP count then also
+        holds the init's, which only makes the FLOP comparison below stricter)."""
+        m = method(dedupe)
+
+        def go(k):
+            out = core.solve(m, prob, k, n_steps)
+            if dedupe:  # the parameters before any update: what solve's init draws from its key
+                out["untouched"] = m.extras(m.init(jax.random.split(k)[0], prob)[0], prob)
+            return out
+
+        compiled = jax.jit(go).lower(key).compile()
         ca = compiled.cost_analysis()
         return compiled(key), float((ca[0] if isinstance(ca, (list, tuple)) else ca)["flops"])
 
     (r1, flops1), (r0, flops0) = run(True), run(False)
     # the one-row path is the one taken (fewer FLOPs: the actor's work no longer scales with batch)
+    print(f"{agent} FLOPs one row {flops1:.3g} every row {flops0:.3g}")
     assert flops1 < 0.9 * flops0
     np.testing.assert_allclose(np.asarray(r1["rewards"]), np.asarray(r0["rewards"]), atol=1e-5, rtol=0)
     for net in ("actor", "critic"):
         chex.assert_trees_all_close(r1["extras"][net], r0["extras"][net], atol=2e-6, rtol=1e-5)
     # ... and the updates did move the actor (the comparison is not of two untouched inits)
-    m = method(True)
-    untouched = jax.jit(lambda k: m.extras(m.init(jax.random.split(k)[0], prob)[0], prob))(key)["actor"]
+    untouched = r1["untouched"]["actor"]
     moved = jax.tree_util.tree_map(lambda a, b: float(jnp.max(jnp.abs(a - b))), r1["extras"]["actor"], untouched)
     assert max(jax.tree_util.tree_leaves(moved)) > 1e-4
 
