@@ -24,6 +24,10 @@ jac = jax.jit(arms.jacobian)
 manip = jax.jit(arms.manipulability)
 ik = jax.jit(arms.inverse_kinematics, static_argnames="config")
 terms_of = jax.jit(lambda prob, a: prob.terms(a))
+annulus = jax.jit(arms.annulus)
+max_manipulability = jax.jit(arms.max_manipulability)
+ik_2r = jax.jit(k2.inverse_kinematics)  # the closed form
+sample = jax.jit(lambda task, n: task.sample(n), static_argnums=1)
 P3 = arms.problem("ellipse", n=3, n_points=16)  # a small 3-link problem: 16 path samples
 
 
@@ -95,23 +99,23 @@ def test_annulus_matches_brute_force_reach(rng):
         lengths = np.asarray(lengths)
         q = rng.uniform(-np.pi, np.pi, (100_000, len(lengths)))
         r = np.linalg.norm(np.asarray(fk(jnp.asarray(lengths), jnp.asarray(q))), axis=-1)
-        rmin, rmax = (float(x) for x in arms.annulus(jnp.asarray(lengths)))
+        rmin, rmax = (float(x) for x in annulus(jnp.asarray(lengths)))
         assert rmax == pytest.approx(lengths.sum())
         assert r.max() <= rmax + 1e-6 and r.max() > rmax - 0.02
         assert r.min() >= rmin - 1e-6 and r.min() < rmin + 0.02
     # For n = 2, exactly the 2R reward's |L1 - L2|.
-    assert float(arms.annulus(jnp.array([0.3132, 0.1279]))[0]) == float(jnp.abs(jnp.float32(0.3132) - jnp.float32(0.1279)))
+    assert float(annulus(jnp.array([0.3132, 0.1279]))[0]) == float(jnp.abs(jnp.float32(0.3132) - jnp.float32(0.1279)))
 
 
 def test_max_manipulability_is_l1_l2_for_two_links_and_bounds_every_posture(rng):
-    assert float(arms.max_manipulability(jnp.array([0.3, 0.2]))) == float(jnp.float32(0.3) * jnp.float32(0.2))
+    assert float(max_manipulability(jnp.array([0.3, 0.2]))) == float(jnp.float32(0.3) * jnp.float32(0.2))
     for lengths in ([1.0, 1.0, 1.0], [0.129, 0.058, 0.289]):
         lengths = np.asarray(lengths)
         q = rng.uniform(-np.pi, np.pi, (100_000, len(lengths)))
         sampled = float(np.max(manip(jnp.asarray(lengths, jnp.float32), jnp.asarray(q, jnp.float32))))
-        w_max = float(arms.max_manipulability(jnp.asarray(lengths, jnp.float32)))
+        w_max = float(max_manipulability(jnp.asarray(lengths, jnp.float32)))
         assert sampled * 0.999 <= w_max <= sampled * 1.05  # the maximum, not the pair sum
-    assert float(arms.max_manipulability(jnp.ones(3))) < 2.7  # sum_{i<j} L_i L_j would be 3
+    assert float(max_manipulability(jnp.ones(3))) < 2.7  # sum_{i<j} L_i L_j would be 3
 
 
 # --------------------------------------------------------------------------------------------
@@ -121,9 +125,9 @@ def test_max_manipulability_is_l1_l2_for_two_links_and_bounds_every_posture(rng)
 
 def test_ik_for_two_links_is_the_closed_form_elbow_up_solution():
     lengths = jnp.array([0.31, 0.13])
-    pts = jm.Ellipse(0.40, 0.25).sample(64)  # every point inside the annulus [0.18, 0.44]
+    pts = sample(jm.Ellipse(0.40, 0.25), 64)  # every point inside the annulus [0.18, 0.44]
     res = ik(lengths, pts)
-    want, ok = k2.inverse_kinematics(lengths, pts)
+    want, ok = ik_2r(lengths, pts)
     assert bool(jnp.all(ok)) and bool(jnp.all(res.reachable))
     wrap = (np.asarray(res.angles - want) + np.pi) % (2 * np.pi) - np.pi
     np.testing.assert_allclose(wrap, 0.0, atol=2e-4)
@@ -132,7 +136,7 @@ def test_ik_for_two_links_is_the_closed_form_elbow_up_solution():
 def test_ik_then_fk_returns_reachable_targets(rng):
     n = 4
     lengths = jnp.asarray(rng.uniform(0.1, 0.4, n))
-    rmin, rmax = (float(x) for x in arms.annulus(lengths))
+    rmin, rmax = (float(x) for x in annulus(lengths))
     t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
     r = rmin + (rmax - rmin) * (0.5 + 0.45 * np.sin(3 * t))  # a wavy closed path inside the annulus
     pts = jnp.asarray(np.stack([r * np.cos(t), r * np.sin(t)], -1), jnp.float32)
