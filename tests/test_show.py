@@ -20,7 +20,8 @@ from jaxmorph import show
 from jaxmorph.cell import ArmSpace, sample_status
 from jaxmorph.scene import Disc, HalfPlane, Polygon, Scene
 
-terms_of = jax.jit(lambda prob, a: prob.terms(a))
+terms_of = jax.jit(lambda prob, a: prob.terms(a))  # one program per structure
+design_of = jax.jit(lambda prob, a: prob.design(a))
 CAUSES = ("lost_unreachable", "lost_joint_limit", "lost_collision")
 
 SCENE = Scene((Disc((0.25, 0.05), 0.05), Polygon([(-0.45, 0.1), (-0.3, 0.1), (-0.3, 0.3), (-0.45, 0.3)]),
@@ -31,11 +32,14 @@ PROBLEM = jm.Problem(jm.Rectangle(0.5, 0.25, center=(0.0, 0.3)), CELL, kind="hyb
 
 
 def shares_match_terms(prob, actions):
+    """Checks every action's status shares against its terms; returns the statuses."""
+    statuses = []
     for a in actions:
         with jax.enable_x64(True):
             t = terms_of(prob, jax.numpy.asarray(a))
-            design = np.asarray(prob.design(jax.numpy.asarray(a)))
+            design = np.asarray(design_of(prob, jax.numpy.asarray(a)))
         s = sample_status(prob, design)
+        statuses.append(s["status"])
         n = len(s["points"])
         assert s["points"].shape == (n, 2) and s["joints"].shape == (n, 3, 2) and s["status"].shape == (n,)
         shares = np.bincount(s["status"], minlength=4) / n
@@ -46,13 +50,13 @@ def shares_match_terms(prob, actions):
         np.testing.assert_allclose(s["joints"][:, 0], np.broadcast_to(design[2:4], (n, 2)))
         reach = s["status"] != 1  # the tip lands on every reachable sample
         np.testing.assert_allclose(s["joints"][reach, 2], s["points"][reach], atol=1e-9)
+    return statuses
 
 
 def test_status_shares_equal_the_terms_on_random_cell_designs(rng):
     actions = rng.uniform(-1, 1, (6, CELL.dim))
-    shares_match_terms(PROBLEM, actions)
+    statuses = np.concatenate(shares_match_terms(PROBLEM, actions))
     # every cause occurs in some design (otherwise the test would not see the attribution order)
-    statuses = np.concatenate([sample_status(PROBLEM, np.asarray(PROBLEM.design(a)))["status"] for a in actions])
     assert set(np.unique(statuses)) == {0, 1, 2, 3}
 
 
