@@ -102,6 +102,11 @@ def singles(agent):
     return [jm.optimize(counted(agent)[0], problem("circle"), seeds=(s,), budget=PREFIX) for s in SEEDS]
 
 
+#: A problem's reward at some actions, under jit (the problem is an argument: one compile per problem
+#: structure and action shape, shared by the tests, instead of op-by-op dispatch of the reward).
+reward = jax.jit(lambda prob, actions: prob(actions))
+
+
 def row(tree, i):
     return jax.tree_util.tree_map(lambda x: x[i], tree)
 
@@ -137,8 +142,8 @@ def test_ellipse_best_within_2_percent_of_the_dense_grid(agent):
     assert np.all(best >= -1e-6)  # nothing beats the optimum (up to float32 rounding)
     # BEST and GREEDY rewards are the problem's reward at their actions, re-evaluated
     ell = problem("ellipse")
-    np.testing.assert_allclose(ell(res.best_action), res.best_reward, atol=1e-6)
-    np.testing.assert_allclose(ell(res.greedy_action), res.greedy_reward, atol=1e-6)
+    np.testing.assert_allclose(reward(ell, res.best_action), res.best_reward, atol=1e-6)
+    np.testing.assert_allclose(reward(ell, res.greedy_action), res.greedy_reward, atol=1e-6)
     # the training curve: one reward per episode, BEST is its maximum, the curve its running max
     r = np.asarray(res.rewards)
     assert r.shape == (5, ELLIPSE_BUDGET[agent]) and res.n_evals == ELLIPSE_BUDGET[agent]
@@ -156,23 +161,28 @@ def test_critic_matches_the_true_reward_at_the_sampled_actions(agent):
     space = problem("circle").space
     eps = jax.random.normal(jax.random.PRNGKey(100), (res.n_seeds, 1024, 1))
     uniform = jnp.linspace(-1, 1, 1024)[:, None]
-    for i in range(res.n_seeds):
-        params = row(res.extras, i)
+
+    @jax.jit  # one seed's sampled actions and its critic there and on the uniform grid (one compile)
+    def critic_at(params, eps_i):
         if agent == "sac":  # the final stochastic policy's actions: tanh(mean + std * noise)
             mean, log_std = jm.methods.nets.GaussianActor(cfg.widths, 1, act).apply(params["actor"], obs)
-            a = jnp.tanh(mean + jnp.exp(log_std) * eps[i])
+            a = jnp.tanh(mean + jnp.exp(log_std) * eps_i)
             q = lambda a: jnp.min(jm.methods.nets.DoubleCritic(cfg.widths, act).apply(  # noqa: E731
                 params["critic"], jnp.broadcast_to(obs, (1024, 7)), a), axis=0)
         else:  # the final deterministic action plus the exploration noise
-            a = jnp.clip(ddpg.policy_action(params, obs, cfg) + cfg.noise_std * eps[i], -1, 1)
+            a = jnp.clip(ddpg.policy_action(params, obs, cfg) + cfg.noise_std * eps_i, -1, 1)
             q = lambda a: jm.methods.nets.Critic(cfg.widths, act).apply(  # noqa: E731
                 params["critic"], jnp.broadcast_to(obs, (1024, 7)), a)
+        return a, q(a), q(uniform)
+
+    for i in range(res.n_seeds):
+        a, q_a, q_uniform = critic_at(row(res.extras, i), eps[i])
         # where the agent acts, the critic is the reward to < 1% (the reward spans [0, 1])
-        err = np.abs(np.asarray(q(a)) - true_circle_reward(space, a))
+        err = np.abs(np.asarray(q_a) - true_circle_reward(space, a))
         q95 = np.quantile(err, 0.95)
         assert err.mean() < 0.01 and q95 < 0.03, (agent, i, err.mean(), q95)
         # and across the whole box (seen in the random warm-up) it still has the reward's shape
-        err = np.abs(np.asarray(q(uniform)) - true_circle_reward(space, uniform))
+        err = np.abs(np.asarray(q_uniform) - true_circle_reward(space, uniform))
         assert err.mean() < 0.1, (agent, i, err.mean())
 
 
@@ -294,7 +304,7 @@ def test_one_policy_for_a_pool_gives_each_task_its_own_design(agent):
     act = MODULES[agent].policy_action(res.extras["actor"], ctx)  # (seeds, tasks, 3)
     chex.assert_shape(act, (1, 2, 3))
     design = np.asarray(pool.design(act[0]))
-    own, swapped = np.asarray(pool(act[0])), np.asarray(pool(act[0, ::-1]))
+    own, swapped = np.asarray(reward(pool, act[0])), np.asarray(reward(pool, act[0, ::-1]))
     print(f"{agent} pool: designs {np.round(design, 3).tolist()}, rewards own {own}, swapped {swapped}")
     # the policy reads the context: the small ellipse gets the smaller arm (reach L1 + L2) ...
     assert design[1, :2].sum() < design[0, :2].sum(), design
@@ -305,7 +315,7 @@ def test_one_policy_for_a_pool_gives_each_task_its_own_design(agent):
     np.testing.assert_allclose(act, res.greedy_action, atol=1e-6)
     for i in range(2):
         single = pool.replace(task=jm.Ellipse(pool.task.a[i], pool.task.b[i]))
-        np.testing.assert_allclose(res.greedy_reward[0, i], single(act[0, i]), atol=1e-6)
+        np.testing.assert_allclose(res.greedy_reward[0, i], reward(single, act[0, i]), atol=1e-6)
     if agent == "sac":  # the policy starts wider than the target entropy -3: alpha falls from 0.2
         assert np.all(np.asarray(res.extras["alpha"]) < 0.2)
 
