@@ -106,8 +106,11 @@ R = 0.3
 
 @pytest.fixture(scope="module")
 def circle_problem():
-    return jm.Problem(jm.Circle(R), jm.BoxSpace(), kind="raw", n_points=16,
-                      objectives=[("w_bar", "max"), ("r_max", "min")])
+    # the problem the `jaxmorph front` test below loads from its file (an ArmSpace of L1, L2; the
+    # circle is centred at the base, so the elbow angle alone sets w): the same structure, so the
+    # command reuses the NSGA-II program compiled here (seconds of compilation each)
+    return jm.Problem(jm.Circle(R), jm.ArmSpace(), kind="raw", n_points=16,
+                      objectives=[("w_bar", "max"), ("r_max", "min")], name="circle")
 
 
 def _relative_errors(front):
@@ -157,7 +160,7 @@ def test_the_hypervolume_is_bounded_by_the_true_fronts(circle_problem):
 
 
 def test_objectives_of_a_problem_and_their_errors(circle_problem):
-    a = jnp.asarray(np.random.default_rng(0).uniform(-1, 1, (5, 3)), jnp.float32)
+    a = jnp.asarray(np.random.default_rng(0).uniform(-1, 1, (5, circle_problem.dim)), jnp.float32)
     f = jax.jit(circle_problem.objective_values)(a)
     t = jax.jit(circle_problem.terms)(a)
     np.testing.assert_array_equal(f, np.stack([t.w_bar, t.r_max], -1))
@@ -186,7 +189,7 @@ def test_the_front_command_writes_every_seeds_front_as_csv(tmp_path, capsys):
     toml.write_text('[task]\nkind = "circle"\nradius = 0.3\n[reward]\nkind = "raw"\nn_points = 16\n')
     out, fig = tmp_path / "front.csv", tmp_path / "front.png"
     code = cli.main(["front", str(toml), "--objectives", "w_bar:max", "r_max:min", "--seeds", "1", "2",
-                     "--budget", "400", "--out", str(out), "--figure", str(fig)])
+                     "--budget", "2000", "--out", str(out), "--figure", str(fig)])
     assert code == 0 and fig.stat().st_size > 0
     rows = np.genfromtxt(out, delimiter=",", names=True)
     assert set(np.unique(rows["seed"])) == {1.0, 2.0}
