@@ -36,6 +36,9 @@ jacobian = jax.jit(jm.arms.jacobian)
 ik = jax.jit(jm.arms.inverse_kinematics)
 
 
+NAMES = ("yoshikawa", "inverse_condition", "min_singular", "velocity_along", "force_along")
+
+
 def all_measures(j, u):
     """The five measures of one Jacobian and sigma_max, as a vector (for batched values and jacobians)."""
     return jnp.stack([C.yoshikawa(j), C.inverse_condition(j), C.min_singular(j), C.velocity_along(j, u),
@@ -43,6 +46,8 @@ def all_measures(j, u):
 
 
 _measures_of_j = jax.jit(jnp.vectorize(all_measures, signature="(m,n),(m)->(k)"))
+# the dispatcher C.measure on every name, in one program
+dispatched = jax.jit(lambda j, u: [C.measure(name, j, u) for name in NAMES])
 PAD = 64  # every batched evaluation is padded to this many rows: one program per Jacobian shape
 
 
@@ -66,15 +71,15 @@ def arm_measures(lengths, angles, u):
 
 
 grad_in_arm = jax.jit(jax.jacfwd(arm_measures, argnums=(0, 1)))
+arm_measures_one = jax.jit(arm_measures)
+scaled = jax.jit(lambda j: C.scale_rotation(j, 0.3))
+agg = jax.jit(C.aggregate, static_argnames=("how", "temperature"))  # one program per aggregation and shape
 _arm_measures_batch = jax.jit(jax.vmap(arm_measures, (0, 0, 0)))
 
 
 def arm_measures_batch(lengths, angles, u):
     lengths, angles = np.broadcast_arrays(np.asarray(lengths), np.asarray(angles))
     return _padded(_arm_measures_batch, lengths, angles, np.broadcast_to(np.asarray(u), lengths.shape[:1] + (2,)))
-
-
-NAMES = ("yoshikawa", "inverse_condition", "min_singular", "velocity_along", "force_along")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -174,11 +179,11 @@ def test_measures_equal_numpy_svd_on_random_jacobians(rng, x64):
             smin, smax, w, ic, va, fa = np_measures(j, u)
             got = measures_of_j(j, u)
             np.testing.assert_allclose(got[:, 5], smax, rtol=1e-12)  # sigma_max of singular_extremes
+            by_name = dispatched(jnp.asarray(j), jnp.asarray(u)) if (m, n) == (2, 3) else None
             for k, ref in enumerate((w, ic, smin, va, fa)):
                 np.testing.assert_allclose(got[:, k], ref, rtol=1e-11, atol=1e-13, err_msg=f"{NAMES[k]} {m}x{n}")
-                if (m, n) == (2, 3):  # the dispatcher, eagerly, on one shape
-                    np.testing.assert_allclose(np.asarray(C.measure(NAMES[k], jnp.asarray(j), jnp.asarray(u))), ref,
-                                               rtol=1e-11, atol=1e-13)
+                if by_name is not None:  # the dispatcher, on one shape
+                    np.testing.assert_allclose(np.asarray(by_name[k]), ref, rtol=1e-11, atol=1e-13)
             # the direction is normalised: a scaled u gives the same directional measures
             got2 = measures_of_j(j, 3.7 * u)
             np.testing.assert_allclose(got2[:, 3:5], got[:, 3:5], rtol=1e-13)
@@ -241,21 +246,24 @@ def test_jacobian_and_measures_equal_the_robotics_toolbox(rng, x64):
             np.testing.assert_allclose(j, j0[:2], atol=1e-12)
             np.testing.assert_allclose(j0[5], np.ones(n), atol=1e-12)  # the SE(2) row: d(sum q)/dq
             np.testing.assert_allclose(np_jacobian(lens, q), j, atol=1e-12)
+            # the measures (columns 0-2: yoshikawa, inverse_condition, min_singular) in one padded
+            # program per Jacobian shape (those of the NumPy test above)
+            ours_m = measures_of_j(j[None], np.ones(2))[0]
             j3 = np.vstack([j, np.ones((1, n))])
-            for ours_fn, method in ((C.yoshikawa, "yoshikawa"), (C.inverse_condition, "invcondition"),
-                                    (C.min_singular, "minsingular")):
+            if n >= 3:
+                ours3_m = measures_of_j(j3[None], np.ones(3))[0]
+                ours_s_m = measures_of_j(np.asarray(scaled(jnp.asarray(j3)))[None], np.ones(3))[0]
+            for k, method in enumerate(("yoshikawa", "invcondition", "minsingular")):
                 ref = robot.manipulability(q, method=method, axes=xy)
-                assert float(ours_fn(jnp.asarray(j))) == pytest.approx(float(ref), rel=1e-9, abs=1e-12), (n, method)
+                assert float(ours_m[k]) == pytest.approx(float(ref), rel=1e-9, abs=1e-12), (n, method)
                 if n >= 3:
                     ref3 = robot.manipulability(q, method=method, axes=se2)
-                    ours3 = float(ours_fn(jnp.asarray(j3)))
-                    assert ours3 == pytest.approx(float(ref3), rel=1e-9, abs=1e-12), (n, method)
+                    assert float(ours3_m[k]) == pytest.approx(float(ref3), rel=1e-9, abs=1e-12), (n, method)
                     # the rotation row scaled by a length: the toolbox given the scaled Jacobian
                     js = j0.copy()
                     js[5] *= 0.3
                     ref_s = robot.manipulability(J=js, method=method, axes=se2)
-                    ours_s = float(ours_fn(C.scale_rotation(jnp.asarray(j3), 0.3)))
-                    assert ours_s == pytest.approx(float(ref_s), rel=1e-9, abs=1e-12), (n, method)
+                    assert float(ours_s_m[k]) == pytest.approx(float(ref_s), rel=1e-9, abs=1e-12), (n, method)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -267,13 +275,13 @@ def test_two_link_closed_forms(rng, x64):
     lengths = jnp.asarray([l1, l1 / np.sqrt(2)])
     u = jnp.asarray([0.6, 0.8])
     for t1 in (0.0, 0.7, -2.0):
-        m = np.asarray(arm_measures(lengths, jnp.asarray([t1, 3 * np.pi / 4]), u))
+        m = np.asarray(arm_measures_one(lengths, jnp.asarray([t1, 3 * np.pi / 4]), u))
         assert m[1] == pytest.approx(1.0, abs=1e-12)  # isotropic: 1/kappa = 1
         assert m[2] == pytest.approx(np.sqrt(l1 * l1 / np.sqrt(2) / 1.0 * np.sin(3 * np.pi / 4)), rel=1e-12)
         # isotropic: every direction reaches sigma, and the force along it is 1 / sigma
         assert m[3] == pytest.approx(m[2], rel=1e-12) and m[4] == pytest.approx(1 / m[2], rel=1e-12)
         for t2 in (0.0, np.pi, -np.pi):
-            m = np.asarray(arm_measures(lengths, jnp.asarray([t1, t2]), u))
+            m = np.asarray(arm_measures_one(lengths, jnp.asarray([t1, t2]), u))
             np.testing.assert_allclose(m[:4], 0.0, atol=1e-12)
     ls = rng.uniform(0.05, 0.6, (50, 2))
     qs = rng.uniform(-np.pi, np.pi, (50, 2))
@@ -404,24 +412,24 @@ def test_mean_and_min_weigh_multiplicity_and_feasibility(rng, x64):
     feas[:5] = 0.0
     feas[5:10] = 1.0
     w = mult * feas
-    assert float(C.aggregate(x, mult, "mean", feasible=feas)) == pytest.approx(np.sum(w * x) / np.sum(w), rel=1e-13)
+    assert float(agg(x, mult, "mean", feasible=feas)) == pytest.approx(np.sum(w * x) / np.sum(w), rel=1e-13)
     counts = (mult > 0) & (feas >= 0.5)
-    assert float(C.aggregate(x, mult, "min", feasible=feas)) == np.min(x[counts])
+    assert float(agg(x, mult, "min", feasible=feas)) == np.min(x[counts])
     # a batch of tasks: one value per row
     xb = rng.normal(size=(3, 30))
-    np.testing.assert_allclose(np.asarray(C.aggregate(xb, mult, "mean", feasible=feas)),
+    np.testing.assert_allclose(np.asarray(agg(xb, mult, "mean", feasible=feas)),
                                [np.sum(w * r) / np.sum(w) for r in xb], rtol=1e-13)
     # infeasible samples count for nothing, whatever they hold
     xn = x.copy()
     xn[feas == 0] = np.nan
-    assert float(C.aggregate(xn, mult, "mean", feasible=feas)) == pytest.approx(np.sum(w * x) / np.sum(w), rel=1e-13)
-    assert float(C.aggregate(xn, mult, "min", feasible=feas)) == np.min(x[counts])
+    assert float(agg(xn, mult, "mean", feasible=feas)) == pytest.approx(np.sum(w * x) / np.sum(w), rel=1e-13)
+    assert float(agg(xn, mult, "min", feasible=feas)) == np.min(x[counts])
     # no sample counts: every aggregation is 0
     for how, kw in (("mean", {}), ("min", {}), ("smooth_min", {"temperature": 0.1}), ("cvar", {"alpha": 0.3})):
-        assert float(C.aggregate(x, mult, how, feasible=np.zeros(30), **kw)) == 0.0, how
-        assert float(C.aggregate(x, np.zeros(30), how, **kw)) == 0.0, how
+        assert float(agg(x, mult, how, feasible=np.zeros(30), **kw)) == 0.0, how
+        assert float(agg(x, np.zeros(30), how, **kw)) == 0.0, how
         # feasibility below 1/2 everywhere: the minimum has no sample
-    assert float(C.aggregate(x, mult, "min", feasible=np.full(30, 0.49))) == 0.0
+    assert float(agg(x, mult, "min", feasible=np.full(30, 0.49))) == 0.0
 
 
 def test_smooth_min_lies_between_min_and_mean_and_tends_to_the_min(rng, x64):
