@@ -165,10 +165,11 @@ def test_clip_output_reaches_a_bound_exactly():
 # ---------------------------------------------------------------------------------------------
 def test_warm_lbfgs_from_the_centre_is_the_gradient_method():
     problem = BASE.replace(task=jm.Ellipse(0.38, 0.22))
-    res = jm.optimize("gradient", problem, seeds=(0,), budget=25)
-    actions, rewards = am.warm_lbfgs(problem, jnp.zeros(3), 25)
+    # 30 evaluations: the count of the designer's warm start below (one compiled warm_lbfgs)
+    res = jm.optimize("gradient", problem, seeds=(0,), budget=30)
+    actions, rewards = am.warm_lbfgs(problem, jnp.zeros(3), 30)
     np.testing.assert_allclose(rewards, res.rewards[0], rtol=1e-5)  # float32, two programs
-    chex.assert_shape(actions, (25, 3))
+    chex.assert_shape(actions, (30, 3))
 
 
 def test_warm_lbfgs_from_a_designer_starts_at_its_answer(trained, unseen, truths):
