@@ -221,6 +221,12 @@ def sampled_ellipse(s, axes):
     return jax.vmap(ik_2r)(tip), tip
 
 
+@jax.jit
+def tip_speed(u, axes):
+    """|p'(u)| of the ellipse at the parameters ``u`` (one program, not op-by-op)."""
+    return jax.vmap(lambda x: jnp.linalg.norm(jax.jacfwd(ellipse)(x, axes)))(u)
+
+
 def timing_errors(axes, v, n):
     s = jnp.arange(n) / n
     tr = timing(*sampled_ellipse(s, axes), speed=v)
@@ -241,7 +247,7 @@ def test_timing_off_centre_matches_exact_derivatives_at_4th_order(x64, axes):
     x, w = np.polynomial.legendre.leggauss(8)
     h = 1 / 720
     nodes = (np.arange(720)[:, None] + (x + 1) / 2) * h
-    speed = np.asarray(jax.vmap(lambda u: jnp.linalg.norm(jax.jacfwd(ellipse)(u, axes)))(jnp.asarray(nodes.ravel())))
+    speed = np.asarray(tip_speed(jnp.asarray(nodes.ravel()), axes))
     steps = (speed.reshape(720, 8) @ w) * h / 2 / v
     t_ref = np.concatenate([[0.0], np.cumsum(steps)[:-1]])
     np.testing.assert_allclose(tr.t, t_ref, atol=1e-10 * t_ref[-1])
@@ -477,8 +483,9 @@ def test_nlink_dynamics_terms_equal_pinocchio_on_the_ik_postures(x64):
     r = np.linalg.norm(pts, axis=-1)
     cfg = IKConfig(segment=n)
     targets = jnp.stack([jnp.asarray(r), jnp.zeros(n)], -1)
-    q1 = _ik_path(jnp.asarray(lengths), targets, default_posture(3), cfg)
-    q = np.array(_ik_path(jnp.asarray(lengths), targets, q1[-1], cfg))
+    ik_path = jax.jit(_ik_path, static_argnums=3)  # one program for both cycles (eager: op by op)
+    q1 = ik_path(jnp.asarray(lengths), targets, default_posture(3), cfg)
+    q = np.array(ik_path(jnp.asarray(lengths), targets, q1[-1], cfg))
     q[:, 0] += np.arctan2(pts[:, 1], pts[:, 0])  # the postures turned back onto the points
     q = np.unwrap(q, axis=0)
     sdot = np.full(n, 1.0 / period)  # a circle at uniform parameter: s advances at 1 / period
