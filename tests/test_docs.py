@@ -20,7 +20,8 @@
 
 The files run in two worker processes of about equal cost, each file in a fresh namespace; a file
 that sets JAX's process-wide state before JAX starts its backend (the CPU device count, the
-compilation cache) runs in a process of its own. HOME is a temporary directory, so that nothing is written to the user's cache.
+compilation cache) runs in a process of its own. HOME is a temporary directory, so that nothing is
+written to the user's cache.
 """
 
 from __future__ import annotations
