@@ -15,7 +15,7 @@ jumps (coverage), which is what makes it a trustworthy reference. Every method i
 
 A problem's optimum is a fixed number, so :func:`optimum` computes it once: the float64 optima of
 the paper's three problems at the default settings ship with the package (``tests/test_ground_truth.py``
-recomputes them and checks every bit), and any other result is kept for the rest of the process,
+recomputes them and checks them to a few ulp, since float64 sums round differently on different CPUs), and any other result is kept for the rest of the process,
 keyed by the problem's structure, its values and the settings. :func:`score` is the float64
 reward of a handful of actions in one small compiled program.
 """
@@ -88,7 +88,9 @@ def _fingerprint(problem: Problem):
 
 # The float64 optima of the paper's problems at optimum()'s default settings, bit for bit (float.hex):
 # action, canonical design, reward and evaluations, as optimum(paper(name), x64=True, reuse=False)
-# gives them. tests/test_ground_truth.py recomputes each and compares every bit.
+# gives them on the machine they were found on. tests/test_ground_truth.py recomputes each and compares
+# them to a few ulp (another CPU may round a sum differently, and may then keep the mirror image
+# (L2, L1) of the action, which scores within an ulp of it; the canonical design is the same).
 _PAPER_OPTIMA = {
     "circle": (("0x0.0p+0",), ("0x1.21a1851ff630bp-2", "0x1.21a1851ff630ap-2", "0x1.921fb54442d18p+0"),
                "0x1.fffffffffffffp-1", 5097),

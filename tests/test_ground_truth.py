@@ -54,13 +54,19 @@ def test_bad_arguments():
 
 
 @pytest.mark.parametrize("name", ["circle", "ellipse", "rectangle"])
-def test_the_stored_paper_optima_are_what_the_search_finds_bit_for_bit(name):
+def test_the_stored_paper_optima_are_what_the_search_finds(name):
+    """The stored optimum is the search's, to a few ulp: float64 sums round differently on
+    different CPUs, and the two mirror images (L1, L2) and (L2, L1) of the symmetric paper problems
+    score within an ulp of each other, so the action a search keeps may be either mirror image
+    (the canonical design, L1 >= L2, is the same)."""
     stored = optimum(jm.problems.paper(name), x64=True)
     found = optimum(jm.problems.paper(name), x64=True, reuse=False)
-    assert stored.reward == found.reward and stored.n_evals == found.n_evals
-    assert (stored.source, found.source) == ("stored", "searched")
-    np.testing.assert_array_equal(stored.action, found.action)
-    np.testing.assert_array_equal(stored.design, found.design)
+    assert (stored.source, found.source) == ("stored", "searched") and stored.n_evals == found.n_evals
+    assert abs(stored.reward - found.reward) <= 4 * np.spacing(found.reward)
+    # the search stops at cells of 1e-10 action units; the mirror images lie within a few of them
+    np.testing.assert_allclose(stored.design, found.design, rtol=0, atol=1e-8)
+    mirrored = found.action[[1, 0, 2]] if name != "circle" else found.action
+    assert min(np.abs(stored.action - a).max() for a in (found.action, mirrored)) <= 1e-8
 
 
 def test_an_optimum_is_searched_once_per_problem_and_settings(monkeypatch):
