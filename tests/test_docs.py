@@ -119,8 +119,12 @@ def _parse_only():
 
 @contextlib.contextmanager
 def _process_state(argv=None):
-    """Restore os.environ, sys.argv and sys.path after a command."""
+    """Restore os.environ, sys.argv, sys.path and JAX's precision after a command (a benchmark
+    script may turn float64 on at import, as its own process would)."""
+    import jax
+
     env, old_argv, old_path = dict(os.environ), sys.argv[:], sys.path[:]
+    x64 = jax.config.jax_enable_x64
     if argv is not None:
         sys.argv = argv
     try:
@@ -129,6 +133,7 @@ def _process_state(argv=None):
         os.environ.clear()
         os.environ.update(env)
         sys.argv, sys.path[:] = old_argv, old_path
+        jax.config.update("jax_enable_x64", x64)
 
 
 def _exit_code(fn) -> int:
