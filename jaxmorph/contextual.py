@@ -31,7 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmorph import _checks
+from jaxmorph import _checks, _random
 from jaxmorph.problem import Problem
 from jaxmorph.spaces import BoxSpace
 from jaxmorph.tasks import Ellipse, Points, Task
@@ -89,9 +89,9 @@ def random_ellipses(key: jax.Array, n: int, a_range=(0.30, 0.50), b_range=(0.15,
     n = _checks.check_int("n", n)
     a_lo, a_hi = _check_range("a_range", a_range)
     b_lo, b_hi = _check_range("b_range", b_range)
-    ka, kb = jax.random.split(key)
-    a = jax.random.uniform(ka, (n,), minval=a_lo, maxval=a_hi)
-    b = jax.random.uniform(kb, (n,), minval=b_lo, maxval=b_hi)
+    ka, kb = _random.split(key)
+    a = _random.uniform(ka, (n,), minval=a_lo, maxval=a_hi)
+    b = _random.uniform(kb, (n,), minval=b_lo, maxval=b_hi)
     return Ellipse(a, b)
 
 

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 import jaxmorph as jm
-from jaxmorph import ground_truth, presets
+from jaxmorph import _random, ground_truth, presets
 from jaxmorph.methods import bandit, core, ddpg, nets, offpolicy, sac
 
 AGENTS = ("sac", "ddpg")
@@ -443,7 +443,7 @@ def test_dedupe_obs_is_the_every_row_update(agent, kw):
         def go(k):
             out = core.solve(m, prob, k, n_steps)
             if dedupe:  # the parameters before any update: what solve's init draws from its key
-                out["untouched"] = m.extras(m.init(jax.random.split(k)[0], prob)[0], prob)
+                out["untouched"] = m.extras(m.init(_random.split(k)[0], prob)[0], prob)  # solve's own split
             return out
 
         compiled = jax.jit(go).lower(key).compile()
@@ -511,46 +511,22 @@ def test_double_critic_is_each_critic_on_the_shared_inputs():
 
 
 def test_step_draws_are_jax_randoms_numbers():
-    """The unrolled threefry gives jax.random's words exactly: split, bits and normal, for raw and
-    typed keys, under jit and vmap; other key kinds and float64 fall back to jax.random."""
+    """A step's two draws are jax.random's split, normal and bits, under jit and vmap (the
+    unrolled threefry itself: tests/test_random.py)."""
     def reference(key, shape, n):
         k_normal, k_bits = jax.random.split(key)
         return jax.random.normal(k_normal, shape, jnp.float32), jax.random.bits(k_bits, (n,), jnp.uint32)
 
-    draws = jax.jit(lambda k: bandit.step_draws(k, (257, 3), 261, jnp.float32))
-    ref = jax.jit(reference, static_argnums=(1, 2))
-    for seed in (0, 7, 2**31 + 5):
-        for key in (jax.random.PRNGKey(seed), jax.random.key(seed)):
-            for x, y in zip(draws(key), ref(key, (257, 3), 261)):
-                np.testing.assert_array_equal(x, y)
-            ref_keys = jax.random.split(key)
-            if jnp.issubdtype(ref_keys.dtype, jax.dtypes.prng_key):
-                ref_keys = jax.random.key_data(ref_keys)
-            np.testing.assert_array_equal(jnp.stack(bandit.random_split(key)), ref_keys)
     keys = jax.random.split(jax.random.PRNGKey(3), 5)
     normal, bits = jax.jit(jax.vmap(lambda k: bandit.step_draws(k, (4, 3), 9, jnp.float32)))(keys)
     for i in range(5):
         for x, y in zip((normal[i], bits[i]), reference(keys[i], (4, 3), 9)):
             np.testing.assert_array_equal(x, y)
-    # the hash itself, against the primitive on random counters and keys
-    from jax.extend.random import threefry2x32_p
-
-    words = jax.random.bits(jax.random.PRNGKey(4), (4, 64), jnp.uint32)
-    for x, y in zip(bandit.threefry2x32(words[0, 0], words[1, 0], words[2], words[3]),
-                    threefry2x32_p.bind(words[0, 0], words[1, 0], words[2], words[3])):
-        np.testing.assert_array_equal(x, y)
-    # fall-backs: an rbg key, and float64 normals
-    rbg = jax.random.key(1, impl="rbg")
-    k_normal, k_bits = jax.random.split(rbg)
-    got = bandit.step_draws(rbg, (3, 2), 5, jnp.float32)
-    np.testing.assert_array_equal(got[0], jax.random.normal(k_normal, (3, 2), jnp.float32))
-    np.testing.assert_array_equal(got[1], jax.random.bits(k_bits, (5,), jnp.uint32))
-    with jax.enable_x64(True):
+    with jax.enable_x64(True):  # float64 normals come from jax.random itself
         key = jax.random.PRNGKey(5)
         got = bandit.step_draws(key, (3, 2), 5, jnp.float64)
-        k_normal, _ = jax.random.split(key)
         assert got[0].dtype == jnp.float64
-        np.testing.assert_array_equal(got[0], jax.random.normal(k_normal, (3, 2), jnp.float64))
+        np.testing.assert_array_equal(got[0], jax.random.normal(jax.random.split(key)[0], (3, 2), jnp.float64))
 
 
 def test_parts_dense_is_dense_on_the_concatenation():

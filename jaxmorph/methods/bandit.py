@@ -5,8 +5,8 @@ context (:meth:`~jaxmorph.tasks.Task.context`: kind one-hot, two size parameters
 is a point of ``[-1, 1]^dim`` that ``problem.design`` maps to the physical box, the reward comes back
 at once and the episode ends. This module holds what the agents need around that:
 
-* :func:`step_draws`: all of a step's random numbers in two draws (jax.random's numbers from an
-  unrolled threefry, without the CPU's rolled loop), and integers and uniforms from random words;
+* :func:`step_draws`: all of a step's random numbers in two draws (jax.random's numbers, through
+  :mod:`jaxmorph._random`), and integers and uniforms from random words;
 * :func:`n_tasks`, :func:`observe`, :func:`episode_rewards`: a problem whose task has a batch shape
   ``(K,)`` is a *task pool* (:mod:`jaxmorph.contextual`): each episode draws a task index uniformly,
   observes that task's context and is rewarded by that task alone;
@@ -29,97 +29,29 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmorph import _checks, contextual
+from jaxmorph import _checks, _random, contextual
 from jaxmorph.problem import Problem
 
 __all__ = [
-    "step_draws", "random_split", "random_bits", "random_normal", "threefry2x32", "uniform_from_bits",
+    "step_draws", "uniform_from_bits",
     "index_from_bits", "n_tasks", "observe", "first_context", "all_contexts", "episode_rewards",
     "mlp_shape", "init_mlp_params", "ACTIVATIONS", "static", "check_real", "check_widths", "check_bool",
 ]
 
 # --------------------------------------------------------------------------------------------
-# Randomness. On a CPU, jax.random's threefry hash is lowered as a rolled loop (five trips of four
-# rounds), one XLA while loop per call, whose loop overhead inside a training step outweighs the
-# few hundred words it hashes. An agent draws all of a step's random numbers at once, through an
-# unrolled threefry written here that gives jax.random's bits exactly (tested against
-# jax.random.split, bits and normal) in one fused elementwise kernel.
+# Randomness: an agent draws all of a step's random numbers at once, through jaxmorph._random
+# (jax.random's numbers from an unrolled threefry, quicker to compile than jax.random's rolled
+# loop, and run as one fused elementwise kernel).
 # --------------------------------------------------------------------------------------------
-
-_THREEFRY_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
-
-
-def threefry2x32(k1: jax.Array, k2: jax.Array, x1: jax.Array, x2: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """The Threefry-2x32 hash (20 rounds) of counters ``(x1, x2)`` under key ``(k1, k2)``, all
-    ``uint32``, unrolled: the same words as JAX's ``threefry2x32`` primitive."""
-    ks = (k1, k2, k1 ^ k2 ^ np.uint32(0x1BD11BDA))
-    x1, x2 = x1 + ks[0], x2 + ks[1]
-    for i in range(5):
-        for r in _THREEFRY_ROTATIONS[i % 2]:
-            x1 = x1 + x2
-            x2 = ((x2 << np.uint32(r)) | (x2 >> np.uint32(32 - r))) ^ x1
-        x1 = x1 + ks[(i + 1) % 3]
-        x2 = x2 + ks[(i + 2) % 3] + np.uint32(i + 1)
-    return x1, x2
-
-
-def _key_words(key: jax.Array) -> tuple[jax.Array, jax.Array] | None:
-    """The two ``uint32`` words of a threefry key (raw ``uint32[2]`` or typed), else ``None``."""
-    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
-        if jax.random.key_impl(key) != jax.random.key_impl(jax.random.key(0, impl="threefry2x32")):
-            return None
-        key = jax.random.key_data(key)
-    if key.dtype != jnp.uint32 or key.shape != (2,):
-        return None
-    return key[0], key[1]
-
-
-def _threefry_words(k1, k2, n: int) -> tuple[jax.Array, jax.Array]:
-    """The hash of counters ``0 .. n-1`` (high words 0): jax.random's counters for a draw of ``n``."""
-    lo = jax.lax.iota(jnp.uint32, n)
-    return threefry2x32(k1, k2, jnp.zeros_like(lo), lo)
-
-
-def random_split(key: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """``jax.random.split(key)`` as two raw keys (the same words), unrolled for a threefry key."""
-    words = _key_words(key)
-    if words is None or not jax.config.jax_threefry_partitionable:
-        a, b = jax.random.split(key)
-        return a, b
-    b1, b2 = _threefry_words(*words, 2)
-    return jnp.stack([b1[0], b2[0]]), jnp.stack([b1[1], b2[1]])
-
-
-def random_bits(key: jax.Array, n: int) -> jax.Array:
-    """``jax.random.bits(key, (n,), uint32)`` (the same words), unrolled for a threefry key."""
-    words = _key_words(key)
-    if words is None or not jax.config.jax_threefry_partitionable:
-        return jax.random.bits(key, (n,), jnp.uint32)
-    b1, b2 = _threefry_words(*words, n)
-    return b1 ^ b2
-
-
-def random_normal(key: jax.Array, shape: tuple[int, ...], dtype=None) -> jax.Array:
-    """``jax.random.normal(key, shape, dtype)`` (the same numbers), unrolled for a threefry key and
-    a 32-bit float: uniform in ``(-1, 1)`` from the words' top 23 bits, then ``sqrt(2) erfinv``."""
-    dtype = jnp.dtype(jnp.result_type(float) if dtype is None else dtype)
-    if _key_words(key) is None or dtype != jnp.float32 or not jax.config.jax_threefry_partitionable:
-        return jax.random.normal(key, shape, dtype)
-    words = random_bits(key, math.prod(shape))
-    one = np.array(1.0, np.float32).view(np.uint32)
-    floats = jax.lax.bitcast_convert_type((words >> np.uint32(9)) | one, jnp.float32) - np.float32(1.0)
-    lo = np.nextafter(np.float32(-1.0), np.float32(0.0))
-    u = jnp.maximum(lo, floats * (np.float32(1.0) - lo) + lo)
-    return (np.float32(np.sqrt(2.0)) * jax.lax.erf_inv(u)).reshape(shape)
 
 
 def step_draws(key: jax.Array, normal_shape: tuple[int, ...], n_bits: int, dtype=None):
     """All of one step's random numbers in two draws: standard normals of ``normal_shape`` and
     ``n_bits`` random 32-bit words (for uniform actions and sampled indices). The same numbers as
-    ``jax.random.split``, ``normal`` and ``bits`` give, without their rolled loops."""
+    ``jax.random.split``, ``normal`` and ``bits`` give."""
     dtype = jnp.result_type(float) if dtype is None else dtype
-    k_normal, k_bits = random_split(key)
-    return random_normal(k_normal, normal_shape, dtype), random_bits(k_bits, n_bits)
+    k_normal, k_bits = _random.split(key)
+    return _random.normal(k_normal, normal_shape, dtype), _random.bits(k_bits, (n_bits,))
 
 
 def uniform_from_bits(bits: jax.Array, dtype=None) -> jax.Array:

@@ -85,7 +85,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.scipy.stats import norm
 
-from jaxmorph import _checks
+from jaxmorph import _checks, _random
 from jaxmorph.methods.core import Evals, Method, nan_to_neginf
 from jaxmorph.methods.registry import register
 
@@ -280,12 +280,12 @@ def build(config: BOConfig) -> Method:
     def init(key, problem):
         dims, dtype, _, _ = setup(problem)
         k = len(dims)
-        k_init, k_cand = jax.random.split(key)
-        x0 = jax.random.uniform(k_init, (config.n_init, k), dtype, -1.0, 1.0)
+        k_init, k_cand = _random.split(key)
+        x0 = _random.uniform(k_init, (config.n_init, k), dtype, -1.0, 1.0)
         if k == 1:
             cand = jnp.linspace(-1.0, 1.0, config.n_candidates, dtype=dtype)[:, None]
         else:
-            cand = jax.random.uniform(k_cand, (config.n_candidates, k), dtype, -1.0, 1.0)
+            cand = _random.uniform(k_cand, (config.n_candidates, k), dtype, -1.0, 1.0)
         a0 = embed(x0, problem, dims, dtype)
         r0 = problem(a0)
         x = jnp.zeros((capacity, k), dtype).at[: config.n_init].set(x0)
@@ -310,7 +310,7 @@ def build(config: BOConfig) -> Method:
             # scales cycle through ls * 10^(-2 j / (n_scales - 1)), j = 0 .. n_scales - 1
             cycle = np.logspace(0.0, -2.0, n_scales)[np.arange(config.n_local) % n_scales]
             s = ls * jnp.asarray(cycle, dtype)
-            local = state["x"][i_best] + s[:, None] * jax.random.normal(key, (config.n_local, k), dtype)
+            local = state["x"][i_best] + s[:, None] * _random.normal(key, (config.n_local, k), dtype)
             cand = jnp.concatenate([cand, jnp.clip(local, -1.0, 1.0)])
         mean, std = posterior(gp, cand)
         best = jnp.max(jnp.where(mask, yn, -jnp.inf))

@@ -65,7 +65,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmorph import _checks
+from jaxmorph import _checks, _random
 from jaxmorph.methods.core import Method, from_ask_tell, keep_best, nan_to_neginf
 from jaxmorph.methods.registry import register
 
@@ -260,7 +260,7 @@ def ask_tell(config: CMAESConfig) -> AskTell:
         )
 
     def ask(state, key, problem):
-        z = jax.random.normal(key, (lam, problem.dim), state.mean.dtype)
+        z = _random.normal(key, (lam, problem.dim), state.mean.dtype)
         y = (z * jnp.sqrt(state.eigvals)) @ state.eigvecs.T  # y_k = B D z_k ~ N(0, C)
         x = state.mean + state.sigma * y
         return repair(x, config.bounds), state._replace(samples=x)

@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmorph import _checks
+from jaxmorph import _checks, _random
 from jaxmorph.methods import registry
 from jaxmorph.problem import Problem, check_single_task
 
@@ -142,7 +142,7 @@ def from_ask_tell(
         return state, empty
 
     def _step(state, key, problem):
-        k_ask, k_tell = jax.random.split(key)
+        k_ask, k_tell = _random.split(key)
         actions, state = ask(state, k_ask, problem)
         rewards = problem(actions)
         state = tell(state, actions, rewards, k_tell, problem)
@@ -313,7 +313,7 @@ def solve(method: Method, problem: Problem, key: jax.Array, n_steps: int, report
 
     Returns a dict of per-seed arrays (see :class:`Result`).
     """
-    k_init, k_loop = jax.random.split(key)
+    k_init, k_loop = _random.split(key)
     state, ev0 = method.init(k_init, problem)
     dtype = jnp.result_type(float)
 
@@ -329,11 +329,11 @@ def solve(method: Method, problem: Problem, key: jax.Array, n_steps: int, report
             report(i, best_r)
         return (state, best_a, best_r), ev.rewards
 
-    keys = jax.random.split(k_loop, n_steps)
+    keys = _random.split(k_loop, n_steps)
     xs = (keys, jnp.arange(n_steps, dtype=jnp.int32))
     (state, best_a, best_r), step_rewards = jax.lax.scan(body, (state, best_a, best_r), xs)
     rewards = jnp.concatenate([ev0.rewards.astype(dtype), step_rewards.reshape(-1).astype(dtype)])
-    curve = jax.lax.cummax(nan_to_neginf(rewards))
+    curve = _running_max(nan_to_neginf(rewards))
     greedy_a = best_a if method.recommend is None else method.recommend(state, problem)
     return dict(
         best_action=best_a,
@@ -346,6 +346,12 @@ def solve(method: Method, problem: Problem, key: jax.Array, n_steps: int, report
         rewards=rewards,
         extras={} if method.extras is None else method.extras(state, problem),
     )
+
+
+def _running_max(x: jax.Array) -> jax.Array:
+    """``lax.cummax(x)`` for a 1-D ``x``, as a sequential scan: the same numbers (a maximum is
+    exact in any order), and XLA's CPU compiler takes a quarter of the time over it."""
+    return jax.lax.scan(lambda m, v: (jnp.maximum(m, v),) * 2, jnp.asarray(-jnp.inf, x.dtype), x)[1]
 
 
 # --------------------------------------------------------------------------------------------

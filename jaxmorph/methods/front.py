@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmorph import _checks, pareto
+from jaxmorph import _checks, _random, pareto
 from jaxmorph.methods import core, registry
 from jaxmorph.problem import Problem
 
@@ -121,11 +121,11 @@ def crowding(g, rank):
 
 def _sbx(key, a, b, eta, prob, lo=-1.0, hi=1.0):
     """Bounded simulated binary crossover of parents ``a``, ``b`` ``(d,)`` (Deb and Agrawal)."""
-    k1, k2, k3, k4 = jax.random.split(key, 4)
+    k1, k2, k3, k4 = _random.split(key, 4)
     d = a.shape[-1]
     y1, y2 = jnp.minimum(a, b), jnp.maximum(a, b)
     diff = jnp.maximum(y2 - y1, 1e-14)
-    u = jax.random.uniform(k1, (d,), a.dtype)
+    u = _random.uniform(k1, (d,), a.dtype)
 
     def betaq(beta):
         alpha = 2.0 - beta ** -(eta + 1.0)
@@ -135,24 +135,24 @@ def _sbx(key, a, b, eta, prob, lo=-1.0, hi=1.0):
     c1 = 0.5 * ((y1 + y2) - betaq(1.0 + 2.0 * (y1 - lo) / diff) * diff)
     c2 = 0.5 * ((y1 + y2) + betaq(1.0 + 2.0 * (hi - y2) / diff) * diff)
     c1, c2 = jnp.clip(c1, lo, hi), jnp.clip(c2, lo, hi)
-    swap = jax.random.bernoulli(k2, 0.5, (d,))
+    swap = _random.bernoulli(k2, 0.5, (d,))
     c1, c2 = jnp.where(swap, c2, c1), jnp.where(swap, c1, c2)
-    var = jax.random.bernoulli(k3, 0.5, (d,)) & (y2 - y1 > 1e-14)
-    pair = jax.random.bernoulli(k4, prob)
+    var = _random.bernoulli(k3, 0.5, (d,)) & (y2 - y1 > 1e-14)
+    pair = _random.bernoulli(k4, prob)
     use = var & pair
     return jnp.where(use, c1, a), jnp.where(use, c2, b)
 
 
 def _mutate(key, x, eta, prob, lo=-1.0, hi=1.0):
     """Bounded polynomial mutation of ``x`` ``(d,)`` (Deb 2001)."""
-    k1, k2 = jax.random.split(key)
-    u = jax.random.uniform(k1, x.shape, x.dtype)
+    k1, k2 = _random.split(key)
+    u = _random.uniform(k1, x.shape, x.dtype)
     d1, d2 = (x - lo) / (hi - lo), (hi - x) / (hi - lo)
     p = 1.0 / (eta + 1.0)
     left = (2 * u + (1 - 2 * u) * (1 - d1) ** (eta + 1)) ** p - 1
     right = 1 - (2 * (1 - u) + 2 * (u - 0.5) * (1 - d2) ** (eta + 1)) ** p
     y = x + jnp.where(u < 0.5, left, right) * (hi - lo)
-    return jnp.where(jax.random.bernoulli(k2, prob, x.shape), jnp.clip(y, lo, hi), x)
+    return jnp.where(_random.bernoulli(k2, prob, x.shape), jnp.clip(y, lo, hi), x)
 
 
 def _signed(problem, actions):
@@ -162,16 +162,16 @@ def _signed(problem, actions):
 def _nsga2(cfg: NSGA2Config, generations: int, problem, key):
     p, d = cfg.pop_size, problem.dim
     pm = (1.0 / d) if cfg.mutation_prob is None else cfg.mutation_prob
-    key, k0 = jax.random.split(key)
+    key, k0 = _random.split(key)
     dtype = jnp.result_type(float)
-    pop = jax.random.uniform(k0, (p, d), dtype, -1.0, 1.0)
+    pop = _random.uniform(k0, (p, d), dtype, -1.0, 1.0)
     g = _signed(problem, pop)
 
     rank = ranks(g)
 
     def generation(carry, k):
         pop, g, rank, crowd = carry  # the survivors' ranks and crowding, from their selection
-        kt, kc, km = jax.random.split(k, 3)
+        kt, kc, km = _random.split(k, 3)
         pairs = jax.random.randint(kt, (2, p, 2), 0, p)  # two tournaments per child pair
 
         def winner(ij):
@@ -183,9 +183,9 @@ def _nsga2(cfg: NSGA2Config, generations: int, problem, key):
         fathers = jax.vmap(winner)(pairs[1])
         half = p // 2 + p % 2
         c1, c2 = jax.vmap(lambda kk, a, b: _sbx(kk, a, b, cfg.eta_c, cfg.crossover_prob))(
-            jax.random.split(kc, half), pop[mothers[:half]], pop[fathers[:half]])
+            _random.split(kc, half), pop[mothers[:half]], pop[fathers[:half]])
         kids = jnp.concatenate([c1, c2])[:p]
-        kids = jax.vmap(lambda kk, x: _mutate(kk, x, cfg.eta_m, pm))(jax.random.split(km, p), kids)
+        kids = jax.vmap(lambda kk, x: _mutate(kk, x, cfg.eta_m, pm))(_random.split(km, p), kids)
         gk = _signed(problem, kids)
         both, gb = jnp.concatenate([pop, kids]), jnp.concatenate([g, gk])
         rb = ranks(gb)
@@ -194,7 +194,7 @@ def _nsga2(cfg: NSGA2Config, generations: int, problem, key):
         return (both[keep], gb[keep], rb[keep], cb[keep]), None
 
     init = (pop, g, rank, crowding(g, rank))
-    (pop, g, _, _), _ = jax.lax.scan(generation, init, jax.random.split(key, generations))
+    (pop, g, _, _), _ = jax.lax.scan(generation, init, _random.split(key, generations))
     return pop, g
 
 
@@ -222,9 +222,9 @@ def _lattice(m: int, n: int) -> np.ndarray:
 
 def _chebyshev(cfg: ChebyshevConfig, inner, inner_steps: int, problem, key):
     m, d = len(problem.objectives), problem.dim
-    kp, ks = jax.random.split(key)
+    kp, ks = _random.split(key)
     dtype = jnp.result_type(float)
-    probe = jax.random.uniform(kp, (cfg.probe, d), dtype, -1.0, 1.0)
+    probe = _random.uniform(kp, (cfg.probe, d), dtype, -1.0, 1.0)
     gp = _signed(problem, probe)
     finite = jnp.all(jnp.isfinite(gp), -1, keepdims=True)
     best = jnp.max(jnp.where(finite, gp, -jnp.inf), 0)
@@ -240,7 +240,7 @@ def _chebyshev(cfg: ChebyshevConfig, inner, inner_steps: int, problem, key):
         out = core.solve(inner, sp, k, inner_steps)
         return out["best_action"]
 
-    best_actions = jax.vmap(one)(weights, jax.random.split(ks, weights.shape[0]))
+    best_actions = jax.vmap(one)(weights, _random.split(ks, weights.shape[0]))
     return best_actions, _signed(problem, best_actions)
 
 

@@ -57,7 +57,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from jaxmorph import _checks
+from jaxmorph import _checks, _random
 from jaxmorph.methods.core import Evals, Method
 from jaxmorph.methods.registry import register
 
@@ -140,7 +140,7 @@ def _evaluator(config: GradientConfig, problem):
 
 
 def _starts(config: GradientConfig, key, dim: int, dtype):
-    u = jax.random.uniform(key, (config.n_starts, dim), dtype, -_START_SHRINK, _START_SHRINK)
+    u = _random.uniform(key, (config.n_starts, dim), dtype, -_START_SHRINK, _START_SHRINK)
     if config.start == "center":
         u = u.at[0].set(0.0)
     return jnp.arctanh(u)

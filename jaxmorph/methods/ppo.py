@@ -58,7 +58,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from jaxmorph import _checks
+from jaxmorph import _checks, _random
 from jaxmorph.contextual import task_at
 from jaxmorph.methods import bandit
 from jaxmorph.methods.core import Evals, Method
@@ -202,7 +202,7 @@ def build(config: PPOConfig) -> Method:
             shift, scale = jnp.where(varies, mu, 0.0), jnp.where(varies, sd, 1.0)
         else:
             shift, scale = jnp.zeros_like(pool[0]), jnp.ones_like(pool[0])
-        k_actor, k_critic = jax.random.split(key)
+        k_actor, k_critic = _random.split(key)
         obs0 = _normalize(pool[0], shift, scale)
         # the distributions of the modules' own initialisers, from one random draw per network
         # (``module.init`` draws every kernel separately: one random-number loop to compile each)
@@ -235,7 +235,7 @@ def build(config: PPOConfig) -> Method:
 
     # -- step: one rollout of independent one-step episodes, then one PPO update ---------------
     def step(state, key, problem):
-        k_task, k_noise, k_perm = jax.random.split(key, 3)
+        k_task, k_noise, k_perm = _random.split(key, 3)
         ctx = contexts(problem)
         n = config.rollout
 
@@ -249,7 +249,7 @@ def build(config: PPOConfig) -> Method:
             episode_problem = problem.replace(task=task_at(problem.task, idx))
         obs = _normalize(obs_raw, state.obs_shift, state.obs_scale)
         mean, log_std = _actor(config, problem.dim).apply(state.params["actor"], obs)
-        u = mean + jnp.exp(log_std) * jax.random.normal(k_noise, mean.shape, mean.dtype)
+        u = mean + jnp.exp(log_std) * _random.normal(k_noise, mean.shape, mean.dtype)
         logp = _log_prob(u, mean, log_std)
         v = _critic(config).apply(state.params["critic"], obs)
         action = jnp.tanh(u)  # the environment squashes; the agent keeps u
@@ -276,7 +276,7 @@ def build(config: PPOConfig) -> Method:
         if n_minibatches == 1:  # the minibatch is the whole rollout: nothing to shuffle
             (params, opt_state), _ = jax.lax.scan(lambda c, _: sgd_step(c, batch), carry, None, config.epochs)
         else:
-            (params, opt_state), _ = jax.lax.scan(epoch, carry, jax.random.split(k_perm, config.epochs))
+            (params, opt_state), _ = jax.lax.scan(epoch, carry, _random.split(k_perm, config.epochs))
 
         state = PPOState(params, opt_state, state.obs_shift, state.obs_scale)
         return state, Evals(action, reward)

@@ -40,7 +40,7 @@ from jaxmorph import _struct as struct
 import jax
 import jax.numpy as jnp
 
-from jaxmorph import _checks
+from jaxmorph import _checks, _random
 from jaxmorph.methods.core import Evals, Method, keep_best, nan_to_neginf
 from jaxmorph.methods.registry import register
 
@@ -105,12 +105,12 @@ def build(config: PSOConfig) -> Method:
 
     def init(key, problem):
         n, dtype = problem.dim, jnp.result_type(float)
-        k_x, k_v = jax.random.split(key)
-        x = jax.random.uniform(k_x, (n_p, n), dtype, minval=-1.0, maxval=1.0)
+        k_x, k_v = _random.split(key)
+        x = _random.uniform(k_x, (n_p, n), dtype, minval=-1.0, maxval=1.0)
         v_max = jnp.full((n,), config.init_velocity, dtype)
         if config.velocity_units == "physical":
             v_max = v_max / problem.space.units_per_action(dtype)
-        v = jax.random.uniform(k_v, (n_p, n), dtype, minval=-1.0, maxval=1.0) * v_max
+        v = _random.uniform(k_v, (n_p, n), dtype, minval=-1.0, maxval=1.0) * v_max
         rewards = problem(x)
         r = nan_to_neginf(rewards).astype(dtype)
         i = jnp.argmax(r)
@@ -118,9 +118,9 @@ def build(config: PSOConfig) -> Method:
 
     def step(state, key, problem):
         dtype = state.x.dtype
-        k1, k2 = jax.random.split(key)
-        r1 = jax.random.uniform(k1, state.x.shape, dtype)
-        r2 = jax.random.uniform(k2, state.x.shape, dtype)
+        k1, k2 = _random.split(key)
+        r1 = _random.uniform(k1, state.x.shape, dtype)
+        r2 = _random.uniform(k2, state.x.shape, dtype)
         v = (
             config.inertia * state.v
             + config.c1 * r1 * (state.p_x - state.x)

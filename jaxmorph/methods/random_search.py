@@ -6,9 +6,8 @@ It keeps no state and makes no recommendation of its own: GREEDY is the driver's
 from __future__ import annotations
 
 from jaxmorph import _struct as struct
-import jax
 
-from jaxmorph import _checks
+from jaxmorph import _checks, _random
 from jaxmorph.methods.core import Method, from_ask_tell
 from jaxmorph.methods.registry import register
 
@@ -30,7 +29,7 @@ def build(config: RandomSearchConfig) -> Method:
         return ()
 
     def ask(state, key, problem):
-        return jax.random.uniform(key, (config.batch, problem.dim), minval=-1.0, maxval=1.0), state
+        return _random.uniform(key, (config.batch, problem.dim), minval=-1.0, maxval=1.0), state
 
     def tell(state, actions, rewards, key, problem):
         return state
