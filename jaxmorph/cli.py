@@ -122,7 +122,7 @@ def _cache_command(args) -> int:
     return 0
 
 
-def _optimize(method: str, problem, seeds, budget, x64: bool):
+def _optimize(method: str, problem, seeds, budget, x64: bool, preset: str | None = None):
     """``method`` on ``problem`` over ``seeds`` in one compiled call: the result and its seconds."""
     import jax
 
@@ -133,7 +133,7 @@ def _optimize(method: str, problem, seeds, budget, x64: bool):
     t0 = time.perf_counter()
     try:
         with jax.enable_x64(x64):
-            res = jm.optimize(method, problem, seeds=seeds, budget=budget)
+            res = jm.optimize(method, problem, seeds=seeds, budget=budget, preset=preset)
             jax.block_until_ready(res)
     except (ValueError, TypeError) as exc:
         _die(str(exc))
@@ -165,18 +165,19 @@ def _footer() -> None:
     _print_cache_line()
 
 
-def _run(method: str, problem_name: str, seeds, budget, x64: bool) -> int:
+def _run(method: str, problem_name: str, seeds, budget, x64: bool, preset: str | None = None) -> int:
     import jaxmorph as jm
     from jaxmorph.experiments import rescore_actions
 
     problem = jm.problems.paper(problem_name)
-    res, t_run = _optimize(method, problem, seeds, budget, x64)
+    res, t_run = _optimize(method, problem, seeds, budget, x64, preset)
     gt, how = _timed_optimum(problem)
     # Gaps in float64: the optimum and each returned action's reward (a float32 run's own reward
     # can sit an ulp above the float64 optimum, which would print as a negative gap).
     best = rescore_actions(problem_name, res.best_action)
     greedy = rescore_actions(problem_name, res.greedy_action)
-    print(f"{method} on the paper's {problem_name} ({problem.task!r}), reward {problem.kind!r}, "
+    label = method if preset is None else f"{method} (preset {preset!r})"
+    print(f"{label} on the paper's {problem_name} ({problem.task!r}), reward {problem.kind!r}, "
           f"{len(seeds)} seeds x {res.n_evals} evaluations in one jit call "
           f"({'float64' if x64 else 'float32'}): {t_run:.2f} s (incl. compile)")
     print(f"true optimum (dense grid + zoom in float64, {gt.n_evals} evaluations, {how}): "
@@ -328,7 +329,7 @@ def _front(path: str, objectives, method: str, seeds, budget, out, figure) -> in
     return 0
 
 
-def _run_file(method: str, path: str, seeds, budget, x64: bool) -> int:
+def _run_file(method: str, path: str, seeds, budget, x64: bool, preset: str | None = None) -> int:
     """``method`` on the problem of a problem file (:mod:`jaxmorph.problem_file`): per seed the BEST
     design, its float64 reward, coverage and the shares lost, and the gap to the ground truth when
     the problem has at most two design variables."""
@@ -340,10 +341,11 @@ def _run_file(method: str, path: str, seeds, budget, x64: bool) -> int:
 
     problem = _load_file(path)
     space: ArmSpace = problem.space
-    res, t_run = _optimize(method, problem, seeds, budget, x64)
+    res, t_run = _optimize(method, problem, seeds, budget, x64, preset)
     design_names = space.design_names
     units = ["m"] * (space.n + 2) + ["rad"] * (space.n + 1)
-    print(f"{method} on {problem.name!r} ({path}): {problem.task!r}, reward {problem.kind!r}, "
+    label = method if preset is None else f"{method} (preset {preset!r})"
+    print(f"{label} on {problem.name!r} ({path}): {problem.task!r}, reward {problem.kind!r}, "
           f"n_points {problem.n_points}; {len(seeds)} seeds x {res.n_evals} evaluations in one jit call "
           f"({'float64' if x64 else 'float32'}): {t_run:.2f} s (incl. compile)")
     fixed = [i for i in range(len(design_names)) if i not in space.free]
@@ -565,6 +567,8 @@ def main(argv=None) -> int:
     p_opt.add_argument("--seeds", nargs="+", default=["1", "2", "3", "4", "5"], help="integer seeds")
     p_opt.add_argument("--budget", type=int, default=None, help="evaluations per seed (default: paper budget)")
     p_opt.add_argument("--x64", action="store_true", help="run the optimiser in float64 (the ground truth always is)")
+    p_opt.add_argument("--preset", default=None, metavar="NAME",
+                       help="start from a named config preset (SAC, DDPG, PPO: paper, sb3, converge)")
     _add_cache(p_opt)
 
     p_show = sub.add_parser("show", help="draw a problem file's cell: obstacles, task, annulus, arm, sample status")
@@ -639,8 +643,8 @@ def _command(args, argv) -> int:
         if args.file is not None and args.problem is not None:
             _die(f"give a problem file or --problem, not both (got {args.file!r} and --problem {args.problem})")
         if args.file is not None:
-            return _run_file(args.method, args.file, _seeds(args.seeds), args.budget, args.x64)
-        return _run(args.method, args.problem or "ellipse", _seeds(args.seeds), args.budget, args.x64)
+            return _run_file(args.method, args.file, _seeds(args.seeds), args.budget, args.x64, args.preset)
+        return _run(args.method, args.problem or "ellipse", _seeds(args.seeds), args.budget, args.x64, args.preset)
     if args.command == "show":
         return _show(args.file, args.design, args.out)
     if args.command == "export":

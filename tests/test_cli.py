@@ -201,6 +201,7 @@ def test_seeds_do_not_wrap_and_bad_seeds_and_budgets_exit_2(capsys):
         (["--seeds", "3", "3"], "seeds must be distinct"),
         (["--budget", str(10**18)], f"budget={10**18} is too large"),
         (["--budget", str(10**30)], f"budget={10**30} is too large"),
+        (["--preset", "paper"], "no presets for method 'random'"),
     ]:
         with pytest.raises(SystemExit) as exc:
             cli.main(["optimize", "--method", "random", "--problem", "ellipse", "--no-cache", *args])

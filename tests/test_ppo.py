@@ -252,8 +252,21 @@ def test_config_leaves_are_its_numeric_fields():
 
 
 def test_presets():
-    assert presets.names("ppo") == ("paper", "sb3")
+    assert presets.names("ppo") == ("converge", "paper", "sb3")
     assert ppo.PPOConfig(**presets.get("ppo", "paper")) == ppo.PPOConfig()  # Table 5 + the defaults
     sb3 = ppo.PPOConfig(**presets.get("ppo", "sb3"))
     assert (sb3.rollout, sb3.minibatch_size, sb3.epochs) == (2048, 64, 10)
     assert (sb3.max_grad_norm, sb3.log_std_init, sb3.normalize_obs) == (0.5, 0.0, False)
+
+
+@pytest.mark.parametrize("name", ["ellipse", "rectangle"])
+def test_the_converge_preset_puts_every_seeds_greedy_within_1e4_of_the_optimum(name):
+    """``preset="converge"``: after the paper's 5,000 episodes the final policy's own answer, not
+    only the best design sampled, is within 1e-4 of the dense-grid optimum for each of 10 seeds
+    (float64 re-scoring of the returned actions)."""
+    prob = jm.problems.paper(name)
+    res = jm.optimize("ppo", prob, seeds=tuple(range(10)), preset="converge")
+    assert res.n_evals <= 5000
+    gap = ground_truth.optimum(prob, x64=True).reward - ground_truth.score(prob, res.greedy_action)
+    print(f"{name}: GREEDY gaps {np.array2string(gap, precision=2)}")
+    assert np.all(gap <= 1e-4) and np.all(gap >= -1e-7)

@@ -385,7 +385,7 @@ def test_replace_validates_like_the_constructor(agent):
 
 @pytest.mark.parametrize("agent", AGENTS)
 def test_presets(agent):
-    assert presets.names(agent) == ("paper", "sb3")
+    assert presets.names(agent) == ("converge", "paper", "sb3")
     cls = CONFIGS[agent]
     assert cls(**presets.get(agent, "paper")) == cls()  # the defaults are the paper's Table 5
     sb3 = cls(**presets.get(agent, "sb3"))

@@ -483,6 +483,7 @@ def optimize(
     keys=None,
     devices=None,
     progress: bool = False,
+    preset: str | None = None,
     **overrides: Any,
 ) -> Result:
     """Run ``method`` on ``problem`` for every seed in one jit-compiled call.
@@ -498,7 +499,10 @@ def optimize(
         sequence of devices (see :func:`solve_seeds`; seed counts that do not divide the devices
         are padded, and the padding runs dropped).
       progress: report progress on stderr while it runs (see :func:`solve_seeds`).
-      **overrides: config fields of the method (e.g. ``popsize=16`` for CMA-ES).
+      preset: start from a named preset of the method's config instead of its defaults
+        (:mod:`jaxmorph.presets`: ``"paper"``, ``"sb3"`` and ``"converge"`` for SAC, DDPG and PPO).
+      **overrides: config fields of the method (e.g. ``popsize=16`` for CMA-ES); they win over
+        the preset's.
 
     Returns:
       A :class:`Result` with one row per seed.
@@ -506,11 +510,12 @@ def optimize(
     if not isinstance(problem, Problem):
         raise TypeError(f"problem must be a jaxmorph.Problem, got {type(problem).__name__}")
     if isinstance(method, Method):
-        if overrides:
-            raise TypeError(f"overrides {sorted(overrides)} need a method name, not a Method object")
+        if overrides or preset is not None:
+            given = sorted(overrides) + ([f"preset={preset!r}"] if preset is not None else [])
+            raise TypeError(f"overrides {given} need a method name, not a Method object")
         m = method
     elif isinstance(method, str):
-        m = registry.get_method(method, **overrides)
+        m = registry.get_method(method, preset=preset, **overrides)
     else:
         raise TypeError(
             f"method must be a name or a Method, got {method!r}; accepted names: {', '.join(registry.available())}"

@@ -59,10 +59,18 @@ def _build(name: str, config: Any):
     return _REGISTRY[name][1](config)
 
 
-def get_method(name: str, **overrides: Any):
+def get_method(name: str, preset: str | None = None, **overrides: Any):
     """The :class:`~jaxmorph.methods.core.Method` ``name`` with its default config, with
-    ``overrides`` of config fields applied."""
+    ``overrides`` of config fields applied; ``preset`` (a name from
+    :func:`jaxmorph.presets.names`, e.g. ``"paper"`` or ``"converge"`` for the RL agents) starts
+    from that preset's fields instead, and ``overrides`` still win."""
     config_cls, _ = lookup(name)
+    if preset is not None:
+        from jaxmorph import presets
+
+        if not isinstance(preset, str):
+            raise TypeError(f"preset must be a preset name, got {preset!r}")
+        overrides = {**presets.get(name, preset), **overrides}
     fields = [f.name for f in dataclasses.fields(config_cls)]
     unknown = sorted(set(overrides) - set(fields))
     if unknown:
