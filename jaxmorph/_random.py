@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["threefry2x32", "split", "bits", "uniform", "normal", "bernoulli"]
+__all__ = ["threefry2x32", "split", "bits", "uniform", "normal", "bernoulli", "permutation"]
 
 _ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
 
@@ -123,3 +123,16 @@ def bernoulli(key: jax.Array, p=0.5, shape: tuple[int, ...] | None = None) -> ja
     p = jax.lax.convert_element_type(p, dtype)
     shape = np.shape(p) if shape is None else tuple(shape)
     return uniform(key, shape, dtype) < p
+
+
+@partial(jax.jit, static_argnums=(1,))
+def permutation(key: jax.Array, n: int) -> jax.Array:
+    """``jax.random.permutation(key, n)`` for an int ``n``: ``arange(n)`` sorted by random words,
+    as many rounds as jax.random takes (one below n = 1,625)."""
+    if _words(key, n) is None:
+        return jax.random.permutation(key, n)
+    x = jnp.arange(n)
+    for _ in range(int(np.ceil(3 * np.log(max(1, n)) / np.log(np.iinfo(np.uint32).max)))):
+        key, subkey = split(key)
+        x = jax.lax.sort_key_val(bits(subkey, (n,)), x, 0)[1]
+    return x

@@ -30,6 +30,7 @@ def _draws(key, mod):
         rows=mod.uniform(k3, (4, 3), jnp.float32, jnp.array([-1.0, 0.0, 0.5]), jnp.array([1.0, 2.0, 0.6])),
         normal=mod.normal(k4, (32, 3), jnp.float32), scalar=mod.normal(k4, (), jnp.float32),
         coin=mod.bernoulli(k5, 0.3, (50,)), coins=mod.bernoulli(k5, jnp.array([0.1, 0.5, 0.9])),
+        perm=mod.permutation(k5, 50), perm2=mod.permutation(k4, 2000),  # one and two rounds of sorting
     )
 
 

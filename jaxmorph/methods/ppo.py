@@ -266,7 +266,7 @@ def build(config: PPOConfig) -> Method:
             return (optax.apply_updates(params, updates), opt_state), None
 
         def epoch(carry, k):
-            perm = jax.random.permutation(k, n)
+            perm = _random.permutation(k, n)
             mbs = jax.tree_util.tree_map(
                 lambda x: x[perm].reshape((n_minibatches, config.minibatch_size) + x.shape[1:]), batch
             )
