@@ -73,7 +73,9 @@ def split(key: jax.Array, num: int = 2) -> jax.Array:
         return jax.random.split(key, num)
     b1, b2 = _hash(*words, num)
     out = jnp.stack([b1, b2], axis=-1)
-    return jax.random.wrap_key_data(out, impl="threefry2x32") if jnp.issubdtype(key.dtype, jax.dtypes.prng_key) else out
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return jax.random.wrap_key_data(out, impl="threefry2x32")
+    return out
 
 
 @partial(jax.jit, static_argnums=(1,))

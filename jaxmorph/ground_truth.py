@@ -15,8 +15,9 @@ jumps (coverage), which is what makes it a trustworthy reference. Every method i
 
 A problem's optimum is a fixed number, so :func:`optimum` computes it once: the float64 optima of
 the paper's three problems at the default settings ship with the package (``tests/test_ground_truth.py``
-recomputes them and checks them to a few ulp, since float64 sums round differently on different CPUs), and any other result is kept for the rest of the process,
-keyed by the problem's structure, its values and the settings. :func:`score` is the float64
+recomputes them and checks them to a few ulp, since float64 sums round differently on different
+CPUs), and any other result is kept for the rest of the process, keyed by the problem's structure,
+its values and the settings. :func:`score` is the float64
 reward of a handful of actions in one small compiled program.
 """
 
