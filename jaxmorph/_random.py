@@ -1,4 +1,5 @@
-"""``jax.random``'s numbers, quicker to compile: split, bits, uniform and normal for threefry keys.
+"""``jax.random``'s numbers, quicker to compile: split, bits, uniform, normal, Bernoulli and
+permutation draws for threefry keys.
 
 JAX lowers the Threefry-2x32 hash as a rolled loop, which XLA's CPU compiler takes about 0.3 s to
 compile at every call site of a program (a step of CMA-ES or PSO has several, the driver two

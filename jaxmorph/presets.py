@@ -24,7 +24,8 @@ A preset is a dict of config overrides, used as ``jaxmorph.optimize("sac", probl
   a replay of the last 2,500 episodes (the critics fit the data near the current policy). DDPG: a
   replay of the last 1,000 episodes and exploration noise 0.02. With seeds 0-9 on the paper's
   ellipse and rectangle, PPO's GREEDY gaps are at most 4.8e-5, SAC's 1.9e-4 and DDPG's 4.8e-3
-  (the paper's settings: 2.9e-4, 0.099 and 0.017); docs/rl.md has the sweep.
+  (the paper's settings on the ellipse: PPO 2.9e-4 and DDPG 1.5e-2 over the same seeds, SAC 0.099
+  over seeds 1-5); docs/rl.md has the sweep.
 """
 
 from __future__ import annotations
