@@ -176,6 +176,8 @@ def _run(method: str, problem_name: str, seeds, budget, x64: bool, preset: str |
     # can sit an ulp above the float64 optimum, which would print as a negative gap).
     best = rescore_actions(problem_name, res.best_action)
     greedy = rescore_actions(problem_name, res.greedy_action)
+    # the reference is the best value known: a design scoring above the optimum becomes it (Result.gap)
+    reference = max([gt.reward] + [float(r) for r in (*best, *greedy) if r == r])
     label = method if preset is None else f"{method} (preset {preset!r})"
     print(f"{label} on the paper's {problem_name} ({problem.task!r}), reward {problem.kind!r}, "
           f"{len(seeds)} seeds x {res.n_evals} evaluations in one jit call "
@@ -187,7 +189,10 @@ def _run(method: str, problem_name: str, seeds, budget, x64: bool, preset: str |
     print(f"{'seed':>6} {'L1 [m]':>9} {'L2 [m]':>9} {'BEST':>10} {'gap':>10} {'GREEDY':>10} {'gap':>10}")
     for i, s in enumerate(seeds):
         b, g = float(best[i]), float(greedy[i])
-        print(f"{s:>6} {d[i, 0]:9.5f} {d[i, 1]:9.5f} {b:10.6f} {gt.reward - b:10.2e} {g:10.6f} {gt.reward - g:10.2e}")
+        print(f"{s:>6} {d[i, 0]:9.5f} {d[i, 1]:9.5f} {b:10.6f} {reference - b:10.2e} {g:10.6f} {reference - g:10.2e}")
+    if reference > gt.reward:
+        print(f"a returned design scores {reference - gt.reward:.1e} above the ground truth (a grid search that can "
+              "miss a narrow optimum by its tolerance): the gaps are to that design")
     _footer()
     return 0
 

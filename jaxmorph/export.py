@@ -868,6 +868,16 @@ def _in_limits(q, limits):
     return q
 
 
+_JITTED: dict = {}
+
+
+def _jit(fn, static_argnums):
+    """``fn`` compiled once per process (one program instead of one per eager operation)."""
+    if fn not in _JITTED:
+        _JITTED[fn] = jax.jit(fn, static_argnums=static_argnums)
+    return _JITTED[fn]
+
+
 def simulate(design, problem, mass=None, n_points: int | None = None, period: float | None = None,
              speed: float | None = None, cycles: int = 1, timestep: float = 5e-4, bandwidth: float = 60.0) -> SimResult:
     """Run ``problem``'s path in MuJoCo on the exported MJCF of ``design``; report the tracking
@@ -923,7 +933,7 @@ def simulate(design, problem, mass=None, n_points: int | None = None, period: fl
         if isinstance(space, ArmSpace):
             st = sample_status(problem, d)
             points = st["points"]
-            theta = np.asarray(postures(jnp.asarray(d), jnp.asarray(points), st["down"])[0], np.float64)
+            theta = np.asarray(_jit(postures, (2,))(jnp.asarray(d), jnp.asarray(points), st["down"])[0], np.float64)
             feasible = float(np.mean(st["status"] == 0))
         else:
             points = np.asarray(problem.task.sample(problem.n_points), np.float64)
@@ -935,7 +945,7 @@ def simulate(design, problem, mass=None, n_points: int | None = None, period: fl
         if period is None and speed is None:
             dyn = problem.dynamics
             timing = dict(period=dyn.period, speed=dyn.speed) if dyn is not None else dict(period=2.0, speed=None)
-        traj = joint_trajectory(jnp.asarray(q), jnp.asarray(points), **timing)
+        traj = _jit(joint_trajectory, ())(jnp.asarray(q), jnp.asarray(points), timing["speed"], timing["period"])
         t_k, qd_k, qdd_k = (np.asarray(x, np.float64) for x in (traj.t, traj.qd, traj.qdd))
         tau_k = np.asarray(inverse_dynamics(arm.lengths, q + arm.offsets, qd_k, qdd_k, model, arm.base_angle), np.float64)
     cycle = float(np.sum(np.asarray(traj.dt)))

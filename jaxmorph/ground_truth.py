@@ -132,7 +132,7 @@ def optimum(
     zoom: int = 8,
     window: int = 17,
     tol: float = 1e-10,
-    x64: bool = False,
+    x64: bool = True,
     chunk: int = 65536,
     reuse: bool = True,
 ) -> GroundTruth:
@@ -146,7 +146,8 @@ def optimum(
       zoom: cell shrink factor per refinement round.
       window: points per axis of each refinement grid (odd).
       tol: stop refining when the cell is below this (action units; the box is [-1, 1]).
-      x64: evaluate in float64 (recommended for references quoted to 1e-6 and below).
+      x64: evaluate in float64 (the default: a float32 reward rounds at about 1e-7, so a float32
+        search is a reference only to that; ``False`` searches faster on CPU).
       chunk: designs per compiled evaluation (bounds memory).
       reuse: return the stored optimum of a paper problem, or one found earlier in this process for
         an equal problem with the same settings, instead of searching again (the same numbers).

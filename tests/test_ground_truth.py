@@ -108,3 +108,28 @@ def test_score_is_the_float64_reward_of_the_actions():
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-14)
     with pytest.raises(ValueError, match=r"actions must have shape \(\.\.\., 3\), got \(2, 2\)"):
         score(jm.problems.paper("ellipse"), np.zeros((2, 2)))
+
+
+def test_a_results_gap_is_never_negative_and_rescores_in_float64(truths):
+    import jax
+
+    from jaxmorph.methods.core import Result
+
+    prob, gt = jm.problems.paper("ellipse"), truths["ellipse"]
+    # seed 0 at the optimum, its float32 reward rounded above the float64 optimum; seed 1 off it
+    actions = np.stack([gt.action, gt.action + np.array([0.05, -0.02, 0.0])])
+    with jax.enable_x64(True):  # the reference rewards, from the designs, independent of score()
+        r64 = np.asarray(jm.reward(jnp.asarray(prob.design(jnp.asarray(actions))), prob.task))
+    r32 = np.array([np.nextafter(np.float32(gt.reward), np.float32(1)), np.float32(r64[1])], np.float32)
+    assert r32[0] > gt.reward and r64[0] <= gt.reward + 1e-12
+    z = np.zeros((2, 1), np.float32)
+    res = Result(actions, actions, r32, actions, actions, r32, z, z, n_evals=1)
+    # the run's own rewards: the one above the optimum is the reference
+    np.testing.assert_array_equal(res.gap(gt.reward), float(r32[0]) - r32.astype(np.float64))
+    assert res.gap(gt.reward, "greedy")[0] == 0.0 and np.all(res.gap(gt.reward) >= 0)
+    # re-scored in float64: the optimum is the reference and every gap its float64 gap
+    got = res.gap(gt.reward, problem=prob)
+    np.testing.assert_allclose(got, np.maximum(gt.reward, r64.max()) - r64, rtol=0, atol=1e-14)
+    assert np.all(got >= 0) and got[1] > 1e-3
+    line = res.summary(gt.reward, prob).splitlines()[1]
+    assert f"gap={got[0]:.2e}" in line and "-" not in line.split("gap=")[1]

@@ -187,11 +187,27 @@ class Result:
     def n_seeds(self) -> int:
         return int(np.shape(self.best_reward)[0])
 
-    def gap(self, optimum: float, which: str = "best") -> np.ndarray:
-        """``optimum - reward`` per seed for BEST (``which="best"``) or GREEDY (``"greedy"``)."""
+    def gap(self, optimum: float, which: str = "best", problem=None) -> np.ndarray:
+        """The gap of BEST (``which="best"``) or GREEDY (``"greedy"``) per seed: ``reference -
+        reward``, never negative.
+
+        ``problem`` given, each seed's action is re-scored in float64
+        (:func:`jaxmorph.ground_truth.score`), as the command line does; otherwise the run's own
+        rewards are used (float32 in a float32 run, so one can round above a float64 optimum).
+        The reference is ``optimum``, or the largest of those rewards if one exceeds it (a reward
+        rounded up, or a design that the ground truth's grid missed): the best value known.
+        """
         _checks.check_choice("which", which, ("best", "greedy"))
-        r = self.best_reward if which == "best" else self.greedy_reward
-        return _checks.as_real("optimum", optimum) - np.asarray(r)
+        optimum = _checks.as_real("optimum", optimum)
+        if problem is not None:
+            from jaxmorph.ground_truth import score
+
+            r = score(problem, self.best_action if which == "best" else self.greedy_action)
+        else:
+            r = np.asarray(self.best_reward if which == "best" else self.greedy_reward, np.float64)
+        finite = r[np.isfinite(r)]
+        reference = max(optimum, float(finite.max())) if finite.size else optimum
+        return reference - r
 
     def evals_to_gap(self, optimum: float, tol: float) -> np.ndarray:
         """Per seed, the number of evaluations until the best-so-far gap is ``<= tol`` (-1: never)."""
@@ -208,16 +224,19 @@ class Result:
         d[..., 0], d[..., 1] = np.maximum(l1, l2), np.minimum(l1, l2)
         return d
 
-    def summary(self, optimum: float | None = None) -> str:
+    def summary(self, optimum: float | None = None, problem=None) -> str:
+        """One line per seed: BEST's design and reward, GREEDY's reward and, given ``optimum``,
+        BEST's :meth:`gap` (with ``problem``: re-scored in float64)."""
         d = self.canonical_designs("best")
+        gaps = None if optimum is None else self.gap(optimum, "best", problem)
         lines = [f"{self.method} on {self.problem}: {self.n_seeds} seed(s), {self.n_evals} evaluations each"]
         for i in range(self.n_seeds):
             s = (
                 f"  seed #{i}: BEST L1={d[i, 0]:.5f} L2={d[i, 1]:.5f} reward={float(self.best_reward[i]):.6f}"
                 f"  GREEDY reward={float(self.greedy_reward[i]):.6f}"
             )
-            if optimum is not None:
-                s += f"  gap={float(optimum) - float(self.best_reward[i]):.2e}"
+            if gaps is not None:
+                s += f"  gap={float(gaps[i]):.2e}"
             lines.append(s)
         return "\n".join(lines)
 
