@@ -4,8 +4,9 @@ The training runs (quality, GREEDY, determinism, sweeps, task pools) are tested 
 alike in ``test_rl_common.py``.
 """
 
+import functools
+
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -14,16 +15,20 @@ from jaxmorph.methods import bandit, ddpg, nets
 
 def test_exploration_is_clipped_gaussian_noise_around_the_actor():
     actor = nets.DeterministicActor((8,), 3)
+    # the observations and the noise come from the host (jax.random's normals would add their own compile)
+    obs = np.zeros((20000, 7), np.float32)
+    obs[:, 1] = 1.0
+    eps = np.random.default_rng(1).standard_normal((20000, 3)).astype(np.float32)
 
-    @jax.jit
-    def draw():
-        obs = jnp.zeros((20000, 7)).at[:, 1].set(1.0)
+    # LLVM's optimisations off: half the compile time of a program that runs for milliseconds; the
+    # values differ from an optimised build's only in rounding, which the comparisons allow for
+    @functools.partial(jax.jit, compiler_options={"xla_backend_optimization_level": 0})
+    def draw(obs, eps):
         (params,) = bandit.init_mlp_params(jax.random.PRNGKey(0), (actor, (obs[:1],)))
-        eps = jax.random.normal(jax.random.PRNGKey(1), (20000, 3))
-        return (actor.apply(params, obs[:1])[0], eps, ddpg.explore(actor, params, obs, 0.1, eps),
+        return (actor.apply(params, obs[:1])[0], ddpg.explore(actor, params, obs, 0.1, eps),
                 ddpg.explore(actor, params, obs, 5.0, eps))
 
-    mu, eps, a, far = (np.asarray(x) for x in draw())
+    mu, a, far = (np.asarray(x) for x in draw(obs, eps))
     assert np.all(np.abs(mu) < 0.7)
     np.testing.assert_allclose(a, np.clip(mu + 0.1 * eps, -1, 1), atol=1e-6)
     np.testing.assert_allclose(a.mean(0), mu, atol=4e-3)  # mu is well inside the box: no clipping

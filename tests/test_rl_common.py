@@ -10,6 +10,13 @@ apart chaotically, as any two RL runs with perturbed arithmetic do. "vmapped equ
 therefore checked on the first ``PREFIX`` episodes of the five-seed run against short single-seed
 runs (the driver's per-step keys do not depend on the run length, so the prefixes are the same
 computation).
+
+The single-seed circle runs double as the one-row (``dedupe_obs``, the default) side of the
+every-row comparison, so that comparison compiles one program per agent, not two. The checks of
+networks and draws run each as one jit-compiled program, on NumPy inputs (eager op-by-op dispatch
+and ``jax.random`` draws would compile dozens of tiny programs), and those of the checks' own
+programs that need not match a library program bit for bit compile without LLVM's optimisations
+(``QUICK``).
 """
 
 from __future__ import annotations
@@ -35,8 +42,11 @@ SMALL = (("widths", (32, 32)),)
 SEEDS = (1, 2, 3, 4, 5)
 #: Circle runs (the 1-degree test). DDPG's GREEDY is the argmax of its critic: a ReLU critic is
 #: piecewise linear and, at (32, 32), places the flat top of sin(2 phi) only to 1-2 degrees, while
-#: a tanh critic is smooth and places it to ~0.1-0.3 degree; SAC needs no such help.
-CIRCLE_KW = {"sac": SMALL, "ddpg": SMALL + (("activation", "tanh"),)}
+#: a tanh critic is smooth and places it to ~0.1-0.3 degree; SAC needs no such help. SAC tunes its
+#: entropy coefficient here (from the paper's 0.2): the circle's single-seed runs are also the
+#: one-row side of ``test_dedupe_obs_is_the_every_row_update``, which needs every loss SAC has
+#: (the fixed-alpha SAC is the ellipse runs').
+CIRCLE_KW = {"sac": SMALL + (("auto_alpha", True),), "ddpg": SMALL + (("activation", "tanh"),)}
 CIRCLE_BUDGET = {"sac": 1500, "ddpg": 2500}
 #: Ellipse runs (BEST within 2% of the dense-grid optimum), with the default activation. SAC with
 #: the paper's lr (3e-4) drives its samples to the optimum only with (64, 64) networks and most of
@@ -44,7 +54,7 @@ CIRCLE_BUDGET = {"sac": 1500, "ddpg": 2500}
 #: prefers and BEST is left to the luck of exploration, so CI uses lr 1e-3.
 ELLIPSE_KW = {"sac": SMALL + (("lr", 1e-3),), "ddpg": SMALL}
 ELLIPSE_BUDGET = {"sac": 2000, "ddpg": 1500}
-#: The task-pool runs (SAC also tunes its entropy coefficient there; with alpha starting at the
+#: The task-pool runs (SAC tunes its entropy coefficient there too; with alpha starting at the
 #: paper's 0.2 its policy stays wide and reads the context more slowly than DDPG's).
 POOL_KW = {"sac": SMALL + (("auto_alpha", True),), "ddpg": SMALL}
 POOL_BUDGET = {"sac": 1500, "ddpg": 1000}
@@ -102,13 +112,21 @@ def singles(agent):
     return [jm.optimize(counted(agent)[0], problem("circle"), seeds=(s,), budget=PREFIX) for s in SEEDS]
 
 
+#: XLA options for this module's own small programs (the checks' arithmetic, not the agents'
+#: training, which the library compiles): LLVM's optimisations off. They run for milliseconds, and
+#: LLVM is half of their compile time; their values differ from an optimised build's only in
+#: rounding, which every comparison of them allows for.
+QUICK = {"xla_backend_optimization_level": 0}
+quick_jit = functools.partial(jax.jit, compiler_options=QUICK)
+
 #: A problem's reward at some actions, under jit (the problem is an argument: one compile per problem
 #: structure and action shape, shared by the tests, instead of op-by-op dispatch of the reward).
-reward = jax.jit(lambda prob, actions: prob(actions))
+reward = quick_jit(lambda prob, actions: prob(actions))
 
 
-def row(tree, i):
-    return jax.tree_util.tree_map(lambda x: x[i], tree)
+def numpy_tree(tree):
+    """``tree`` with NumPy leaves (slicing and comparing them then compiles nothing)."""
+    return jax.tree_util.tree_map(np.asarray, tree)
 
 
 def true_circle_reward(space, actions):
@@ -159,10 +177,11 @@ def test_critic_matches_the_true_reward_at_the_sampled_actions(agent):
     act = bandit.ACTIVATIONS[cfg.activation]
     obs = problem("circle").task.context()
     space = problem("circle").space
-    eps = jax.random.normal(jax.random.PRNGKey(100), (res.n_seeds, 1024, 1))
-    uniform = jnp.linspace(-1, 1, 1024)[:, None]
+    eps = np.random.default_rng(100).standard_normal((res.n_seeds, 1024, 1)).astype(np.float32)
+    uniform = np.linspace(-1, 1, 1024, dtype=np.float32)[:, None]
 
-    @jax.jit  # one seed's sampled actions and its critic there and on the uniform grid (one compile)
+    @quick_jit  # every seed's sampled actions and its critic there and on the uniform grid (one compile)
+    @jax.vmap
     def critic_at(params, eps_i):
         if agent == "sac":  # the final stochastic policy's actions: tanh(mean + std * noise)
             mean, log_std = jm.methods.nets.GaussianActor(cfg.widths, 1, act).apply(params["actor"], obs)
@@ -175,14 +194,14 @@ def test_critic_matches_the_true_reward_at_the_sampled_actions(agent):
                 params["critic"], jnp.broadcast_to(obs, (1024, 7)), a)
         return a, q(a), q(uniform)
 
-    for i in range(res.n_seeds):
-        a, q_a, q_uniform = critic_at(row(res.extras, i), eps[i])
+    actions, q_actions, q_uniforms = (np.asarray(x) for x in critic_at(res.extras, eps))
+    for i, (a, q_a, q_uniform) in enumerate(zip(actions, q_actions, q_uniforms)):
         # where the agent acts, the critic is the reward to < 1% (the reward spans [0, 1])
-        err = np.abs(np.asarray(q_a) - true_circle_reward(space, a))
+        err = np.abs(q_a - true_circle_reward(space, a))
         q95 = np.quantile(err, 0.95)
         assert err.mean() < 0.01 and q95 < 0.03, (agent, i, err.mean(), q95)
         # and across the whole box (seen in the random warm-up) it still has the reward's shape
-        err = np.abs(np.asarray(q_uniform) - true_circle_reward(space, uniform))
+        err = np.abs(q_uniform - true_circle_reward(space, uniform))
         assert err.mean() < 0.1, (agent, i, err.mean())
 
 
@@ -196,15 +215,23 @@ def test_greedy_is_the_policys_deterministic_action(agent):
     gives the same from the exported parameters."""
     res = ellipse(agent)
     ctx = problem("ellipse").task.context()
-    for i in range(res.n_seeds):
-        params = row(res.extras["actor"], i)
+
+    @quick_jit  # the actor's output and policy_action, each on one seed's slice (vmap), in one compile
+    @jax.vmap
+    def outputs(params):
         if agent == "sac":
-            expected = np.tanh(np.asarray(nets.GaussianActor((32, 32), 3).apply(params, ctx)[0]))
+            out = nets.GaussianActor((32, 32), 3).apply(params, ctx)[0]  # the Gaussian's mean
         else:
-            expected = nets.DeterministicActor((32, 32), 3).apply(params, ctx)
-        np.testing.assert_allclose(res.greedy_action[i], expected, atol=1e-6)
-        np.testing.assert_allclose(MODULES[agent].policy_action(params, ctx), res.greedy_action[i], atol=1e-6)
-    assert np.all(np.abs(np.asarray(res.greedy_action)) < 1)
+            out = nets.DeterministicActor((32, 32), 3).apply(params, ctx)
+        return out, MODULES[agent].policy_action(params, ctx)
+
+    out, policy = (np.asarray(x) for x in outputs(res.extras["actor"]))
+    expected = np.tanh(out) if agent == "sac" else out
+    greedy = np.asarray(res.greedy_action)
+    for i in range(res.n_seeds):
+        np.testing.assert_allclose(greedy[i], expected[i], atol=1e-6)
+        np.testing.assert_allclose(policy[i], greedy[i], atol=1e-6)
+    assert np.all(np.abs(greedy) < 1)
 
 
 @pytest.mark.parametrize("agent", AGENTS)
@@ -266,8 +293,8 @@ def test_a_sweep_row_is_the_run_with_that_rows_values(agent):
     chex.assert_shape(sw.rewards, (2, 1, PREFIX))
     # the second row is the single run with its values, the defaults (to float32 rounding)
     alone = singles(agent)[0]  # that run, compiled once for the tests above
-    np.testing.assert_allclose(np.asarray(sw.rewards[1]), np.asarray(alone.rewards), atol=1e-5, rtol=0)
-    np.testing.assert_allclose(np.asarray(sw.greedy_action[1]), np.asarray(alone.greedy_action), atol=1e-4)
+    np.testing.assert_allclose(np.asarray(sw.rewards)[1], np.asarray(alone.rewards), atol=1e-5, rtol=0)
+    np.testing.assert_allclose(np.asarray(sw.greedy_action)[1], np.asarray(alone.greedy_action), atol=1e-4)
     # the second row trains differently (the random warm-up before learning starts is the same)
     r = np.asarray(sw.rewards)[:, 0]
     np.testing.assert_allclose(r[0, :256], r[1, :256], atol=1e-6)
@@ -280,31 +307,37 @@ def test_a_sweep_row_is_the_run_with_that_rows_values(agent):
 
 def test_pool_episodes_observe_and_score_their_own_task():
     pool = problem("pool")
-    a = jax.random.uniform(jax.random.PRNGKey(1), (64, 3), minval=-1, maxval=1)
+    rng = np.random.default_rng(1)
+    a = rng.uniform(-1, 1, (64, 3)).astype(np.float32)
+    bits = rng.integers(0, 2**32, (64,), dtype=np.uint32)
+    ones = [jm.problems.paper("ellipse").replace(task=task)  # built independently
+            for task in (jm.Ellipse(0.40, 0.25), jm.Ellipse(0.20, 0.12))]
 
-    @jax.jit
-    def episodes(pool, a):
-        idx, obs = bandit.observe(jax.random.bits(jax.random.PRNGKey(0), (64,), jnp.uint32), pool)
-        return idx, obs, bandit.episode_rewards(pool, idx, a)
+    @quick_jit  # the pool's episodes, and each task's own problem at every action (one compile)
+    def episodes(pool, ones, bits, a):
+        idx, obs = bandit.observe(bits, pool)
+        return idx, obs, bandit.episode_rewards(pool, idx, a), [(p.task.context(), p(a)) for p in ones]
 
-    idx, obs, r = (np.asarray(x) for x in episodes(pool, a))
+    idx, obs, r, per_task = jax.tree_util.tree_map(np.asarray, episodes(pool, ones, bits, a))
     assert set(idx.tolist()) == {0, 1}
-    reward = jax.jit(lambda p, a: p(a))
-    for k, task in enumerate([jm.Ellipse(0.40, 0.25), jm.Ellipse(0.20, 0.12)]):
-        one = jm.problems.paper("ellipse").replace(task=task)  # built independently
-        np.testing.assert_allclose(obs[idx == k], np.broadcast_to(task.context(), (int((idx == k).sum()), 7)))
-        np.testing.assert_allclose(r[idx == k], np.asarray(reward(one, a))[idx == k], atol=1e-6)
+    for k, (context, r_k) in enumerate(per_task):
+        np.testing.assert_allclose(obs[idx == k], np.broadcast_to(context, (int((idx == k).sum()), 7)))
+        np.testing.assert_allclose(r[idx == k], r_k[idx == k], atol=1e-6)
 
 
 @pytest.mark.parametrize("agent", AGENTS)
 def test_one_policy_for_a_pool_gives_each_task_its_own_design(agent):
     res = run(agent, "pool", (1,), POOL_BUDGET[agent], POOL_KW[agent])
     pool = problem("pool")
-    ctx = pool.task.context()
-    act = MODULES[agent].policy_action(res.extras["actor"], ctx)  # (seeds, tasks, 3)
+
+    @quick_jit  # the policy's actions for the pool's tasks and what the checks below read of them
+    def read(pool, actor):
+        act = MODULES[agent].policy_action(actor, pool.task.context())  # (seeds, tasks, 3)
+        tasks = [pool.replace(task=jm.Ellipse(pool.task.a[i], pool.task.b[i])) for i in range(2)]
+        return act, pool.design(act[0]), pool(act[0]), pool(act[0, ::-1]), [p(act[0, i]) for i, p in enumerate(tasks)]
+
+    act, design, own, swapped, single_rewards = jax.tree_util.tree_map(np.asarray, read(pool, res.extras["actor"]))
     chex.assert_shape(act, (1, 2, 3))
-    design = np.asarray(pool.design(act[0]))
-    own, swapped = np.asarray(reward(pool, act[0])), np.asarray(reward(pool, act[0, ::-1]))
     print(f"{agent} pool: designs {np.round(design, 3).tolist()}, rewards own {own}, swapped {swapped}")
     # the policy reads the context: the small ellipse gets the smaller arm (reach L1 + L2) ...
     assert design[1, :2].sum() < design[0, :2].sum(), design
@@ -313,9 +346,8 @@ def test_one_policy_for_a_pool_gives_each_task_its_own_design(agent):
     # GREEDY is the policy's design for every task of the pool, each scored on its own task
     chex.assert_shape(res.greedy_action, (1, 2, 3))
     np.testing.assert_allclose(act, res.greedy_action, atol=1e-6)
-    for i in range(2):
-        single = pool.replace(task=jm.Ellipse(pool.task.a[i], pool.task.b[i]))
-        np.testing.assert_allclose(res.greedy_reward[0, i], reward(single, act[0, i]), atol=1e-6)
+    for i in range(2):  # each task as a problem of its own, at the policy's design for it
+        np.testing.assert_allclose(np.asarray(res.greedy_reward)[0, i], single_rewards[i], atol=1e-6)
     if agent == "sac":  # the policy starts wider than the target entropy -3: alpha falls from 0.2
         assert np.all(np.asarray(res.extras["alpha"]) < 0.2)
 
@@ -398,12 +430,20 @@ def test_init_has_the_distributions_of_the_modules_own_initialisers():
     """One-draw init (compile time) vs Flax's per-parameter init: same structure, same laws."""
     obs, act = jnp.zeros((1, 7)), jnp.zeros((1, 3))
     net = jm.methods.nets.Critic((16,))  # a hidden (LeCun-normal) and a final (uniform) layer
-    keys = jax.random.split(jax.random.PRNGKey(0), 256)
-    ours = jax.jit(jax.vmap(lambda k: bandit.init_mlp_params(k, (net, (obs, act)))[0]))(keys)
-    flax = jax.jit(jax.vmap(lambda k: net.init(k, obs, act)))(keys)
+    pair = jm.methods.nets.DoubleCritic((16,))
+    keys = np.random.default_rng(0).integers(0, 2**32, (256, 2), dtype=np.uint32)  # 256 threefry keys
+
+    @quick_jit  # every draw below in one compile
+    def draws(keys):
+        ours = jax.vmap(lambda k: bandit.init_mlp_params(k, (net, (obs, act)))[0])(keys)
+        flax = jax.vmap(lambda k: net.init(k, obs, act))(keys)
+        # an ensemble (the stacked critics) and a second module, from one draw
+        return ours, flax, bandit.init_mlp_params(keys[0], (pair, (obs, act)), (pair, (obs, act)))
+
+    ours, flax, (pair_ours, again) = numpy_tree(draws(keys))
     assert jax.tree_util.tree_structure(ours) == jax.tree_util.tree_structure(flax)
     for (path, x), y in zip(jax.tree_util.tree_leaves_with_path(ours), jax.tree_util.tree_leaves(flax)):
-        x, y = np.asarray(x).ravel(), np.asarray(y).ravel()
+        x, y = x.ravel(), y.ravel()
         assert x.shape == y.shape, path
         if "bias" in jax.tree_util.keystr(path):
             np.testing.assert_array_equal(x, 0.0)
@@ -412,54 +452,51 @@ def test_init_has_the_distributions_of_the_modules_own_initialisers():
         assert abs(x.std() / y.std() - 1) < 0.05 and abs(x.mean()) < 0.1 * y.std(), path
         np.testing.assert_allclose(np.abs(x).max(), np.abs(y).max(), rtol=0.03)
     # an ensemble (the stacked critics): Flax's structure, and its members start different
-    pair = jm.methods.nets.DoubleCritic((16,))
-    ours, again = bandit.init_mlp_params(jax.random.PRNGKey(1), (pair, (obs, act)), (pair, (obs, act)))
     flax_shapes = jax.eval_shape(pair.init, keys[0], obs, act)
-    assert jax.tree_util.tree_structure(ours) == jax.tree_util.tree_structure(flax_shapes)
-    k = ours["params"]["VmapCritic_0"]["MLP_0"]["Dense_0"]["kernel"]
+    assert jax.tree_util.tree_structure(pair_ours) == jax.tree_util.tree_structure(flax_shapes)
+    k = pair_ours["params"]["VmapCritic_0"]["MLP_0"]["Dense_0"]["kernel"]
     assert k.shape == (2, 10, 16) and not np.allclose(k[0], k[1])
     # several modules from one draw: independent parameters
     assert not np.allclose(k, again["params"]["VmapCritic_0"]["MLP_0"]["Dense_0"]["kernel"])
 
 
-@pytest.mark.parametrize("agent,kw", [("sac", {"auto_alpha": True}), ("ddpg", {})])
-def test_dedupe_obs_is_the_every_row_update(agent, kw):
+@pytest.mark.parametrize("agent", AGENTS)
+def test_dedupe_obs_is_the_every_row_update(agent):
     """On a single task every minibatch row holds the one context, so evaluating the actor on one
     row (``dedupe_obs``, the default) is the every-row update SB3 computes, to float32 rounding (a
-    task pool keeps every row: ``test_policy_rows``). SAC with its learned temperature: every loss
-    SAC has (actor, critics, temperature) meets the one-row path."""
-    prob, key = problem("ellipse"), jax.random.PRNGKey(3)
+    task pool keeps every row: ``test_policy_rows``). The one-row runs are the single-seed circle
+    runs (``singles``: 256 random episodes, then 144 updates on minibatches of 256), SAC's with its
+    learned temperature: every loss SAC has (actor, critics, temperature) meets the one-row path."""
+    circ, keys = problem("circle"), core.keys_from_seeds(SEEDS[:1])
+    r1 = singles(agent)[0]  # the one-row run
+    one_row = counted(agent)[0]
 
-    def method(dedupe):
-        return jm.get_method(agent, widths=(16, 16), batch_size=32, buffer_size=64, learning_starts=40,
-                             dedupe_obs=dedupe, **kw)
+    def compiled(method, **options):
+        """The driver's program for ``method`` (the one ``jm.optimize`` runs; for the one-row run,
+        the single runs' program, already compiled), built with XLA ``options``, and its FLOP count."""
+        lowered = core._solve_seeds_jit.lower(method, PREFIX, circ, keys, progress=False)
+        program = lowered.compile(compiler_options=options or None)
+        ca = program.cost_analysis()
+        return program, float((ca[0] if isinstance(ca, (list, tuple)) else ca)["flops"])
 
-    def run(dedupe, n_steps=46):
-        """46 episodes (updates from the 40th on); the result and XLA's FLOP count. The one-row
-        program also returns the initial parameters (one compile less; its FLOP count then also
-        holds the init's, which only makes the FLOP comparison below stricter)."""
-        m = method(dedupe)
-
-        def go(k):
-            out = core.solve(m, prob, k, n_steps)
-            if dedupe:  # the parameters before any update: what solve's init draws from its key
-                out["untouched"] = m.extras(m.init(_random.split(k)[0], prob)[0], prob)  # solve's own split
-            return out
-
-        compiled = jax.jit(go).lower(key).compile()
-        ca = compiled.cost_analysis()
-        return compiled(key), float((ca[0] if isinstance(ca, (list, tuple)) else ca)["flops"])
-
-    (r1, flops1), (r0, flops0) = run(True), run(False)
+    # the every-row program with LLVM's optimisations off (``QUICK``: half the compile time; XLA's own
+    # passes, and so the FLOP count, are unchanged, and the code it runs only rounds differently,
+    # which the comparison below allows for anyway)
+    (_, flops1), (program0, flops0) = compiled(one_row), compiled(
+        jm.get_method(agent, dedupe_obs=False, **dict(CIRCLE_KW[agent])), **QUICK)
+    r0 = program0(circ, keys)  # the every-row run
     # the one-row path is the one taken (fewer FLOPs: the actor's work no longer scales with batch)
     print(f"{agent} FLOPs one row {flops1:.3g} every row {flops0:.3g}")
     assert flops1 < 0.9 * flops0
-    np.testing.assert_allclose(np.asarray(r1["rewards"]), np.asarray(r0["rewards"]), atol=1e-5, rtol=0)
+    np.testing.assert_allclose(np.asarray(r1.rewards), np.asarray(r0["rewards"]), atol=1e-5, rtol=0)
     for net in ("actor", "critic"):
-        chex.assert_trees_all_close(r1["extras"][net], r0["extras"][net], atol=2e-6, rtol=1e-5)
-    # ... and the updates did move the actor (the comparison is not of two untouched inits)
-    untouched = r1["untouched"]["actor"]
-    moved = jax.tree_util.tree_map(lambda a, b: float(jnp.max(jnp.abs(a - b))), r1["extras"]["actor"], untouched)
+        chex.assert_trees_all_close(r1.extras[net], r0["extras"][net], atol=2e-6, rtol=1e-5)
+    # ... and the updates did move the actor (the comparison is not of two untouched inits): the
+    # parameters before any update, what solve's init draws from its key (solve's own split)
+    init = quick_jit(lambda k: one_row.extras(one_row.init(_random.split(k)[0], circ)[0], circ)["actor"])
+    untouched = init(np.asarray(keys)[0])
+    moved = jax.tree_util.tree_map(lambda a, b: np.abs(a[0] - b).max(), numpy_tree(r1.extras["actor"]),
+                                   numpy_tree(untouched))
     assert max(jax.tree_util.tree_leaves(moved)) > 1e-4
 
 
@@ -475,39 +512,52 @@ def test_double_critic_is_each_critic_on_the_shared_inputs():
     """The ensemble (each member on its own copy of the inputs, behind an optimisation barrier)
     gives what each member's own Critic gives on the shared inputs: values and gradients (under
     jit), and each seed's values under vmap over a seed axis of parameters."""
-    obs = jax.random.normal(jax.random.PRNGKey(0), (32, 7))
-    act = jax.random.uniform(jax.random.PRNGKey(1), (32, 3), minval=-1, maxval=1)
+    rng = np.random.default_rng(0)
+    obs = rng.standard_normal((32, 7)).astype(np.float32)
+    act = rng.uniform(-1, 1, (32, 3)).astype(np.float32)
     pair = jm.methods.nets.DoubleCritic((16, 8))
-    params = pair.init(jax.random.PRNGKey(2), obs, act)
     member = jm.methods.nets.Critic((16, 8))
 
-    def member_params(i):
-        return {"params": jax.tree_util.tree_map(lambda x: x[i], params["params"]["VmapCritic_0"])}
+    def member_params(p, i):
+        return {"params": jax.tree_util.tree_map(lambda x: x[i], p["params"]["VmapCritic_0"])}
 
     def loss_pair(p, a):
         q = pair.apply(p, obs, a)
         return jnp.sum(jnp.min(q, axis=0) ** 2) + jnp.sum(q[1])
 
     def loss_members(p, a):
-        q = jnp.stack([
-            member.apply({"params": jax.tree_util.tree_map(lambda x: x[i], p["params"]["VmapCritic_0"])}, obs, a)
-            for i in range(2)
-        ])
+        q = jnp.stack([member.apply(member_params(p, i), obs, a) for i in range(2)])
         return jnp.sum(jnp.min(q, axis=0) ** 2) + jnp.sum(q[1])
 
-    q = pair.apply(params, obs, act)
+    # parameters with the ensemble's structure, drawn on the host: kernels ~ N(0, 1 / fan_in) (the
+    # members' differ), biases ~ N(0, 0.1^2)
+    def draw(path, x):
+        scale = 1 / np.sqrt(x.shape[-2]) if "kernel" in jax.tree_util.keystr(path) else 0.1
+        return (scale * rng.standard_normal(x.shape)).astype(np.float32)
+
+    params = jax.tree_util.tree_map_with_path(draw, jax.eval_shape(pair.init, jax.random.PRNGKey(2), obs, act))
+
+    @quick_jit  # every value and gradient below in one compile
+    def both(params, act):
+        stacked = jax.tree_util.tree_map(lambda x: jnp.stack([x, 2 * x]), params)
+        doubled = jax.tree_util.tree_map(lambda x: 2 * x, params)
+        return dict(
+            q=pair.apply(params, obs, act),
+            members=[member.apply(member_params(params, i), obs, act) for i in range(2)],
+            g_pair=jax.grad(loss_pair, argnums=(0, 1))(params, act),
+            g_members=jax.grad(loss_members, argnums=(0, 1))(params, act),
+            # vmapped over a seed axis of parameters: each seed's values
+            q_seeds=jax.vmap(lambda p: pair.apply(p, obs, act))(stacked),
+            q_doubled=pair.apply(doubled, obs, act),
+        )
+
+    out = numpy_tree(both(params, act))
     for i in range(2):
-        np.testing.assert_allclose(q[i], member.apply(member_params(i), obs, act), rtol=1e-6, atol=1e-6)
-    g_pair = jax.jit(jax.grad(loss_pair, argnums=(0, 1)))(params, act)
-    g_mem = jax.jit(jax.grad(loss_members, argnums=(0, 1)))(params, act)
-    for x, y in zip(jax.tree_util.tree_leaves(g_pair), jax.tree_util.tree_leaves(g_mem)):
+        np.testing.assert_allclose(out["q"][i], out["members"][i], rtol=1e-6, atol=1e-6)
+    for x, y in zip(jax.tree_util.tree_leaves(out["g_pair"]), jax.tree_util.tree_leaves(out["g_members"])):
         np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
-    # vmapped over a seed axis of parameters: each seed's values
-    stacked = jax.tree_util.tree_map(lambda x: jnp.stack([x, 2 * x]), params)
-    qs = jax.jit(jax.vmap(lambda p: pair.apply(p, obs, act)))(stacked)
-    np.testing.assert_allclose(qs[0], q, rtol=1e-6, atol=1e-6)
-    np.testing.assert_allclose(qs[1], pair.apply(jax.tree_util.tree_map(lambda x: 2 * x, params), obs, act),
-                               rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(out["q_seeds"][0], out["q"], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(out["q_seeds"][1], out["q_doubled"], rtol=1e-6, atol=1e-6)
 
 
 def test_step_draws_are_jax_randoms_numbers():
@@ -517,16 +567,21 @@ def test_step_draws_are_jax_randoms_numbers():
         k_normal, k_bits = jax.random.split(key)
         return jax.random.normal(k_normal, shape, jnp.float32), jax.random.bits(k_bits, (n,), jnp.uint32)
 
-    keys = jax.random.split(jax.random.PRNGKey(3), 5)
-    normal, bits = jax.jit(jax.vmap(lambda k: bandit.step_draws(k, (4, 3), 9, jnp.float32)))(keys)
+    keys = np.random.default_rng(3).integers(0, 2**32, (5, 2), dtype=np.uint32)  # five threefry keys
+    # compiled as the library's programs are (not ``quick_jit``): the numbers must agree bit for bit
+    draws = jax.jit(jax.vmap(lambda k: bandit.step_draws(k, (4, 3), 9, jnp.float32)))
+    normal, bits = (np.asarray(x) for x in draws(keys))
+    one = jax.jit(reference, static_argnums=(1, 2))  # jax.random's draws for one key at a time (one compile)
     for i in range(5):
-        for x, y in zip((normal[i], bits[i]), reference(keys[i], (4, 3), 9)):
+        for x, y in zip((normal[i], bits[i]), one(keys[i], (4, 3), 9)):
             np.testing.assert_array_equal(x, y)
-    with jax.enable_x64(True):  # float64 normals come from jax.random itself
-        key = jax.random.PRNGKey(5)
-        got = bandit.step_draws(key, (3, 2), 5, jnp.float64)
-        assert got[0].dtype == jnp.float64
-        np.testing.assert_array_equal(got[0], jax.random.normal(jax.random.split(key)[0], (3, 2), jnp.float64))
+    with jax.enable_x64(True):  # float64 normals come from jax.random itself (one float64 compile)
+        got, expected = jax.jit(lambda key: (
+            bandit.step_draws(key, (3, 2), 5, jnp.float64)[0],
+            jax.random.normal(jax.random.split(key)[0], (3, 2), jnp.float64),
+        ))(np.array([0, 5], np.uint32))  # jax.random.PRNGKey(5)
+        assert got.dtype == jnp.float64
+        np.testing.assert_array_equal(got, expected)
 
 
 def test_parts_dense_is_dense_on_the_concatenation():
@@ -534,17 +589,10 @@ def test_parts_dense_is_dense_on_the_concatenation():
     concatenation, values and gradients, with nn.Dense's parameters; on an array it is nn.Dense."""
     import flax.linen as flax_nn
 
-    obs = jax.random.normal(jax.random.PRNGKey(0), (1, 7))
-    act = jax.random.normal(jax.random.PRNGKey(1), (16, 3))
-    full = jnp.concatenate([jnp.broadcast_to(obs, (16, 7)), act], -1)
+    rng = np.random.default_rng(0)
+    obs = rng.standard_normal((1, 7)).astype(np.float32)
+    act = rng.standard_normal((16, 3)).astype(np.float32)
     layer, dense = jm.methods.nets.PartsDense(5), flax_nn.Dense(5)
-    params = layer.init(jax.random.PRNGKey(2), (obs, act))
-    ref_params = dense.init(jax.random.PRNGKey(2), full)
-    for x, y in zip(jax.tree_util.tree_leaves(params), jax.tree_util.tree_leaves(ref_params)):
-        np.testing.assert_array_equal(x, y)
-    assert jax.tree_util.tree_structure(params) == jax.tree_util.tree_structure(ref_params)
-    np.testing.assert_allclose(layer.apply(params, (obs, act)), dense.apply(params, full), rtol=1e-6, atol=1e-6)
-    np.testing.assert_array_equal(layer.apply(params, full), dense.apply(params, full))
 
     def loss_parts(p, o, a):
         return jnp.sum(jnp.tanh(layer.apply(p, (o, a))) ** 2)
@@ -552,9 +600,28 @@ def test_parts_dense_is_dense_on_the_concatenation():
     def loss_full(p, o, a):
         return jnp.sum(jnp.tanh(dense.apply(p, jnp.concatenate([jnp.broadcast_to(o, (16, 7)), a], -1))) ** 2)
 
-    for x, y in zip(jax.tree_util.tree_leaves(jax.grad(loss_parts, argnums=(0, 1, 2))(params, obs, act)),
-                    jax.tree_util.tree_leaves(jax.grad(loss_full, argnums=(0, 1, 2))(params, obs, act))):
+    @quick_jit  # every value and gradient below in one compile
+    def both(key, obs, act):
+        full = jnp.concatenate([jnp.broadcast_to(obs, (16, 7)), act], -1)
+        params = layer.init(key, (obs, act))
+        return dict(
+            params=params, ref_params=dense.init(key, full),
+            parts=layer.apply(params, (obs, act)), dense=dense.apply(params, full),
+            parts_on_array=layer.apply(params, full),
+            g_parts=jax.grad(loss_parts, argnums=(0, 1, 2))(params, obs, act),
+            g_full=jax.grad(loss_full, argnums=(0, 1, 2))(params, obs, act),
+        )
+
+    out = both(jax.random.PRNGKey(2), obs, act)
+    params, ref_params = out["params"], out["ref_params"]
+    out = numpy_tree(out)
+    for x, y in zip(jax.tree_util.tree_leaves(out["params"]), jax.tree_util.tree_leaves(out["ref_params"])):
+        np.testing.assert_array_equal(x, y)
+    assert jax.tree_util.tree_structure(params) == jax.tree_util.tree_structure(ref_params)
+    np.testing.assert_allclose(out["parts"], out["dense"], rtol=1e-6, atol=1e-6)
+    np.testing.assert_array_equal(out["parts_on_array"], out["dense"])
+    for x, y in zip(jax.tree_util.tree_leaves(out["g_parts"]), jax.tree_util.tree_leaves(out["g_full"])):
         np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
-    # a critic's MLP keeps the parameter tree of a plain stack of Dense layers
-    tree = jm.methods.nets.Critic((8, 4)).init(jax.random.PRNGKey(3), obs, act)["params"]["MLP_0"]
+    # a critic's MLP keeps the parameter tree of a plain stack of Dense layers (shapes only: no compile)
+    tree = jax.eval_shape(jm.methods.nets.Critic((8, 4)).init, jax.random.PRNGKey(3), obs, act)["params"]["MLP_0"]
     assert sorted(tree) == ["Dense_0", "Dense_1", "Dense_2"] and tree["Dense_0"]["kernel"].shape == (10, 8)

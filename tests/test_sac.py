@@ -4,6 +4,8 @@ The training runs (quality, GREEDY, determinism, sweeps, task pools) are tested 
 alike in ``test_rl_common.py``.
 """
 
+import functools
+
 import chex
 import jax
 import numpy as np
@@ -14,20 +16,24 @@ from jaxmorph.methods import bandit, nets, sac
 
 def test_log_prob_is_the_tanh_squashed_gaussian_density():
     actor = nets.GaussianActor((8,), 3)
+    # observations and noise drawn on the host (jax.random's normals would add their own compiles)
+    rng = np.random.default_rng(0)
+    obs = (0.5 * rng.standard_normal((4096, 7))).astype(np.float32)
+    eps = rng.standard_normal((4096, 3)).astype(np.float32)
 
-    @jax.jit
-    def draw():
-        obs = 0.5 * jax.random.normal(jax.random.PRNGKey(0), (4096, 7))
+    # LLVM's optimisations off: half the compile time of a program that runs for milliseconds; the
+    # values differ from an optimised build's only in rounding, which the comparisons allow for
+    @functools.partial(jax.jit, compiler_options={"xla_backend_optimization_level": 0})
+    def draw(obs, eps):
         (params,) = bandit.init_mlp_params(jax.random.PRNGKey(1), (actor, (obs[:1],)))
-        eps = jax.random.normal(jax.random.PRNGKey(2), (4096, 3))
-        return eps, sac.sample_action(actor, params, obs, eps), actor.apply(params, obs)
+        return sac.sample_action(actor, params, obs, eps), actor.apply(params, obs)
 
-    eps, (a, log_prob), (mean, log_std) = draw()
+    (a, log_prob), (mean, log_std) = draw(obs, eps)
     chex.assert_shape((a, log_prob), ((4096, 3), (4096,)))
     mean, log_std = np.asarray(mean, np.float64), np.asarray(log_std, np.float64)
     a = np.asarray(a, np.float64)
     # the reparameterisation: a = tanh(mean + std * eps)
-    np.testing.assert_allclose(a, np.tanh(mean + np.exp(log_std) * np.asarray(eps)), atol=1e-6)
+    np.testing.assert_allclose(a, np.tanh(mean + np.exp(log_std) * eps), atol=1e-6)
     ok = np.all(np.abs(a) < 0.999, axis=-1)  # where atanh of a float32 tanh is still accurate
     assert ok.mean() > 0.95
     a, mean, log_std = a[ok], mean[ok], log_std[ok]
