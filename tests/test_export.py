@@ -51,6 +51,7 @@ _yoshikawa = jax.jit(yoshikawa)
 _link_inertials = jax.jit(link_inertials)
 _terms_at_design = jax.jit(lambda prob, d: prob.terms(prob.space.from_design(d)))
 _distance = jax.jit(jm.scene.segment_distance)
+_from_design = jax.jit(lambda space, d: space.from_design(d))
 
 CASES = _cases()
 IDS = [c[0] for c in CASES]
@@ -86,7 +87,10 @@ def files(tmp_path_factory):
     return made
 
 
-def _random_q(rng, n, k=1000):
+K = 1000  # joint samples per kinematics check: one shape, so _fk and _jac compile once per arm
+
+
+def _random_q(rng, n, k=K):
     return rng.uniform(-np.pi, np.pi, (k, n))
 
 
@@ -146,7 +150,7 @@ def test_pinocchio_kinematics_manipulability_and_rnea_equal_ours(case, files, rn
     model, data = _pin(files[label][0], float(mass.gravity))
     assert model.nv == n
     frame = model.getFrameId("tip")
-    k = 300
+    k = K
     q, qd, qdd = _random_q(rng, n, k), rng.normal(0, 2, (k, n)), rng.normal(0, 5, (k, n))
     tips, jacs = _ours(design, space, q)
     with jax.enable_x64(True):
@@ -189,7 +193,7 @@ def test_a_loaded_arm_seeds_an_optimisation_and_scores_as_exported(files):
     arm = export.load_mjcf(files[label][3])
     seeded = arm.space(scene=SCENE)
     np.testing.assert_allclose(arm.design, design, atol=1e-12)
-    assert seeded.free == (0, 1) and np.all(np.abs(seeded.from_design(arm.design)) < 1)
+    assert seeded.free == (0, 1) and np.all(np.abs(np.asarray(_from_design(seeded, arm.design))) < 1)
     task = jm.Ellipse(0.2, 0.12, center=(0.3, 0.25))
     with jax.enable_x64(True):
         ours = _terms_at_design(jm.Problem(task, space), jnp.asarray(design))
@@ -200,7 +204,7 @@ def test_a_loaded_arm_seeds_an_optimisation_and_scores_as_exported(files):
     s3 = three.space()
     assert isinstance(s3, jm.NLinkSpace) and s3.offsets and s3.n == 3
     np.testing.assert_allclose(three.design, CASES[1][1], atol=1e-12)
-    assert np.all(np.abs(np.asarray(s3.from_design(three.design))) < 1)
+    assert np.all(np.abs(np.asarray(_from_design(s3, three.design))) < 1)
 
 
 def test_the_mjcf_holds_the_scene_and_its_clearance(files):
@@ -216,14 +220,14 @@ def test_the_mjcf_holds_the_scene_and_its_clearance(files):
     # the link capsules keep the radius; the distance to each obstacle is jaxmorph's
     data = mujoco.MjData(model)
     design = CASES[0][1]
-    for q in ([0.3, 0.2], [1.9, -1.0], [-0.8, 2.0]):
+    qs = np.array([[0.3, 0.2], [1.9, -1.0], [-0.8, 2.0]])
+    tips, _ = _ours(design, CASES[0][2], np.resize(qs, (K, 2)))  # padded to the kinematics tests' shape
+    for q, tip in zip(qs, tips):
         data.qpos[:] = q
         mujoco.mj_kinematics(model, data)
-        with jax.enable_x64(True):
-            theta, joints = np.asarray(jnp.asarray(q) + design[5:7]), None
-            tip, _ = _ours(design, CASES[0][2], np.array([q]))
+        theta = q + design[5:7]
         elbow = design[2:4] + design[0] * np.array([np.cos(design[4] + theta[0]), np.sin(design[4] + theta[0])])
-        for link, (a, b) in (("link1", (design[2:4], elbow)), ("link2", (elbow, tip[0]))):
+        for link, (a, b) in (("link1", (design[2:4], elbow)), ("link2", (elbow, tip))):
             g1 = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, link)
             for k, ob in enumerate(SCENE.obstacles):
                 g2 = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"obstacle{k + 1}")
@@ -238,7 +242,7 @@ def test_boxspace_and_problem_defaults(tmp_path):
     arm = export.load_urdf(_put(tmp_path / "box.urdf", text))
     np.testing.assert_allclose(arm.lengths, [0.3, 0.2], atol=0)
     with jax.enable_x64(True):
-        np.testing.assert_allclose(arm.mass, np.asarray(link_inertials(np.array([0.3, 0.2]), jm.MassModel())[0]))
+        np.testing.assert_allclose(arm.mass, np.asarray(_link_inertials(np.array([0.3, 0.2]), jm.MassModel())[0]))
     heavy = jm.MassModel(payload=2.0, gravity=9.81)
     prob = jm.Problem(jm.Ellipse(0.3, 0.2), jm.ArmSpace(), dynamics=jm.Dynamics(mass=heavy, period=2.0))
     arm = export.load_mjcf(_put(tmp_path / "p.xml", export.mjcf([0.3, 0.2, 0, 0, 0, 0, 0], prob)))
@@ -351,7 +355,7 @@ def test_mjcf_orientations_in_degrees_quaternions_and_ref(tmp_path):
     for qv in ([0.3, -0.4], [1.0, 2.0]):
         data.qpos[:] = qv
         mujoco.mj_kinematics(model, data)
-        tip = arm.base + np.array(forward_kinematics(arm.lengths, np.asarray(qv) + arm.offsets, None)) @ np.array(
+        tip = arm.base + np.array(_fk(arm.lengths, np.asarray(qv) + arm.offsets, None)) @ np.array(
             [[np.cos(0.5), np.sin(0.5)], [-np.sin(0.5), np.cos(0.5)]])
         np.testing.assert_allclose(data.site_xpos[0][:2], tip, atol=1e-6)
 

@@ -161,13 +161,14 @@ def test_the_hypervolume_is_bounded_by_the_true_fronts(circle_problem):
 
 def test_objectives_of_a_problem_and_their_errors(circle_problem):
     a = jnp.asarray(np.random.default_rng(0).uniform(-1, 1, (5, circle_problem.dim)), jnp.float32)
-    f = jax.jit(circle_problem.objective_values)(a)
-    t = jax.jit(circle_problem.terms)(a)
-    np.testing.assert_array_equal(f, np.stack([t.w_bar, t.r_max], -1))
     composed = circle_problem.replace(objectives=[("dex", "max", {"w_bar": 1.0, "unreach_penalty": -2.0}),
                                                   ("r_max", "min")])
-    np.testing.assert_allclose(jax.jit(composed.objective_values)(a)[:, 0], t.w_bar - 2 * t.unreach_penalty,
-                               rtol=1e-6)
+    # the objectives, the terms and the composed objectives, under one jit (one compile, not three)
+    f, t, fc = jax.jit(lambda p, c, a: (p.objective_values(a), p.terms(a), c.objective_values(a)))(
+        circle_problem, composed, a)
+    f, fc, w_bar, r_max, unreach = (np.asarray(x) for x in (f, fc, t.w_bar, t.r_max, t.unreach_penalty))
+    np.testing.assert_array_equal(f, np.stack([w_bar, r_max], -1))
+    np.testing.assert_allclose(fc[:, 0], w_bar - 2 * unreach, rtol=1e-6)
     with pytest.raises(ValueError, match="sense"):
         circle_problem.replace(objectives=[("w_bar", "up"), ("r_max", "min")])
     with pytest.raises(ValueError, match="'nope'"):

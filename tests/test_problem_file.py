@@ -351,14 +351,15 @@ def test_optimize_a_file_prints_a_row_per_seed_the_ground_truth_and_gaps(tmp_pat
         assert gap >= 0 and gap == pytest.approx(max(opt - reward, 0.0), rel=6e-3, abs=2e-6)  # printed as 1.23e-04
         assert cov + sum(lost) == pytest.approx(1.0, abs=2e-4)  # every sample feasible or lost to one cause
         l1s.append((l1, reward))
-    # the printed rewards are the float64 rewards of the printed designs (L1 in action units: (L1 - 0.1) / 0.2 - 1)
-    actions = np.array([[gt.action[0]]] + [[(l1 - 0.1) / 0.2 - 1] for l1, _ in l1s])
+    # the printed rewards are the float64 rewards of the printed designs (L1 in action units: (L1 - 0.1) / 0.2 - 1);
+    # the last action, L1 = 0.1, is scored here too for the poor ground truth below (one compile of score)
+    actions = np.array([[gt.action[0]]] + [[(l1 - 0.1) / 0.2 - 1] for l1, _ in l1s] + [[-1.0]])
     scored = ground_truth.score(prob, actions)
-    assert [r for _, r in l1s] == pytest.approx(scored[1:], abs=5e-4)
+    assert [r for _, r in l1s] == pytest.approx(scored[1:-1], abs=5e-4)
     assert "fixed: L2=0.2 m  base_x=0 m" in out and "*" not in out
 
     # a ground truth that a seed beats (here a poor one, at L1 = 0.1): gap 0, marked, with a note
-    poor = gt._replace(action=np.array([-1.0]), reward=float(ground_truth.score(prob, np.array([-1.0]))))
+    poor = gt._replace(action=np.array([-1.0]), reward=float(scored[-1]))
     monkeypatch.setattr(ground_truth, "optimum", lambda problem, x64: poor)
     assert cli.main(argv) == 0
     out = capsys.readouterr().out

@@ -34,12 +34,17 @@ def _draws(key, mod):
     )
 
 
+# Every draw under jit, from a raw key and from the typed key that wraps it inside the program (so
+# jaxmorph._random sees a typed key under jit, as it does for a typed argument): one program for both
+# parametrizations below, in which XLA merges the two identical hashes (one compile, not two).
+_ours_jit = jax.jit(lambda raw: {False: _draws(raw, _random), True: _draws(jax.random.wrap_key_data(raw), _random)})
+
+
 @pytest.mark.parametrize("typed", [False, True], ids=["raw", "typed"])
 def test_every_draw_is_jax_randoms_under_jit_and_vmap(typed):
     make = jax.random.key if typed else jax.random.PRNGKey
-    ours = jax.jit(lambda k: _draws(k, _random))
     for seed in SEEDS:  # the reference: jax.random, called eagerly (its own compiled draws)
-        got, want = ours(make(seed)), _draws(make(seed), jax.random)
+        got, want = _ours_jit(jax.random.PRNGKey(seed))[typed], _draws(make(seed), jax.random)
         for name in want:
             np.testing.assert_array_equal(got[name], want[name], err_msg=name)
     # an eager call is a compiled one too (so it rounds as jax.random's compiled draws do)
@@ -50,7 +55,7 @@ def test_every_draw_is_jax_randoms_under_jit_and_vmap(typed):
     assert jnp.issubdtype(_random.split(make(1)).dtype, jax.dtypes.prng_key) == typed
     if not typed:  # vmapped over keys: each row is that key's draws
         keys = jax.random.split(make(3), 4)
-        got = jax.jit(jax.vmap(lambda k: _draws(k, _random)))(keys)
+        got = {k: np.asarray(v) for k, v in jax.jit(jax.vmap(lambda k: _draws(k, _random)))(keys).items()}
         for i in range(4):
             want = _draws(keys[i], jax.random)
             for name in want:
@@ -58,8 +63,9 @@ def test_every_draw_is_jax_randoms_under_jit_and_vmap(typed):
 
 
 def test_the_hash_is_the_threefry_primitive():
-    words = jax.random.bits(jax.random.PRNGKey(4), (4, 64), jnp.uint32)
-    for x, y in zip(_random.threefry2x32(words[0, 0], words[1, 0], words[2], words[3]),
+    words = np.asarray(jax.random.bits(jax.random.PRNGKey(4), (4, 64), jnp.uint32))
+    # jitted, as the library calls it (eagerly, each of its ~100 operations would dispatch on its own)
+    for x, y in zip(jax.jit(_random.threefry2x32)(words[0, 0], words[1, 0], words[2], words[3]),
                     threefry2x32_p.bind(words[0, 0], words[1, 0], words[2], words[3])):
         np.testing.assert_array_equal(x, y)
 

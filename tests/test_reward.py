@@ -191,6 +191,7 @@ def evaluate_soft(design, task, temperature):
 
 
 band_of = jax.jit(lambda task: task.band())
+sample_of = jax.jit(lambda task, n: task.sample(n), static_argnums=1)  # one program per structure and n
 
 
 def evaluate_many(d, task):
@@ -247,9 +248,10 @@ def test_w_max_on_circle(x64):
     for radius in (0.2, 0.4, 0.55):
         task = jm.Circle(radius)
         _, t = evaluate(pad([[radius / np.sqrt(2), radius / np.sqrt(2), np.pi / 2]]), task)
-        np.testing.assert_allclose(float(t.w_bar[0]), radius**2 / 2, rtol=1e-12)
-        np.testing.assert_allclose(float(t.wn_bar[0]), 1.0, rtol=1e-12)
-        assert float(t.coverage[0]) == 1.0
+        w_bar, wn_bar, coverage = (np.asarray(x)[0] for x in (t.w_bar, t.wn_bar, t.coverage))
+        np.testing.assert_allclose(float(w_bar), radius**2 / 2, rtol=1e-12)
+        np.testing.assert_allclose(float(wn_bar), 1.0, rtol=1e-12)
+        assert float(coverage) == 1.0
         # It is the maximum over the circle constraint L1^2 + L2^2 = R^2 (a phi sweep).
         phi = np.linspace(0.01, np.pi / 2 - 0.01, DB)
         sweep = np.stack([radius * np.cos(phi), radius * np.sin(phi), np.full_like(phi, np.pi / 2)], -1)
@@ -304,6 +306,7 @@ def test_theta2_reverse_mode_gradient_is_exactly_zero(name, rng):
     task = HYP_POINTS[name]
     for x in random_designs(rng, 16):
         _, g = values_and_grad(x, task, 1e-2)  # jax.grad of every reward, exact and relaxed
+        g = np.asarray(g)
         assert float(g[2]) == 0.0 and float(g[0]) != 0.0
 
 
@@ -468,13 +471,13 @@ def test_dense_grid_optimum_matches_reference(name):
 HYP_TASKS = {name: build(SPECS[name]) for name in PAPER}
 # The design gradient sees a path only through its sample radii; the property tests run on the
 # paper paths' own 720 samples as Points tasks, which share one compiled function.
-HYP_POINTS = {name: jm.Points(jax.jit(lambda t: t.sample(N))(task)) for name, task in HYP_TASKS.items()}
+HYP_POINTS = {name: jm.Points(sample_of(task, N)) for name, task in HYP_TASKS.items()}
 TEMPS = (1e-2, 1e-6)
 
 
 def _task_radii(name):
     r2, _ = HYP_POINTS[name].radii_sq()
-    b, a = HYP_TASKS[name].band()
+    b, a = band_of(HYP_TASKS[name])
     return sorted({float(b), float(a), *np.sqrt(np.asarray(r2, np.float64)).ravel().tolist()})
 
 
@@ -541,7 +544,7 @@ def test_no_nan_on_random_and_boundary_designs(rng):
     d = random_designs(rng, 64)
     for name in HYP_TASKS:
         # Band-match and equal-dex designs and the box corners, too.
-        b, a = (float(x) for x in HYP_POINTS[name].band())
+        b, a = (float(x) for x in band_of(HYP_POINTS[name]))
         special = [[a / 2, a / 2, np.pi], [b / 2, b / 2, 0.0], [0.05, 0.05, 0.0], [0.6, 0.6, np.pi],
                    [0.05, 0.6, 0.0], [0.6, 0.05, np.pi]]
         if (a - b) / 2 >= 1e-6:  # band-match (for the circle L2 = (a - b) / 2 is 0 or an ulp: not a length)
@@ -655,7 +658,7 @@ def test_weights_are_a_pytree_vmap_over_sweep():
     for i in range(4):
         w = {k: float(getattr(sweep, k)[i]) for k in ("unr", "inner", "outer", "length")}
         np.testing.assert_allclose(got[i], np.asarray(one(jm.Weights(**w))), atol=1e-6)
-        ref, _ = ref_terms(np.asarray(d[:, 0]), np.asarray(d[:, 1]), as_f32_spec(SPECS["ellipse"]), weights=w)
+        ref, _ = ref_terms(np.asarray(d)[:, 0], np.asarray(d)[:, 1], as_f32_spec(SPECS["ellipse"]), weights=w)
         np.testing.assert_allclose(got[i], ref["hybrid"], atol=1e-5)
     # Defaults are the paper's Table 5.
     w0 = jm.Weights()
@@ -813,14 +816,18 @@ def test_large_batches_are_blocked_exactly():
 
     chunk = sys.modules["jaxmorph.reward"].CHUNK
     task = jm.Ellipse(0.4, 0.25)
-    d = jax.random.uniform(jax.random.PRNGKey(3), (2 * chunk + 77, 3), minval=0.05, maxval=0.6)
-    d = d.at[5].set(jnp.array([jnp.nan, 0.2, 0.1]))  # an invalid design stays NaN in its block
+    d = np.random.default_rng(3).uniform(0.05, 0.6, (2 * chunk + 77, 3)).astype(np.float32)
+    valid = d.copy()
+    valid[5] = [0.3, 0.2, 0.1]
+    d[5] = [np.nan, 0.2, 0.1]  # an invalid design stays NaN in its block
     big = np.asarray(jm.reward(d, task))
-    small = np.concatenate([np.asarray(jm.reward(d[i : i + 500], task)) for i in range(0, d.shape[0], 500)])
+    # five small calls of 425 designs (<= 2 x CHUNK: not blocked), all of one shape (one compile)
+    small = np.concatenate([np.asarray(jm.reward(b, task)) for b in np.array_split(d, 5)])
     np.testing.assert_allclose(big, small, rtol=0, atol=1e-6)
     assert np.isnan(big[5]) and np.isfinite(np.delete(big, 5)).all()
-    g = jax.grad(lambda x: jm.reward(x, task).sum())(d.at[5].set(jnp.array([0.3, 0.2, 0.1])))
-    assert g.shape == d.shape and bool(jnp.isfinite(g).all())
+    # the gradient through the blocks, jitted (one program rather than its operations one by one)
+    g = np.asarray(jax.jit(jax.grad(lambda x: jm.reward(x, task).sum()))(valid))
+    assert g.shape == d.shape and np.isfinite(g).all()
 
 
 @pytest.mark.parametrize("task", [jm.Ellipse(0.40, 0.25), jm.Rectangle(0.70, 0.40)], ids=repr)
@@ -829,8 +836,9 @@ def test_float32_terms_stay_accurate_at_ten_million_points(task):
     coverage and mean manipulability match a float64 NumPy evaluation of the same samples."""
     n, (l1, l2) = 10**7, (float(np.float32(0.3132)), float(np.float32(0.1279)))  # the float32 design
     t = jm.reward_terms(jnp.array([l1, l2, 1.5708]), task, n_points=n)
-    pts = np.asarray(task.sample(n), np.float64)  # the same float32 samples, in float64 from here
-    r2 = np.sum(pts * pts, axis=1)
+    # the task's own float32 samples (its sample(), jitted: one program), in float64 from here
+    x, y = np.asarray(sample_of(task, n), np.float64).T
+    r2 = x * x + y * y
     reach = (r2 >= (l1 - l2) ** 2) & (r2 <= (l1 + l2) ** 2)
     c = (r2[reach] - l1 * l1 - l2 * l2) / (2 * l1 * l2)
     assert abs(float(t.coverage) - reach.mean()) <= 1e-6

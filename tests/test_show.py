@@ -20,8 +20,8 @@ from jaxmorph import show
 from jaxmorph.cell import ArmSpace, sample_status
 from jaxmorph.scene import Disc, HalfPlane, Polygon, Scene
 
-terms_of = jax.jit(lambda prob, a: prob.terms(a))  # one program per structure
-design_of = jax.jit(lambda prob, a: prob.design(a))
+# an action's terms and its full design, in one program per problem structure (run in float64)
+terms_and_design = jax.jit(lambda prob, a: (prob.terms(a), prob.design(a)))
 CAUSES = ("lost_unreachable", "lost_joint_limit", "lost_collision")
 
 SCENE = Scene((Disc((0.25, 0.05), 0.05), Polygon([(-0.45, 0.1), (-0.3, 0.1), (-0.3, 0.3), (-0.45, 0.3)]),
@@ -36,8 +36,8 @@ def shares_match_terms(prob, actions):
     statuses = []
     for a in actions:
         with jax.enable_x64(True):
-            t = terms_of(prob, jax.numpy.asarray(a))
-            design = np.asarray(design_of(prob, jax.numpy.asarray(a)))
+            t, design = terms_and_design(prob, jax.numpy.asarray(a))
+            design = np.asarray(design)
         s = sample_status(prob, design)
         statuses.append(s["status"])
         n = len(s["points"])
@@ -122,7 +122,8 @@ def test_sample_status_refuses_what_it_cannot_read():
 
 
 def test_draw_returns_a_figure_and_writes_a_png(tmp_path):
-    design = np.asarray(PROBLEM.design(np.array([0.2, -0.1, 0.3, 0.0])))
+    with jax.enable_x64(True):  # (the program of the first test above)
+        design = np.asarray(terms_and_design(PROBLEM, jax.numpy.asarray([0.2, -0.1, 0.3, 0.0]))[1])
     path = tmp_path / "cell.png"
     fig = show.draw(PROBLEM, design, path=path, n_poses=5)
     assert isinstance(fig, matplotlib.figure.Figure)

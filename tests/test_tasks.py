@@ -245,7 +245,7 @@ def test_radii_sq_is_multiset_of_sample_radii(kind, p, center, x64):
     for n in NR:
         r2, weight = j_radii_sq(task, n)
         assert r2.shape[-1] == weight.shape[-1]
-        assert float(jnp.sum(weight)) == n
+        assert float(np.asarray(weight).sum()) == n
         pts = ref_sample(kind, p, n, center)
         expected = np.sort(np.sum(pts * pts, -1))
         np.testing.assert_allclose(expand_multiset(r2, weight), expected, atol=1e-12, err_msg=f"n={n}")
@@ -311,7 +311,7 @@ def test_band_off_centre_ellipse_precise(x64):
 
 def test_band_of_points():
     xy = np.array([[0.1, 0.2], [-0.3, 0.0], [0.0, 0.05], [0.2, -0.2]])
-    lo, hi = jm.Points(xy).band()
+    lo, hi = jax.jit(lambda t: t.band())(jm.Points(xy))
     r = np.hypot(xy[:, 0], xy[:, 1])
     np.testing.assert_allclose([float(lo), float(hi)], [r.min(), r.max()], rtol=1e-6)
 
@@ -349,7 +349,8 @@ def test_mean_sq_radius_matches_jaxmorph_samples(x64):
 
 def test_mean_sq_radius_of_points():
     xy = np.random.default_rng(0).normal(size=(33, 2))
-    np.testing.assert_allclose(float(jm.Points(xy).mean_sq_radius()), np.mean(np.sum(xy**2, -1)), rtol=1e-6)
+    msr = jax.jit(lambda t: t.mean_sq_radius())(jm.Points(xy))
+    np.testing.assert_allclose(float(msr), np.mean(np.sum(xy**2, -1)), rtol=1e-6)
 
 
 # --------------------------------------------------------------------------------------------
@@ -390,7 +391,7 @@ def test_batched_task_equals_loop(case, x64):
     assert batched.batch_shape == (len(singles),)
     got = j_all(batched, n)
     loop = [j_all(t, n) for t in singles]
-    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *loop)
+    stacked = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *loop)
     sample, (r2, w), band, msr = got
     chex.assert_trees_all_close(
         (sample, r2, band, msr), (stacked[0], stacked[1][0], stacked[2], stacked[3]), atol=1e-12
@@ -400,14 +401,14 @@ def test_batched_task_equals_loop(case, x64):
 
 def test_tasks_pass_through_jit_and_vmap():
     rng = np.random.default_rng(4)
-    a = jnp.asarray(rng.uniform(0.1, 0.6, 3))
-    b = jnp.asarray(rng.uniform(0.1, 0.6, 3))
-    c = jnp.asarray(rng.uniform(-0.2, 0.2, (3, 2)))
+    a = rng.uniform(0.1, 0.6, 3).astype(np.float32)
+    b = rng.uniform(0.1, 0.6, 3).astype(np.float32)
+    c = rng.uniform(-0.2, 0.2, (3, 2)).astype(np.float32)
     vm = jax.jit(jax.vmap(lambda t: _all_methods(t, 16)))
     for batched in [jm.Ellipse(a, b, center=c), jm.Rectangle(a, b)]:
-        singles = [jax.tree_util.tree_map(lambda x, i=i: x[i], batched) for i in range(3)]
+        singles = [jax.tree_util.tree_map(lambda x, i=i: np.asarray(x)[i], batched) for i in range(3)]
         loop = [j_all(t, 16) for t in singles]
-        stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *loop)
+        stacked = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *loop)
         got = vm(batched)
         chex.assert_trees_all_close(got[0], stacked[0], atol=1e-6)
         chex.assert_trees_all_close(got[1][0], stacked[1][0], atol=1e-6)
@@ -429,11 +430,12 @@ def test_task_is_a_pytree():
 
 def test_grad_through_task_parameters(x64):
     # d E[r^2] / d(a, b) = (a, b) for the ellipse; its band [b, a] has d a / d a = 1 (a > b).
-    g = jax.grad(lambda a, b: jm.Ellipse(a, b).mean_sq_radius(), argnums=(0, 1))(0.4, 0.25)
+    # (each gradient jitted: one program rather than its operations one by one)
+    g = jax.jit(jax.grad(lambda a, b: jm.Ellipse(a, b).mean_sq_radius(), argnums=(0, 1)))(0.4, 0.25)
     np.testing.assert_allclose(g, (0.4, 0.25), rtol=1e-12)
-    np.testing.assert_allclose(float(jax.grad(lambda a: jm.Ellipse(a, 0.25).band()[1])(0.4)), 1.0)
+    np.testing.assert_allclose(float(jax.jit(jax.grad(lambda a: jm.Ellipse(a, 0.25).band()[1]))(0.4)), 1.0)
     # The rectangle's outer band radius sqrt(w^2 + h^2) / 2 has derivative w / (2 sqrt(w^2 + h^2)).
-    g = jax.grad(lambda w: jm.Rectangle(w, 0.4).band()[1])(0.7)
+    g = jax.jit(jax.grad(lambda w: jm.Rectangle(w, 0.4).band()[1]))(0.7)
     np.testing.assert_allclose(float(g), 0.7 / 2 / np.hypot(0.7, 0.4), rtol=1e-12)
 
 
