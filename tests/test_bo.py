@@ -12,14 +12,20 @@ import jaxmorph as jm
 from jaxmorph import ground_truth
 from jaxmorph.methods import bo, core, get_method
 
-
-
-
-# jitted once per shape: far fewer compilations than running the pieces op by op
+# jitted once per shape: far fewer compilations than running the pieces op by op. The float64
+# tests below share their shapes (N observations in 2-D, M query points), so that each of these
+# compiles once in float64.
 fit_gp = jax.jit(bo.fit_gp)
 posterior = jax.jit(bo.posterior)
 expected_improvement = jax.jit(bo.expected_improvement)
 standardize = jax.jit(bo.standardize, static_argnums=2)
+N, M = 9, 50
+_phi = jax.jit(lambda space, u: space.phi(u))
+
+
+def _host(tree):
+    """Arrays as NumPy: indexing a device array compiles a small program per shape."""
+    return jax.device_get(tree)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -50,47 +56,48 @@ def _np_ei(mean, std, best, xi):
 
 
 def test_posterior_mean_interpolates_the_observations(rng, x64):
-    x = rng.uniform(-1, 1, (7, 2))
-    y = rng.normal(size=7)
-    gp = fit_gp(jnp.asarray(x), jnp.asarray(y), jnp.ones(7, bool), 0.4, 1e-10)
-    mean, std = posterior(gp, jnp.asarray(x))
-    np.testing.assert_allclose(np.asarray(mean), y, atol=1e-6)
-    np.testing.assert_allclose(np.asarray(std), 0.0, atol=1e-4)
+    x = rng.uniform(-1, 1, (N, 2))
+    y = rng.normal(size=N)
+    gp = fit_gp(jnp.asarray(x), jnp.asarray(y), np.ones(N, bool), 0.4, 1e-10)
+    # at the observations (the first N of M query points; the others only fill the shape)
+    mean, std = posterior(gp, jnp.asarray(np.concatenate([x, rng.uniform(-1, 1, (M - N, 2))])))
+    np.testing.assert_allclose(np.asarray(mean)[:N], y, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(std)[:N], 0.0, atol=1e-4)
 
 
 def test_posterior_mean_interpolates_in_float32_with_the_default_jitter(rng):
     x = rng.uniform(-1, 1, (7, 2)).astype(np.float32)
     y = rng.normal(size=7).astype(np.float32)
     diag = 1e-10 + bo.default_jitter(jnp.float32)
-    gp = fit_gp(jnp.asarray(x), jnp.asarray(y), jnp.ones(7, bool), 0.4, diag)
+    gp = fit_gp(jnp.asarray(x), jnp.asarray(y), np.ones(7, bool), 0.4, diag)
     mean, _ = posterior(gp, jnp.asarray(x))
     np.testing.assert_allclose(np.asarray(mean), y, atol=1e-3)
 
 
 def test_posterior_and_ei_match_a_numpy_reference(rng, x64):
-    x = rng.uniform(-1, 1, (6, 2))
+    x = rng.uniform(-1, 1, (N, 2))
     y = np.sin(3 * x[:, 0]) + x[:, 1] ** 2
-    xs = rng.uniform(-1, 1, (50, 2))
+    xs = rng.uniform(-1, 1, (M, 2))
     ls, diag = 0.5, 1e-6
-    gp = fit_gp(jnp.asarray(x), jnp.asarray(y), jnp.ones(6, bool), ls, diag)
+    gp = fit_gp(jnp.asarray(x), jnp.asarray(y), np.ones(N, bool), ls, diag)
     mean, std = posterior(gp, jnp.asarray(xs))
     ref_mean, ref_std = _np_gp(x, y, xs, ls, diag)
     np.testing.assert_allclose(np.asarray(mean), ref_mean, atol=1e-8)
     np.testing.assert_allclose(np.asarray(std), ref_std, atol=1e-7)
-    best, xi = y.max(), 0.01
+    best, xi = float(y.max()), 0.01  # Python floats, as in the call below (one program for both)
     ei = expected_improvement(jnp.asarray(ref_mean), jnp.asarray(ref_std), best, xi)
     np.testing.assert_allclose(np.asarray(ei), _np_ei(ref_mean, ref_std, best, xi), rtol=1e-10, atol=1e-14)
-    # EI with zero uncertainty is the plain improvement
-    ei0 = expected_improvement(jnp.array([1.5, 0.5]), jnp.zeros(2), 1.0, 0.1)
-    np.testing.assert_allclose(np.asarray(ei0), [0.4, 0.0])
+    # EI with zero uncertainty is the plain improvement (the two cases, repeated to the shape above)
+    ei0 = expected_improvement(jnp.asarray(np.resize([1.5, 0.5], M)), np.zeros(M), 1.0, 0.1)
+    np.testing.assert_allclose(np.asarray(ei0), np.resize([0.4, 0.0], M))
 
 
 def test_masked_buffer_gives_the_gp_of_the_valid_rows(rng, x64):
-    x = rng.uniform(-1, 1, (9, 2))
-    y = rng.normal(size=9)
+    x = rng.uniform(-1, 1, (N, 2))
+    y = rng.normal(size=N)
     mask = np.array([1, 1, 0, 1, 0, 1, 1, 0, 0], bool)
     x_garbage = np.where(mask[:, None], x, 123.0)
-    xs = rng.uniform(-1, 1, (20, 2))
+    xs = rng.uniform(-1, 1, (M, 2))
     gp = fit_gp(jnp.asarray(x_garbage), jnp.asarray(np.where(mask, y, 7.0)), jnp.asarray(mask), 0.3, 1e-8)
     mean, std = posterior(gp, jnp.asarray(xs))
     ref_mean, ref_std = _np_gp(x[mask], y[mask], xs, 0.3, 1e-8)
@@ -123,44 +130,46 @@ def test_paper_lengthscale_units():
 
 def test_circle_recovers_45_degrees_at_the_paper_budget_with_honest_counts(counting):
     prob = jm.problems.paper("circle")
-    res = core.solve_seeds(bo.build(bo.BOConfig()), counting(prob), core.keys_from_seeds(range(8)))
+    res = _host(core.solve_seeds(bo.build(bo.BOConfig()), counting(prob), core.keys_from_seeds(range(8))))
     calls = counting.calls()
     assert res.n_evals == 45 == get_method("bo").default_budget
     # 8 seeds x (45 counted evaluations + 1 uncounted GREEDY evaluation by the driver)
     assert len(calls) == 8 * (res.n_evals + 1)
-    phi = np.degrees(np.asarray(prob.space.phi(res.best_action)))
+    phi = np.degrees(np.asarray(_phi(prob.space, res.best_action)))
     np.testing.assert_allclose(phi, 45.0, atol=0.05)
     # after the 5 uniform initial points, every evaluation is a point of the 2,000-point grid
     grid = np.linspace(-1.0, 1.0, 2000)
     on_grid = np.min(np.abs(calls[:, :1] - grid[None, :]), axis=1) < 1e-6
     assert on_grid.sum() >= 8 * 40
     # GREEDY is the best observed point
-    np.testing.assert_array_equal(np.asarray(res.greedy_action), np.asarray(res.best_action))
+    np.testing.assert_array_equal(res.greedy_action, res.best_action)
 
 
 @pytest.mark.parametrize("name", ["ellipse", "rectangle"])
 def test_box_within_1e3_of_the_optimum(name):
     prob = jm.problems.paper(name)
-    optimum = ground_truth.optimum(prob, resolution=101).reward
-    res = jm.optimize("bo", prob, seeds=range(6))  # the paper's budget: 5 + 40 evaluations
+    # the float64 dense-grid optimum at ground_truth's default settings (stored with the package,
+    # recomputed by test_ground_truth.py: no search here)
+    optimum = ground_truth.optimum(prob, x64=True).reward
+    res = _host(jm.optimize("bo", prob, seeds=range(6)))  # the paper's budget: 5 + 40 evaluations
     assert res.n_evals == 45
-    gap = optimum - np.asarray(res.best_reward)
+    gap = optimum - res.best_reward
     assert np.all(gap <= 1e-3) and np.all(gap >= -1e-6)
     # theta2 is held at the centre (dims="effective")
-    np.testing.assert_array_equal(np.asarray(res.best_action[:, 2]), 0.0)
+    np.testing.assert_array_equal(res.best_action[:, 2], 0.0)
     # the same key gives identical results; other keys differ
-    again = jm.optimize("bo", prob, seeds=range(6))
+    again = _host(jm.optimize("bo", prob, seeds=range(6)))
     chex.assert_trees_all_equal(res, again)
-    assert len({float(r) for r in np.asarray(res.best_reward)}) > 1
+    assert len({float(r) for r in res.best_reward}) > 1
 
 
 def test_a_budget_beyond_the_buffer_replaces_the_worst_observation():
     prob = jm.problems.paper("circle")
-    res = jm.optimize("bo", prob, seeds=(0, 1), budget=30, n_init=3, n_iter=7)  # buffer of 10
+    res = _host(jm.optimize("bo", prob, seeds=(0, 1), budget=30, n_init=3, n_iter=7))  # buffer of 10
     assert res.n_evals == 30
-    assert np.all(np.isfinite(np.asarray(res.rewards)))
-    np.testing.assert_array_equal(np.asarray(res.best_reward), np.asarray(res.rewards).max(axis=1))
-    assert np.all(np.asarray(res.best_reward) > 0.999)
+    assert np.all(np.isfinite(res.rewards))
+    np.testing.assert_array_equal(res.best_reward, res.rewards.max(axis=1))
+    assert np.all(res.best_reward > 0.999)
 
 
 @pytest.mark.parametrize(

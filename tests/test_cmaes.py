@@ -16,6 +16,15 @@ from jaxmorph.methods import cmaes, core, get_method
 from jaxmorph.methods.core import from_ask_tell
 
 
+def _host(tree):
+    """Arrays as NumPy: indexing or slicing a device array compiles a small program per shape."""
+    return jax.device_get(tree)
+
+
+#: ``repair`` compiled (eagerly, each of its operations would compile a program of its own).
+_repair = jax.jit(cmaes.repair, static_argnums=1)
+
+
 @pytest.fixture(scope="module")
 def truth(paper_truth):
     """The float64 dense-grid optima (conftest.py: independent of every method)."""
@@ -30,7 +39,7 @@ def truth(paper_truth):
 def circle64():
     """The circle at the paper's budget, 5 seeds, in float64 (also the float64 front-door test)."""
     with jax.enable_x64(True):
-        return jm.optimize("cmaes", jm.problems.paper("circle"), seeds=range(5))
+        return _host(jm.optimize("cmaes", jm.problems.paper("circle"), seeds=range(5)))
 
 
 def test_circle_recovers_45_degrees(circle64):
@@ -60,7 +69,7 @@ def test_seeds_equal_single_calls(circle64):
     with jax.enable_x64(True):
         prob = jm.problems.paper("circle")
         for s in range(5):
-            one = jm.optimize("cmaes", prob, seeds=(s,))
+            one = _host(jm.optimize("cmaes", prob, seeds=(s,)))
             chex.assert_trees_all_close(
                 jax.tree_util.tree_map(lambda x: x[s], circle64),
                 jax.tree_util.tree_map(lambda x: x[0], one),
@@ -71,9 +80,9 @@ def test_seeds_equal_single_calls(circle64):
 
 def test_same_key_identical_and_other_keys_differ(circle64):
     with jax.enable_x64(True):
-        again = jm.optimize("cmaes", jm.problems.paper("circle"), keys=core.keys_from_seeds(range(5)))
+        again = _host(jm.optimize("cmaes", jm.problems.paper("circle"), keys=core.keys_from_seeds(range(5))))
     chex.assert_trees_all_equal(circle64, again)
-    assert not np.array_equal(np.asarray(again.rewards[0]), np.asarray(again.rewards[1]))
+    assert not np.array_equal(again.rewards[0], again.rewards[1])
 
 
 # ----------------------------------------------------------------------------------------------
@@ -154,18 +163,20 @@ def _random_state(rng, n, dtype=jnp.float64, lam=12):
     mean = rng.uniform(-0.3, 0.3, n)
     samples = mean + 0.3 * rng.standard_normal((lam, n))
     samples[:3, 0] = [1.3, -1.25, 1.1]  # a few outside the box
+    # NumPy leaves (the compiled ask and tell take them as they take device arrays; converting
+    # each on the device would compile a small program per dtype)
     return cmaes.CMAESState(
-        mean=jnp.asarray(mean, dtype),
-        sigma=jnp.asarray(0.3, dtype),
-        cov=jnp.asarray(cov, dtype),
-        eigvecs=jnp.asarray(v, dtype),
-        eigvals=jnp.asarray(w, dtype),
-        p_sigma=jnp.asarray(rng.standard_normal(n) * 0.5, dtype),
-        p_c=jnp.asarray(rng.standard_normal(n) * 0.1, dtype),
-        generation=jnp.asarray(3, jnp.int32),
-        best_x=jnp.asarray(rng.uniform(-0.5, 0.5, n), dtype),
-        best_r=jnp.asarray(0.9, dtype),
-        samples=jnp.asarray(samples, dtype),
+        mean=np.asarray(mean, dtype),
+        sigma=np.asarray(0.3, dtype),
+        cov=np.asarray(cov, dtype),
+        eigvecs=np.asarray(v, dtype),
+        eigvals=np.asarray(w, dtype),
+        p_sigma=np.asarray(rng.standard_normal(n) * 0.5, dtype),
+        p_c=np.asarray(rng.standard_normal(n) * 0.1, dtype),
+        generation=np.asarray(3, np.int32),
+        best_x=np.asarray(rng.uniform(-0.5, 0.5, n), dtype),
+        best_r=np.asarray(0.9, dtype),
+        samples=np.asarray(samples, dtype),
     )
 
 
@@ -240,7 +251,7 @@ def test_one_generation_matches_a_numpy_implementation(bounds, active, elitist):
     with jax.enable_x64(True):
         state = _random_state(rng, n)
         if elitist:  # an elite mean and far: its step is shortened
-            state = state._replace(best_x=jnp.asarray([0.9, 0.95, -1.2]), best_r=jnp.asarray(0.7))
+            state = state._replace(best_x=np.asarray([0.9, 0.95, -1.2]), best_r=np.asarray(0.7))
         x = np.asarray(state.samples)
         assert np.any(np.abs(x) > 1)  # some samples need repair
         actions = np.clip(x, -1, 1) if bounds == "clip" else np.vectorize(_reflect_reference)(x)
@@ -265,18 +276,20 @@ def test_one_generation_matches_a_numpy_implementation(bounds, active, elitist):
 def test_samples_have_covariance_sigma2_C_and_are_repaired():
     rng = np.random.default_rng(5)
     fns = cmaes.ask_tell(cmaes.CMAESConfig(popsize=40_000))
-    state = _random_state(rng, 3, jnp.float32, lam=40_000)._replace(mean=jnp.zeros(3), sigma=jnp.asarray(0.05))
+    state = _random_state(rng, 3, jnp.float32, lam=40_000)._replace(
+        mean=np.zeros(3, np.float32), sigma=np.float32(0.05))
     prob = jm.problems.paper("ellipse")
     ask = jax.jit(lambda s, k: fns.ask(s, k, prob))
-    x, new = ask(state, jax.random.PRNGKey(0))
-    assert x.shape == (40_000, 3) and float(jnp.max(jnp.abs(x))) < 1.0  # far from the bounds: unclipped
-    np.testing.assert_array_equal(np.asarray(new.samples), np.asarray(x))
+    k0, k1 = np.asarray(core.keys_from_seeds([0, 1]))  # jax.random.PRNGKey(0) and (1), made on the host
+    x, new = _host(ask(state, k0))
+    assert x.shape == (40_000, 3) and np.max(np.abs(x)) < 1.0  # far from the bounds: unclipped
+    np.testing.assert_array_equal(new.samples, x)
     emp = np.cov(np.asarray(x, np.float64).T)
     C = 0.05**2 * np.asarray(state.cov, np.float64)
     np.testing.assert_allclose(emp, C, rtol=0, atol=0.04 * np.abs(C).max())  # ~5 standard errors
     # far from the centre, samples are repaired into the box
-    x, new = ask(state._replace(mean=jnp.asarray([0.99, -0.99, 0.0])), jax.random.PRNGKey(1))
-    assert float(jnp.max(jnp.abs(x))) <= 1.0 < float(jnp.max(jnp.abs(new.samples)))
+    x, new = _host(ask(state._replace(mean=np.asarray([0.99, -0.99, 0.0], np.float32)), k1))
+    assert np.max(np.abs(x)) <= 1.0 < np.max(np.abs(new.samples))
 
 
 @flax.struct.dataclass
@@ -313,8 +326,10 @@ def _runner(config, generations, x64):
 
 
 def _trajectory(config, prob, seeds, generations):
-    keys = jax.vmap(jax.random.PRNGKey)(jnp.asarray(list(seeds)))
-    return _runner(config, generations, bool(jax.config.read("jax_enable_x64")))(prob, keys)
+    """``(states, best reward per generation)`` of every seed, as NumPy (slicing device arrays
+    would compile a program per slice)."""
+    keys = core.keys_from_seeds(seeds)  # jax.random.PRNGKey(seed) for each, made on the host
+    return _host(_runner(config, generations, bool(jax.config.read("jax_enable_x64")))(prob, keys))
 
 
 #: The internals run in float64 on 3-D quadratics for 300 generations with no floor on sigma,
@@ -397,8 +412,9 @@ def test_an_optimum_on_the_faces_of_the_box():
     with jax.enable_x64(True):
         prob = Quadratic(np.array([1.5, -2.0, 0.5]), np.eye(3))
         states, best = _trajectory(config, prob, range(5), _GENS)
-        f_star = float(prob(jnp.asarray(target)))
-        recommend = jax.vmap(jax.vmap(lambda s: cmaes.ask_tell(config).recommend(s, prob)))
+        d = target - prob.c
+        f_star = -float(d @ prob.H @ d)  # the quadratic at the box's best point, in NumPy
+        recommend = jax.jit(jax.vmap(jax.vmap(lambda s: cmaes.ask_tell(config).recommend(s, prob))))
         rec = np.asarray(recommend(states))  # (seed, generation, 3)
     gap = f_star - np.maximum.accumulate(np.asarray(best), axis=1)
     assert np.all(gap[:, 149] < 1e-8), gap[:, 149]
@@ -414,7 +430,7 @@ def test_theta2_on_the_paper_ellipse_in_float32_with_reflection(truth, reward64)
     states, _ = _trajectory(config, jm.problems.paper("ellipse"), range(5), 500)
     assert states.mean.dtype == states.cov.dtype == states.sigma.dtype == jnp.float32
     _check_sound(states, 1e6, sigma_min=2e-4)
-    rec = np.asarray(cmaes.repair(states.mean, "reflect"))  # (seed, generation, 3)
+    rec = np.asarray(_repair(states.mean, "reflect"))  # (seed, generation, 3)
     assert np.all(np.abs(rec) <= 1)
     assert np.all(truth["ellipse"] - reward64("ellipse", rec[:, 59]) < 1e-5)  # the paper's budget
     assert np.all(truth["ellipse"] - reward64("ellipse", rec[:, -1]) < 1e-5)
@@ -422,7 +438,7 @@ def test_theta2_on_the_paper_ellipse_in_float32_with_reflection(truth, reward64)
 
 def test_bounds_repair():
     x = np.array([-5.5, -3.0, -1.5, -1.0, -0.2, 0.0, 0.7, 1.0, 1.3, 2.5, 3.5, 7.25])
-    np.testing.assert_allclose(cmaes.repair(jnp.asarray(x), "clip"), np.clip(x, -1, 1))
+    np.testing.assert_allclose(_repair(jnp.asarray(x), "clip"), np.clip(x, -1, 1))
     np.testing.assert_allclose(
-        cmaes.repair(jnp.asarray(x), "reflect"), [_reflect_reference(v) for v in x], atol=1e-6
+        _repair(jnp.asarray(x), "reflect"), [_reflect_reference(v) for v in x], atol=1e-6
     )

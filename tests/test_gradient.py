@@ -27,11 +27,12 @@ def reward(problem, actions, dtype=jnp.float32):
     return np.asarray(_rewards(problem, jnp.asarray(padded)))[:k].reshape(a.shape[:-1])
 
 
-def reward64(problem, actions):
-    """The problem's reward at ``actions`` evaluated in float64 (an honest gap below 1e-6)."""
-    with jax.enable_x64(True):
-        p64 = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float64), problem)
-        return reward(p64, actions, jnp.float64)
+_phi = jax.jit(lambda space, u: space.phi(u))
+
+
+def _host(tree):
+    """A result's arrays as NumPy: indexing a device array compiles a small program per shape."""
+    return jax.device_get(tree)
 
 
 @pytest.fixture(scope="module")
@@ -40,19 +41,30 @@ def truth64(paper_truth):
     return paper_truth
 
 
+@pytest.fixture(scope="module")
+def gap64(truth64, reward64):
+    """``gap64(name, action)``: the float64 dense-grid optimum minus the float64 reward at one
+    action (conftest's ``reward64``, the dense grid's own program: an honest gap below 1e-6)."""
+
+    def gap(name, action):
+        return truth64[name] - float(reward64(name, np.asarray(action)[None])[0])
+
+    return gap
+
+
 @pytest.fixture
 def run_counted(counting):
     """Run a freshly built method (so it is compiled anew with the counting problem)."""
 
     def run(config, problem, seeds=(0,), budget=None):
         res = core.solve_seeds(gradient.build(config), counting(problem), core.keys_from_seeds(seeds), budget)
-        return res, counting.calls()
+        return _host(res), counting.calls()
 
     return run
 
 
 @pytest.mark.parametrize("name", ["ellipse", "rectangle"])
-def test_lbfgs_from_the_centre_reaches_1e6_within_60_counted_evaluations(truth64, name, run_counted):
+def test_lbfgs_from_the_centre_reaches_1e6_within_60_counted_evaluations(gap64, name, run_counted):
     prob = jm.problems.paper(name)
     res, calls = run_counted(gradient.GradientConfig(), prob, budget=60)
     # 60 counted evaluations (1 at init + 59 steps), each one real call; +1 uncounted GREEDY
@@ -62,21 +74,21 @@ def test_lbfgs_from_the_centre_reaches_1e6_within_60_counted_evaluations(truth64
     assert float(res.rewards[0, 0]) == pytest.approx(float(reward(prob, np.zeros(3))), abs=1e-6)
     # the recorded rewards are the exact rewards at the recorded actions
     r_calls = np.sort(reward(prob, calls[:-1]))
-    np.testing.assert_allclose(r_calls, np.sort(np.asarray(res.rewards[0])), atol=1e-6)
+    np.testing.assert_allclose(r_calls, np.sort(res.rewards[0]), atol=1e-6)
     # the gap, with BEST re-evaluated in float64 against the float64 dense-grid optimum
-    gap = truth64[name] - reward64(prob, res.best_action[0])
+    gap = gap64(name, res.best_action[0])
     assert -1e-9 <= gap <= 1e-6
     # theta2 has zero gradient: it stays at the centre
     assert float(res.best_action[0, 2]) == 0.0
     # GREEDY is BEST
-    np.testing.assert_array_equal(np.asarray(res.greedy_action), np.asarray(res.best_action))
+    np.testing.assert_array_equal(res.greedy_action, res.best_action)
 
 
-def test_adam_counts_one_evaluation_per_step_and_gets_within_1e3(truth64, run_counted):
+def test_adam_counts_one_evaluation_per_step_and_gets_within_1e3(gap64, run_counted):
     prob = jm.problems.paper("ellipse")
     res, calls = run_counted(gradient.GradientConfig(optimizer="adam"), prob)
     assert res.n_evals == 60 and len(calls) == 61  # no evaluation at init, one per step
-    gap = truth64["ellipse"] - reward64(prob, res.best_action[0])
+    gap = gap64("ellipse", res.best_action[0])
     assert -1e-9 <= gap <= 1e-3
 
 
@@ -84,7 +96,8 @@ def test_adam_steps_are_optax_adam_steps():
     """Two steps of the method equal two optax.adam steps on -reward(tanh(z)) from z = 0."""
     prob = jm.problems.paper("rectangle")
     method = get_method("gradient", optimizer="adam", learning_rate=0.1)
-    state, _ = jax.jit(method.init)(jax.random.PRNGKey(0), prob)
+    k0, k1 = np.asarray(core.keys_from_seeds([0, 1]))  # jax.random.PRNGKey(0) and (1), made on the host
+    state, _ = jax.jit(method.init)(k0, prob)
     step = jax.jit(method.step)
     adam = optax.adam(0.1)
 
@@ -94,39 +107,40 @@ def test_adam_steps_are_optax_adam_steps():
         upd, opt = adam.update(g, opt, z)
         return optax.apply_updates(z, upd), opt
 
-    z, opt = jnp.zeros(3), adam.init(jnp.zeros(3))
+    z = np.zeros(3, np.float32)
+    opt = jax.jit(adam.init)(z)  # (eagerly, each of its operations would compile a program of its own)
     for _ in range(2):
-        state, ev = step(state, jax.random.PRNGKey(1), prob)
-        np.testing.assert_allclose(np.asarray(ev.actions[0]), np.tanh(np.asarray(z)), atol=1e-6)
+        state, ev = step(state, k1, prob)
+        np.testing.assert_allclose(np.asarray(ev.actions)[0], np.tanh(np.asarray(z)), atol=1e-6)
         z, opt = reference(z, opt)
-    np.testing.assert_allclose(np.asarray(state["z"][0]), np.asarray(z), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(state["z"])[0], np.asarray(z), atol=1e-6)
 
 
-def test_random_starts_are_vmapped_and_scored_with_the_exact_reward(truth64):
+def test_random_starts_are_vmapped_and_scored_with_the_exact_reward(gap64):
     prob = jm.problems.paper("rectangle")
     kw = dict(seeds=(0,), budget=4 * 25, n_starts=4, start="random", temperature=3e-3)
-    res = jm.optimize("gradient", prob, **kw)
+    res = _host(jm.optimize("gradient", prob, **kw))
     assert res.n_evals == 100  # 4 at init + 24 steps x 4 starts
     # the 4 starts (the first 4 evaluations) are distinct random points, none the centre
-    first = np.asarray(res.rewards[0, :4])
+    first = res.rewards[0, :4]
     assert len(set(first.tolist())) == 4 and np.min(np.abs(first - float(reward(prob, np.zeros(3))))) > 1e-6
     # BEST's reported reward is the exact reward (not the relaxed one used for the gradient)
-    np.testing.assert_allclose(reward(prob, res.best_action), np.asarray(res.best_reward), atol=1e-6)
+    np.testing.assert_allclose(reward(prob, res.best_action), res.best_reward, atol=1e-6)
     relaxed = prob.replace(temperature=3e-3)
     assert abs(float(reward(relaxed, res.best_action[0])) - float(res.best_reward[0])) > 1e-7
-    assert truth64["rectangle"] - reward64(prob, res.best_action[0]) <= 1e-5
+    assert gap64("rectangle", res.best_action[0]) <= 1e-5
     # the same key gives identical results
-    chex.assert_trees_all_equal(res, jm.optimize("gradient", prob, **kw))
+    chex.assert_trees_all_equal(res, _host(jm.optimize("gradient", prob, **kw)))
 
 
 def test_circle_from_random_starts_recovers_45_degrees():
     prob = jm.problems.paper("circle")
-    res = jm.optimize("gradient", prob, seeds=range(4), start="random")
+    res = _host(jm.optimize("gradient", prob, seeds=range(4), start="random"))
     assert res.n_evals == 60
-    phi = np.degrees(np.asarray(prob.space.phi(res.best_action)))
+    phi = np.degrees(np.asarray(_phi(prob.space, res.best_action)))
     np.testing.assert_allclose(phi, 45.0, atol=0.05)
     # the starts were random (from the centre, u = 0, the first evaluation would be the optimum)
-    assert np.all(np.asarray(res.rewards[:, 0]) < 0.999)
+    assert np.all(res.rewards[:, 0] < 0.999)
 
 
 @pytest.mark.parametrize(

@@ -10,7 +10,16 @@ import jaxmorph as jm
 from jaxmorph import ground_truth
 from jaxmorph.methods import core, get_method, grid
 
+# Independent re-evaluations of the reward: one compiled program per problem structure and batch
+# shape, the problem passed as data (an eager call of a problem dispatches its ops one by one, a
+# compile of its own for each, and costs seconds).
+_rewards = jax.jit(lambda problem, actions: problem(actions))
+_phi = jax.jit(lambda space, u: space.phi(u))
 
+
+def _host(res):
+    """A result's arrays as NumPy (indexing a device array compiles a small program per shape)."""
+    return jax.device_get(res)
 
 
 def _sorted_rows(a):
@@ -29,12 +38,12 @@ def _numpy_grid(side, k):
 
 @pytest.fixture(scope="module")
 def circle_run():
-    return jm.optimize("grid", jm.problems.paper("circle"))
+    return _host(jm.optimize("grid", jm.problems.paper("circle")))
 
 
 @pytest.fixture(scope="module")
 def box_runs():
-    return {n: jm.optimize("grid", jm.problems.paper(n)) for n in ("ellipse", "rectangle")}
+    return {n: _host(jm.optimize("grid", jm.problems.paper(n))) for n in ("ellipse", "rectangle")}
 
 
 def test_circle_sweep_contains_and_finds_45_degrees(circle_run):
@@ -42,7 +51,7 @@ def test_circle_sweep_contains_and_finds_45_degrees(circle_run):
     assert circle_run.n_evals == 2025 == grid.GridConfig().points
     # the odd default grid contains u = 0 exactly, which is phi = 45 deg exactly
     np.testing.assert_array_equal(np.asarray(circle_run.best_action), [[0.0]])
-    phi = np.degrees(np.asarray(prob.space.phi(circle_run.best_action)))
+    phi = np.degrees(np.asarray(_phi(prob.space, circle_run.best_action)))
     assert abs(phi[0] - 45.0) < 1e-5
     # the same argmax as sin(2 phi) over the same grid, computed in NumPy
     u = _numpy_grid(2025, 1)[:, 0]
@@ -60,15 +69,15 @@ def test_box_grid_is_within_1e3_of_the_optimum_and_matches_brute_force(box_runs,
     # brute force over the same 45 x 45 (L1, L2) grid, built in NumPy, theta2 at the centre
     pts = _numpy_grid(45, 2)
     actions = np.c_[pts, np.zeros(len(pts))].astype(np.float32)
-    r = np.asarray(jax.jit(prob)(jnp.asarray(actions)))
+    r = np.asarray(_rewards(prob, jnp.asarray(actions)))
     np.testing.assert_allclose(np.asarray(res.rewards[0]), r, atol=1e-6, rtol=1e-6)  # float32 sum order
     np.testing.assert_allclose(float(res.best_reward[0]), r.max(), atol=1e-6, rtol=0)
     np.testing.assert_allclose(np.asarray(res.best_action[0]), actions[np.argmax(r)], atol=1e-7)
     # theta2 is held at the centre of its range (pi/2) for every grid point
     assert float(res.best_action[0, 2]) == 0.0
     np.testing.assert_allclose(float(res.best_design[0, 2]), np.pi / 2, rtol=1e-6)
-    # within 1e-3 of the dense-grid optimum (float32 evaluation, like the method)
-    gap = ground_truth.optimum(prob).reward - float(res.best_reward[0])
+    # within 1e-3 of the dense-grid optimum (in float64: ground_truth's stored optimum, no search here)
+    gap = ground_truth.optimum(prob, x64=True).reward - float(res.best_reward[0])
     assert -1e-6 <= gap <= 1e-3
     # GREEDY is the best grid point
     np.testing.assert_array_equal(np.asarray(res.greedy_action), np.asarray(res.best_action))
@@ -77,9 +86,9 @@ def test_box_grid_is_within_1e3_of_the_optimum_and_matches_brute_force(box_runs,
 def test_chunking_does_not_change_the_result(box_runs):
     prob = jm.problems.paper("ellipse")
     default = box_runs["ellipse"]  # chunk 675 (the largest divisor of 2025 not above 1024)
-    one = jm.optimize("grid", prob, chunk=2025)
+    one = _host(jm.optimize("grid", prob, chunk=2025))
     # 128 does not divide 2025: 16 chunks, the last wraps around to the first 23 grid points
-    small = jm.optimize("grid", prob, chunk=128)
+    small = _host(jm.optimize("grid", prob, chunk=128))
     assert get_method("grid").evals_per_step == 675
     assert (one.n_evals, small.n_evals) == (2025, 2048)
     # The same grid point wins; its float32 reward may differ by an ulp between chunk sizes (the sum
@@ -98,7 +107,7 @@ def test_chunking_does_not_change_the_result(box_runs):
 def test_every_counted_evaluation_is_a_real_call(counting):
     plain = jm.problems.paper("rectangle")
     method = grid.build(grid.GridConfig(points=49, chunk=10))  # a fresh Method: compiled anew
-    res = core.solve_seeds(method, counting(plain), core.keys_from_seeds([0]))
+    res = _host(core.solve_seeds(method, counting(plain), core.keys_from_seeds([0])))
     calls = counting.calls()
     # 5 chunks of 10 = 50 counted evaluations, plus the driver's one uncounted GREEDY evaluation
     assert res.n_evals == 50 and len(calls) == res.n_evals + 1
@@ -106,21 +115,23 @@ def test_every_counted_evaluation_is_a_real_call(counting):
     greedy = np.asarray(res.greedy_action)
     np.testing.assert_allclose(_sorted_rows(calls), _sorted_rows(np.r_[expected, greedy]), atol=1e-7)
     # the recorded rewards are the problem's rewards at exactly those actions, in grid order
-    direct = np.asarray(plain(jnp.asarray(expected)))
+    # (evaluated in a batch of 2025 rows, the brute force's program above: rows are independent)
+    padded = np.concatenate([expected, np.zeros((2025 - len(expected), 3), np.float32)])
+    direct = np.asarray(_rewards(plain, jnp.asarray(padded)))[: len(expected)]
     np.testing.assert_allclose(np.asarray(res.rewards[0]), direct, atol=1e-6)
 
 
 def test_deterministic_over_seeds_and_keys(box_runs):
     prob = jm.problems.paper("rectangle")
-    a = jm.optimize("grid", prob, seeds=(3, 4))
-    b = jm.optimize("grid", prob, seeds=(3, 4))
+    a = _host(jm.optimize("grid", prob, seeds=(3, 4)))
+    b = _host(jm.optimize("grid", prob, seeds=(3, 4)))
     chex.assert_trees_all_equal(a, b)
     for i in range(2):
         np.testing.assert_array_equal(np.asarray(a.rewards[i]), np.asarray(box_runs["rectangle"].rewards[0]))
 
 
 def test_partial_budget_walks_a_prefix_of_the_grid(box_runs):
-    res = jm.optimize("grid", jm.problems.paper("rectangle"), budget=1400)  # 2 chunks of 675
+    res = _host(jm.optimize("grid", jm.problems.paper("rectangle"), budget=1400))  # 2 chunks of 675
     assert res.n_evals == 1350
     full = np.asarray(box_runs["rectangle"].rewards[0])
     np.testing.assert_array_equal(np.asarray(res.rewards[0]), full[:1350])
@@ -149,6 +160,7 @@ def test_a_non_square_grid_on_the_box_is_refused():
 
 def test_grid_points_helper():
     # the middle index of an odd side is exactly 0; endpoints are exactly +-1
-    x = np.asarray(grid.grid_points(jnp.arange(9), 3, 2, jnp.float32))
+    # compiled, as the method uses it (eagerly, each of its ops would compile a program of its own)
+    x = np.asarray(jax.jit(grid.grid_points, static_argnums=(1, 2, 3))(np.arange(9, dtype=np.int32), 3, 2, jnp.float32))
     np.testing.assert_array_equal(x, _numpy_grid(3, 2))
     assert [grid.default_chunk(n) for n in (2025, 1031, 512, 40401)] == [675, 1, 512, 603]

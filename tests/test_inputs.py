@@ -86,7 +86,7 @@ def test_optimum_refuses_a_task_batch_with_advice():
         (np.zeros((2, 2)), "dtype float64"),
         (np.zeros((2,), np.uint32), "shape (2,)"),
         (np.zeros((0, 2), np.uint32), "shape (0, 2)"),
-        (jax.random.split(jax.random.key(0), 4).reshape(2, 2), "typed PRNG keys"),
+        (jax.random.wrap_key_data(np.zeros((2, 2, 2), np.uint32)), "typed PRNG keys"),  # typed, shape (2, 2)
     ],
 )
 def test_keys_of_the_wrong_shape_or_type_are_refused_by_name(keys, words):
@@ -95,15 +95,22 @@ def test_keys_of_the_wrong_shape_or_type_are_refused_by_name(keys, words):
     assert words in str(info.value)
 
 
+# The random-search runs below share one program (each distinct seed count and budget compiles
+# one of its own): two seeds and 320 evaluations, as in test_methods_core.py (the same program,
+# which the test run's compilation cache may already hold).
+SEEDS, BUDGET = (0, 1), 320
+
+
 def test_typed_and_raw_keys_give_the_same_runs():
     prob = jm.problems.paper("ellipse")
-    raw = jm.optimize("random", prob, keys=jax.vmap(jax.random.PRNGKey)(jnp.arange(3)), budget=64)
-    typed = jm.optimize("random", prob, keys=jax.vmap(jax.random.key)(jnp.arange(3)), budget=64)
+    n = len(SEEDS)
+    raw = jm.optimize("random", prob, keys=jax.vmap(jax.random.PRNGKey)(jnp.arange(n)), budget=BUDGET)
+    typed = jm.optimize("random", prob, keys=jax.vmap(jax.random.key)(jnp.arange(n)), budget=BUDGET)
     np.testing.assert_array_equal(np.asarray(raw.best_action), np.asarray(typed.best_action))
 
 
 def test_gaps_need_a_real_optimum():
-    res = jm.optimize("random", jm.problems.paper("ellipse"), seeds=(1,), budget=64)
+    res = jm.optimize("random", jm.problems.paper("ellipse"), seeds=SEEDS, budget=BUDGET)
     for bad in ("0.6", True, 0.6 + 0j, [0.6, 0.7]):
         with pytest.raises(TypeError, match="optimum must be a real number"):
             res.gap(bad)

@@ -19,6 +19,11 @@ def ellipse():
     return jm.problems.paper("ellipse")
 
 
+def _host(tree):
+    """A result's arrays as NumPy: indexing a device array compiles a small program per shape."""
+    return jax.device_get(tree)
+
+
 # Each distinct (method, seed count, budget) is a program of its own (seconds to compile), so the
 # runs of random search below share one shape where its value does not matter to the assertion:
 # two seeds and 320 evaluations (10 steps of 32). The seed counts 1 and 8 come with the test of
@@ -38,6 +43,9 @@ def reward(problem, actions):
     return np.asarray(_rewards(problem, jnp.asarray(padded)))[: len(flat)].reshape(a.shape[:-1])
 
 
+_designs = jax.jit(lambda problem, actions: problem.design(actions))
+
+
 def test_result_shapes_and_consistency(ellipse):
     res = jm.optimize("random", ellipse, seeds=(1, 2), budget=BUDGET)
     assert res.n_evals == BUDGET and res.n_seeds == 2
@@ -52,7 +60,7 @@ def test_result_shapes_and_consistency(ellipse):
     # BEST's reward is the problem's reward at BEST's action, re-evaluated independently
     np.testing.assert_allclose(reward(ellipse, res.best_action), res.best_reward, rtol=0, atol=1e-6)
     np.testing.assert_allclose(reward(ellipse, res.greedy_action), res.greedy_reward, rtol=0, atol=1e-6)
-    np.testing.assert_allclose(ellipse.design(res.best_action), res.best_design, atol=1e-7)
+    np.testing.assert_allclose(_designs(ellipse, res.best_action), res.best_design, atol=1e-7)
 
 
 @pytest.mark.parametrize(
@@ -68,8 +76,8 @@ def test_a_seeds_run_alone_first_last_or_among_seven_others_differs_by_rounding_
     budget = kw.pop("budget", None)
 
     def run(seeds):
-        res = jm.optimize(name, ellipse, seeds=seeds, budget=budget, **kw)
-        return np.asarray(res.rewards)[seeds.index(5), :first], float(res.best_reward[seeds.index(5)])
+        res = _host(jm.optimize(name, ellipse, seeds=seeds, budget=budget, **kw))
+        return res.rewards[seeds.index(5), :first], float(res.best_reward[seeds.index(5)])
 
     alone, best = run((5,))
     for seeds in [(5, 9), (9, 5), (1, 2, 3, 5, 6, 7, 8, 4)]:
@@ -149,8 +157,8 @@ def test_every_seed_in_range_has_its_own_key_and_the_rest_are_refused(ellipse):
     for s in (0, 1, 2**32 - 1):
         np.testing.assert_array_equal(keys[seeds.index(s)], jax.random.PRNGKey(s))
     assert len({tuple(k) for k in keys}) == len(seeds)
-    a = jm.optimize("random", ellipse, seeds=(0, 2**32), budget=BUDGET)
-    assert not np.array_equal(np.asarray(a.best_action[0]), np.asarray(a.best_action[1]))
+    a = _host(jm.optimize("random", ellipse, seeds=(0, 2**32), budget=BUDGET))
+    assert not np.array_equal(a.best_action[0], a.best_action[1])
     for bad, exc, msg in [
         ((-1,), ValueError, r"seeds must lie in \[0, 2\*\*64 - 1\].*got -1"),
         ((2**64,), ValueError, r"got 18446744073709551616"),
@@ -180,9 +188,10 @@ def test_budgets_a_run_cannot_hold_are_refused_by_name(ellipse):
 
 
 def test_canonicalize_and_gap(ellipse):
-    d = jnp.array([[0.1, 0.3, 1.0], [0.3, 0.1, 2.0]])
-    np.testing.assert_allclose(core.canonicalize(d), [[0.3, 0.1, 1.0], [0.3, 0.1, 2.0]])
-    res = jm.optimize("random", ellipse, seeds=(1, 2), budget=BUDGET)
+    d = np.array([[0.1, 0.3, 1.0], [0.3, 0.1, 2.0]], np.float32)
+    # compiled, as the methods use it (eagerly, each of its ops would compile a program of its own)
+    np.testing.assert_allclose(jax.jit(core.canonicalize)(d), [[0.3, 0.1, 1.0], [0.3, 0.1, 2.0]])
+    res = _host(jm.optimize("random", ellipse, seeds=(1, 2), budget=BUDGET))
     canon = res.canonical_designs()
     assert np.all(canon[:, 0] >= canon[:, 1])
     np.testing.assert_allclose(res.gap(1.0), 1.0 - np.asarray(res.best_reward))
@@ -190,7 +199,7 @@ def test_canonicalize_and_gap(ellipse):
     opt = float(np.max(res.best_reward)) + 1e-3
     e = res.evals_to_gap(opt, 2e-3)
     for i in range(2):
-        hits = np.nonzero(opt - np.asarray(res.curve[i]) <= 2e-3)[0]
+        hits = np.nonzero(opt - res.curve[i] <= 2e-3)[0]
         assert e[i] == (hits[0] + 1 if hits.size else -1)
 
 
@@ -211,14 +220,20 @@ def _uniform_method(recommend):
 
 
 def test_a_method_without_recommend_recommends_best(ellipse):
-    res = jm.optimize(_uniform_method(None), ellipse, seeds=(1, 2), budget=40)
-    np.testing.assert_array_equal(np.asarray(res.best_reward), np.asarray(res.rewards).max(axis=1))
-    np.testing.assert_array_equal(np.asarray(res.greedy_action), np.asarray(res.best_action))
-    # GREEDY is evaluated once more, alone (float32 may round one ulp away from the batch of 4)
-    np.testing.assert_allclose(np.asarray(res.greedy_reward), np.asarray(res.best_reward), atol=1e-6, rtol=0)
-    zero = jm.optimize(_uniform_method(lambda s, p: jnp.zeros(p.dim)), ellipse, seeds=(1, 2), budget=40)
-    np.testing.assert_array_equal(np.asarray(zero.greedy_action), np.zeros((2, 3)))
-    np.testing.assert_allclose(np.asarray(zero.greedy_reward), float(reward(ellipse, np.zeros(3))), atol=1e-6)
+    # Random search is such a method (its Method's recommend is None); its run of the tests above
+    # (one compiled program) stands for every method without a recommendation of its own.
+    assert jm.get_method("random").recommend is None
+    res = _host(jm.optimize("random", ellipse, seeds=(1, 2), budget=BUDGET))
+    np.testing.assert_array_equal(res.best_reward, res.rewards.max(axis=1))
+    np.testing.assert_array_equal(res.greedy_action, res.best_action)
+    # GREEDY is evaluated once more, alone (float32 may round one ulp away from the batch of 32)
+    np.testing.assert_allclose(res.greedy_reward, res.best_reward, atol=1e-6, rtol=0)
+    # a Method built by hand, with a recommendation of its own: GREEDY is it, evaluated
+    zero = _host(jm.optimize(_uniform_method(lambda s, p: jnp.zeros(p.dim)), ellipse, seeds=(1, 2), budget=40))
+    np.testing.assert_array_equal(zero.greedy_action, np.zeros((2, 3)))
+    np.testing.assert_allclose(zero.greedy_reward, float(reward(ellipse, np.zeros(3))), atol=1e-6)
+    # BEST is still the best evaluation
+    np.testing.assert_array_equal(zero.best_reward, zero.rewards.max(axis=1))
 
 
 # --------------------------------------------------------------------------------------------
@@ -268,7 +283,7 @@ def test_progress_on_a_terminal_redraws_one_bar(ellipse, monkeypatch):
     term = Terminal()
     monkeypatch.setattr(sys, "stderr", term)
     # 50 steps (the runs of the test above): 20 reports, after steps 3, 5, 8, 10, 13, ..., 50
-    res = jm.optimize("random", ellipse, seeds=(0, 1), budget=PROGRESS_BUDGET, progress=True)
+    res = _host(jm.optimize("random", ellipse, seeds=(0, 1), budget=PROGRESS_BUDGET, progress=True))
     jax.effects_barrier()
     out = term.getvalue()
     best = float(np.max(res.best_reward))
@@ -290,22 +305,23 @@ def _row(res, h):
 
 def test_sweep_rows_are_the_single_runs(ellipse, x64):
     # In float64: the vmapped program may round float32 reductions differently from the single
-    # run, and CMA-ES and PSO amplify a one-ulp difference over their generations.
+    # run, and CMA-ES and PSO amplify a one-ulp difference over their generations. (Results are
+    # compared on the host: indexing device arrays would compile a program per leaf.)
     sigmas = [0.1, 0.2, 0.35]
-    sw = core.sweep("cmaes", ellipse, seeds=(3, 4), budget=96, sigma_init=sigmas)
+    sw = _host(core.sweep("cmaes", ellipse, seeds=(3, 4), budget=96, sigma_init=sigmas))
     chex.assert_shape(sw.rewards, (3, 2, 96))
     assert (sw.method, sw.n_evals) == ("cmaes", 96)
     # every row is the same vmapped program: one row (not the default) stands for all, and rows differ
-    one = jm.optimize("cmaes", ellipse, seeds=(3, 4), budget=96, sigma_init=sigmas[2])
+    one = _host(jm.optimize("cmaes", ellipse, seeds=(3, 4), budget=96, sigma_init=sigmas[2]))
     chex.assert_trees_all_close(_row(sw, 2), one, atol=1e-9, rtol=0)
-    assert not np.allclose(np.asarray(sw.rewards[0]), np.asarray(sw.rewards[2]))
-    assert not np.allclose(np.asarray(sw.rewards[1]), np.asarray(sw.rewards[2]))
+    assert not np.allclose(sw.rewards[0], sw.rewards[2])
+    assert not np.allclose(sw.rewards[1], sw.rewards[2])
     # two fields at once, on another method, with a static field every row shares as an override
     # (one sweep for both facts: each x64 program costs seconds): value h of each together make row h
-    sw = jm.methods.sweep("pso", ellipse, seeds=(5,), budget=120, overrides={"n_particles": 12},
-                          inertia=[0.5, 0.9], c2=[1.0, 2.0])
+    sw = _host(jm.methods.sweep("pso", ellipse, seeds=(5,), budget=120, overrides={"n_particles": 12},
+                                inertia=[0.5, 0.9], c2=[1.0, 2.0]))
     chex.assert_shape(sw.rewards, (2, 1, 120))
-    one = jm.optimize("pso", ellipse, seeds=(5,), budget=120, inertia=0.9, c2=2.0, n_particles=12)
+    one = _host(jm.optimize("pso", ellipse, seeds=(5,), budget=120, inertia=0.9, c2=2.0, n_particles=12))
     chex.assert_trees_all_close(_row(sw, 1), one, atol=1e-9, rtol=0)
 
 

@@ -1,5 +1,7 @@
 """PSO: the paper's problems against dense-grid optima, and the update rule against numpy."""
 
+import functools
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -8,6 +10,25 @@ import pytest
 
 import jaxmorph as jm
 from jaxmorph.methods import core, get_method, pso
+
+# Independent re-evaluations of the reward: one compiled program per problem structure (an eager
+# call of a problem dispatches its ops one by one, a compile for each), every batch padded to ROWS
+# rows (the initial swarm's), so that the swarm and the update rule's tests share it.
+_rewards = jax.jit(lambda problem, actions: problem(actions))
+ROWS = 20_000
+_phi = jax.jit(lambda space, u: space.phi(u))
+
+
+def reward(problem, actions):
+    """The problem's float32 rewards at ``actions`` ``(k, dim)``, ``k <= ROWS``, as NumPy."""
+    a = np.asarray(actions, np.float32)
+    padded = np.concatenate([a, np.zeros((ROWS - len(a), a.shape[1]), np.float32)])
+    return np.asarray(_rewards(problem, jnp.asarray(padded)))[: len(a)]
+
+
+def _host(tree):
+    """Arrays as NumPy: indexing a device array compiles a small program per shape."""
+    return jax.device_get(tree)
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +43,7 @@ def truth(paper_truth):
 
 @pytest.fixture(scope="module")
 def circle():
-    return jm.optimize("pso", jm.problems.paper("circle"), seeds=range(5))
+    return _host(jm.optimize("pso", jm.problems.paper("circle"), seeds=range(5)))
 
 
 def test_circle_recovers_45_degrees(circle):
@@ -30,7 +51,7 @@ def test_circle_recovers_45_degrees(circle):
     res = circle
     assert res.n_evals == 3630 and res.curve.shape == (5, 3630)
     for actions in (res.best_action, res.greedy_action):
-        phi = np.degrees(np.asarray(prob.space.phi(actions)))
+        phi = np.degrees(np.asarray(_phi(prob.space, actions)))
         np.testing.assert_array_less(np.abs(phi - 45.0), 0.05)
     # GREEDY (the global best) is BEST
     np.testing.assert_array_equal(np.asarray(res.greedy_action), np.asarray(res.best_action))
@@ -48,7 +69,7 @@ def test_paper_problems_within_1e3_of_the_dense_grid(truth, reward64, name):
 def test_seeds_equal_single_calls(circle):
     prob = jm.problems.paper("circle")
     for s in range(5):
-        one = jm.optimize("pso", prob, seeds=(s,))
+        one = _host(jm.optimize("pso", prob, seeds=(s,)))
         chex.assert_trees_all_close(
             jax.tree_util.tree_map(lambda x: x[s], circle),
             jax.tree_util.tree_map(lambda x: x[0], one),
@@ -58,9 +79,9 @@ def test_seeds_equal_single_calls(circle):
 
 
 def test_same_key_identical_and_other_keys_differ(circle):
-    again = jm.optimize("pso", jm.problems.paper("circle"), keys=core.keys_from_seeds(range(5)))
+    again = _host(jm.optimize("pso", jm.problems.paper("circle"), keys=core.keys_from_seeds(range(5))))
     chex.assert_trees_all_equal(circle, again)
-    assert not np.array_equal(np.asarray(again.rewards[0]), np.asarray(again.rewards[1]))
+    assert not np.array_equal(again.rewards[0], again.rewards[1])
 
 
 # ----------------------------------------------------------------------------------------------
@@ -103,19 +124,27 @@ def test_config_errors_name_the_field_and_value(kw, exc, msg):
 # Units, initial swarm and the update rule.
 
 
-def test_units_per_action_is_the_derivative_of_the_parameter():
+@jax.jit
+def _units_and_differences(phi_space, box):
+    """Each space's units per action and its finite difference, in one compiled program (as PSO
+    uses them; eagerly, each operation would compile a program of its own)."""
     # PhiSpace: d phi / d u, by finite differences of the space's own phi(u)
-    phi_space = jm.problems.paper("circle").space
     u = jnp.asarray([[-0.5], [0.5]])
     dphi = (phi_space.phi(u[1:]) - phi_space.phi(u[:1])) / 1.0
-    np.testing.assert_allclose(phi_space.units_per_action(jnp.float32), dphi, rtol=1e-6)
     # BoxSpace: d design / d action, by finite differences of to_design
-    box = jm.problems.paper("ellipse").space
     a0, a1 = jnp.zeros(3), jnp.ones(3) * 0.5
     ddesign = (box.to_design(a1) - box.to_design(a0)) / 0.5
-    np.testing.assert_allclose(box.units_per_action(jnp.float32), ddesign, rtol=1e-6)
+    return phi_space.units_per_action(jnp.float32), dphi, box.units_per_action(jnp.float32), ddesign
+
+
+def test_units_per_action_is_the_derivative_of_the_parameter():
+    phi_space = jm.problems.paper("circle").space
+    box = jm.problems.paper("ellipse").space
+    phi_units, dphi, box_units, ddesign = _host(_units_and_differences(phi_space, box))
+    np.testing.assert_allclose(phi_units, dphi, rtol=1e-6)
+    np.testing.assert_allclose(box_units, ddesign, rtol=1e-6)
     # the paper's 0.05 rad of phi, in action units
-    np.testing.assert_allclose(0.05 / phi_space.units_per_action(jnp.float32), 0.05 / (np.pi / 4 - 1e-3), rtol=1e-6)
+    np.testing.assert_allclose(0.05 / phi_units, 0.05 / (np.pi / 4 - 1e-3), rtol=1e-6)
 
 
 @pytest.mark.parametrize(
@@ -129,8 +158,8 @@ def test_units_per_action_is_the_derivative_of_the_parameter():
 def test_initial_swarm(name, units, vmax):
     prob = jm.problems.paper(name)
     m = get_method("pso", n_particles=20_000, velocity_units=units)
-    state, ev = jax.jit(m.init)(jax.random.PRNGKey(0), prob)
-    x, v = np.asarray(state.x), np.asarray(state.v)
+    state, ev = _host(jax.jit(m.init)(np.asarray(core.keys_from_seeds([0]))[0], prob))  # PRNGKey(0)
+    x, v = state.x, state.v
     # positions uniform in the box: range, mean and variance (1/3) of U[-1, 1]
     assert np.all(np.abs(x) <= 1) and np.all(x.max(0) > 0.999) and np.all(x.min(0) < -0.999)
     np.testing.assert_allclose(x.mean(0), 0, atol=0.03)
@@ -141,10 +170,16 @@ def test_initial_swarm(name, units, vmax):
     np.testing.assert_allclose(v.var(0), vmax**2 / 3, rtol=0.03)
     # init evaluates the swarm, and the bests are consistent with it
     np.testing.assert_array_equal(np.asarray(ev.actions), x)
-    np.testing.assert_allclose(np.asarray(ev.rewards), np.asarray(jax.jit(prob)(state.x)), rtol=2e-6, atol=1e-6)
+    np.testing.assert_allclose(ev.rewards, reward(prob, state.x), rtol=2e-6, atol=1e-6)
     np.testing.assert_array_equal(np.asarray(state.p_x), x)
     i = int(np.argmax(np.asarray(ev.rewards)))
     np.testing.assert_array_equal(np.asarray(state.g_x), x[i])
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _uniforms(key, shape):
+    """``jax.random.uniform`` of each of the two keys ``jax.random.split(key)`` gives, stacked."""
+    return jax.vmap(lambda k: jax.random.uniform(k, shape))(jax.random.split(key))
 
 
 def test_one_step_matches_a_numpy_implementation():
@@ -157,27 +192,25 @@ def test_one_step_matches_a_numpy_implementation():
     v = rng.uniform(-0.1, 0.1, (P, n))
     v[:5] = 0.5 * np.sign(x[:5])
     p_x = np.clip(x + rng.normal(0, 0.2, (P, n)), -1, 1)
-    p_r = np.asarray(jax.jit(prob)(jnp.asarray(p_x, jnp.float32)))
+    p_r = reward(prob, p_x)
     g = int(np.argmax(p_r))
-    state = pso.PSOState(*(jnp.asarray(a, jnp.float32) for a in (x, v, p_x, p_r, p_x[g], p_r[g])))
-    key = jax.random.PRNGKey(42)
-    new, ev = jax.jit(m.step)(state, key, prob)
-    # the same uniforms r1, r2, and the update written out again
-    k1, k2 = jax.random.split(key)
-    r1 = np.asarray(jax.random.uniform(k1, (P, n)), np.float64)
-    r2 = np.asarray(jax.random.uniform(k2, (P, n)), np.float64)
+    state = pso.PSOState(*(np.asarray(a, np.float32) for a in (x, v, p_x, p_r, p_x[g], p_r[g])))
+    key = np.asarray(core.keys_from_seeds([42]))[0]  # jax.random.PRNGKey(42)
+    new, ev = _host(jax.jit(m.step)(state, key, prob))
+    # the same uniforms r1, r2 (jax.random's, in one compiled program), and the update written out again
+    r1, r2 = np.asarray(_uniforms(key, (P, n)), np.float64)
     v_ref = 0.72 * v + 1.49 * r1 * (p_x - x) + 1.49 * r2 * (p_x[g] - x)
     x_ref = np.clip(x + v_ref, -1, 1)
-    np.testing.assert_allclose(np.asarray(new.v), v_ref, atol=1e-5)
-    np.testing.assert_allclose(np.asarray(new.x), x_ref, atol=1e-5)
-    assert np.any(np.abs(x + v_ref) > 1) and np.all(np.abs(np.asarray(new.x)) <= 1)  # clipping happened
-    np.testing.assert_array_equal(np.asarray(ev.actions), np.asarray(new.x))
-    r = np.asarray(ev.rewards)
-    np.testing.assert_allclose(r, np.asarray(jax.jit(prob)(new.x)), rtol=2e-6, atol=1e-6)
+    np.testing.assert_allclose(new.v, v_ref, atol=1e-5)
+    np.testing.assert_allclose(new.x, x_ref, atol=1e-5)
+    assert np.any(np.abs(x + v_ref) > 1) and np.all(np.abs(new.x) <= 1)  # clipping happened
+    np.testing.assert_array_equal(ev.actions, new.x)
+    r = ev.rewards
+    np.testing.assert_allclose(r, reward(prob, new.x), rtol=2e-6, atol=1e-6)
     # personal and global bests
     better = r > p_r
-    np.testing.assert_array_equal(np.asarray(new.p_x), np.where(better[:, None], np.asarray(new.x), np.asarray(state.p_x)))
-    np.testing.assert_array_equal(np.asarray(new.p_r), np.where(better, r, p_r))
+    np.testing.assert_array_equal(new.p_x, np.where(better[:, None], new.x, state.p_x))
+    np.testing.assert_array_equal(new.p_r, np.where(better, r, p_r))
     assert float(new.g_r) == max(p_r.max(), r.max())
-    j = int(np.argmax(np.asarray(new.p_r)))
-    np.testing.assert_array_equal(np.asarray(new.g_x), np.asarray(new.p_x)[j])
+    j = int(np.argmax(new.p_r))
+    np.testing.assert_array_equal(new.g_x, new.p_x[j])
