@@ -28,6 +28,9 @@ rewards = jax.jit(lambda prob, a: prob(a))
 terms_of = jax.jit(lambda prob, a: prob.terms(a))
 terms_and_designs = jax.jit(lambda prob, a: (prob.terms(a), prob.design(a)))
 terms_at_design = jax.jit(lambda prob, d: prob.terms(prob.space.from_design(d)))
+rewards_and_designs = jax.jit(lambda prob, a: (prob(a), prob.design(a)))
+task_band = jax.jit(lambda task: task.band())
+sample = jax.jit(lambda task, n: task.sample(n), static_argnums=1)
 posture = jax.jit(postures, static_argnums=2)
 distance = jax.jit(segment_distance)
 grad_distance = jax.jit(jax.grad(segment_distance, argnums=(1, 2)))
@@ -216,7 +219,7 @@ def test_the_reward_terms_equal_a_numpy_implementation_on_random_cells(rng, x64)
     """Random scenes of one structure (two joint limits, two posts, a 5-gon, a floor), so one
     program serves them all, and one scene with free joints and no obstacles."""
     task = jm.Ellipse(0.40, 0.25, center=(0.05, 0.1))
-    pts = np.asarray(task.sample(180))
+    pts = np.asarray(sample(task, 180))
     checked = {"joint": 0, "collision": 0}
     for trial in range(6):
         if trial < 5:
@@ -234,13 +237,14 @@ def test_the_reward_terms_equal_a_numpy_implementation_on_random_cells(rng, x64)
                              base_angle=(-1.0, 1.0), offsets=((-0.5, 0.5), (-0.5, 0.5)), limits=limits,
                              radius=radius, scene=scene, branch="down" if down else "up")
             prob = jm.Problem(task, space, n_points=180)
-            actions = jnp.asarray(rng.uniform(-1, 1, (6, space.dim)))
+            actions = rng.uniform(-1, 1, (6, space.dim))
             terms, designs = terms_and_designs(prob, actions)
             designs = np.asarray(designs)
+            got_all = np.stack([np.asarray(x) for x in (terms.coverage, terms.wn_bar, terms.lost_unreachable,
+                                                        terms.lost_joint_limit, terms.lost_collision)], -1)
             for i, d in enumerate(designs):
                 ref = np_terms(d, pts, limits, radius, discs, polys, planes, clearance, down)
-                got = [float(x[i]) for x in (terms.coverage, terms.wn_bar, terms.lost_unreachable,
-                                             terms.lost_joint_limit, terms.lost_collision)]
+                got = got_all[i]
                 np.testing.assert_allclose(got, ref, atol=1e-9)
                 checked["joint"] += ref[3] > 0
                 checked["collision"] += ref[4] > 0
@@ -285,12 +289,12 @@ def test_a_joint_2_limit_on_the_ellipse_matches_the_threshold_radius(x64):
 def test_the_general_pipeline_equals_the_fast_path_and_the_paper_reward():
     """Float32, the paper's ellipse and rectangle: every point solved against the radii."""
     rng = np.random.default_rng(3)
-    actions = jnp.asarray(rng.uniform(-1, 1, (64, 2)))
+    actions = rng.uniform(-1, 1, (64, 2)).astype(np.float32)
+    a3 = np.concatenate([actions, np.zeros((64, 1), np.float32)], -1)
     for name in ("ellipse", "rectangle"):
         paper = jm.problems.paper(name)
         fast = paper.replace(space=ArmSpace())
         general = paper.replace(space=ArmSpace(scene=Scene((Disc((50.0, 50.0), 1.0),))))
-        a3 = jnp.concatenate([actions, jnp.zeros((64, 1))], -1)
         ref = np.asarray(rewards(paper, a3))
         np.testing.assert_allclose(np.asarray(rewards(fast, actions)), ref, atol=2e-6)
         np.testing.assert_allclose(np.asarray(rewards(general, actions)), ref, atol=2e-6)
@@ -298,7 +302,7 @@ def test_the_general_pipeline_equals_the_fast_path_and_the_paper_reward():
 
 def test_best_branch_keeps_the_better_of_up_and_down(rng):
     limits = [None, (0.2, 2.8)]  # only elbow-down postures are within the joint-2 limit
-    actions = jnp.asarray(rng.uniform(-1, 1, (32, 2)))
+    actions = rng.uniform(-1, 1, (32, 2)).astype(np.float32)
     r = {}
     for b in ("up", "down", "best"):
         prob = jm.problems.paper("ellipse", space=ArmSpace(limits=limits, branch=b))
@@ -309,13 +313,14 @@ def test_best_branch_keeps_the_better_of_up_and_down(rng):
 
 @jax.jit
 def value_and_grads(actions, prob):
-    """Rewards of a batch of actions ``(k, 2)`` and each one's gradient ``(k, 2)``: forward mode, one
-    tangent per action coordinate, both in one program (cheaper to compile than reverse mode)."""
-    def along(v):
-        return jax.jvp(prob, (actions,), (jnp.broadcast_to(v, actions.shape),))
-
-    r, dr = jax.vmap(along)(jnp.eye(actions.shape[-1], dtype=actions.dtype))
-    return r[0], dr.T
+    """Rewards of a batch of actions ``(k, d)`` and each one's gradient ``(k, d)``: forward mode, one
+    tangent per action coordinate, both in one program (cheaper to compile than reverse mode). The
+    rewards do not couple the rows, so one ``jvp`` of the batch repeated ``d`` times, copy ``i``
+    along ``e_i``, gives every partial derivative (cheaper to compile than a ``vmap`` over the
+    tangents)."""
+    k, d = actions.shape
+    r, dr = jax.jvp(prob, (jnp.tile(actions, (d, 1)),), (jnp.repeat(jnp.eye(d, dtype=actions.dtype), k, axis=0),))
+    return r[:k], dr.reshape(d, k).T
 
 
 def test_smooth_feasibility_tends_to_the_exact_one_and_has_finite_gradients(x64):
@@ -323,7 +328,7 @@ def test_smooth_feasibility_tends_to_the_exact_one_and_has_finite_gradients(x64)
                    HalfPlane((0, -0.45), (0, 1))), clearance=0.01)
     space = ArmSpace(base=(0.02, 0.0), limits=[(-2.5, 2.5), (-2.8, -0.1)], radius=0.01, scene=scene)
     exact = jm.problems.paper("ellipse", space=space)
-    actions = jnp.asarray(np.random.default_rng(5).uniform(-1, 1, (16, 2)))
+    actions = np.random.default_rng(5).uniform(-1, 1, (16, 2))
     r0 = np.asarray(rewards(exact, actions))
     errs = []
     for t in (1e-3, 1e-5, 1e-7):  # one program (the temperature is data): the rewards and their gradients
@@ -342,21 +347,21 @@ def test_the_constrained_optimum_equals_a_numpy_dense_grid(x64):
     space = ArmSpace(lengths=((0.1, 0.7), (0.05, 0.5)), limits=limits, radius=0.01,
                      scene=Scene((Disc(*discs[0]),)))
     prob = jm.Problem(task, space, kind="hybrid", n_points=240)
-    gt = ground_truth.optimum(prob, x64=True, resolution=81)
-    pts = np.asarray(task.sample(240))
+    # blocks of 17 x 17 designs (a refinement window): the search compiles two block shapes, not three
+    gt = ground_truth.optimum(prob, x64=True, resolution=81, chunk=17 * 17)
+    pts = np.asarray(sample(task, 240))
     w = jm.Weights()
+    b, a = (float(x) for x in task_band(task))
 
     def np_reward(d):
         cov, wn, *_ = np_terms(d, pts, limits, 0.01, discs)
         l1, l2 = d[:2]
-        b, a = float(task.band()[0]), float(task.band()[1])
         band = w.inner * max(b - abs(l1 - l2), 0) ** 2 + w.outer * max(l1 + l2 - a, 0) ** 2
         return wn - band - w.unr * (1 - cov) - w.length * (l1 + l2)
 
     grid = np.stack(np.meshgrid(np.linspace(-1, 1, 31), np.linspace(-1, 1, 31)), -1).reshape(-1, 2)
-    designs = np.asarray(prob.design(jnp.asarray(grid)))
+    ours, designs = (np.asarray(x) for x in rewards_and_designs(prob, grid))
     ref = np.array([np_reward(d) for d in designs])
-    ours = np.asarray(rewards(prob, jnp.asarray(grid)))
     # the same rewards on the grid, but where a sample sits on a limit or a contact to rounding
     # (then one sample's weight, W_unr / N, apart)
     one_sample = w.unr / 240
@@ -367,7 +372,7 @@ def test_the_constrained_optimum_equals_a_numpy_dense_grid(x64):
     assert gt.reward >= ref.max() - 1e-12 and gt.reward - ref.max() < 5e-3
     assert abs(np_reward(gt.design) - gt.reward) < one_sample + 1e-9
     unconstrained = ground_truth.optimum(prob.replace(space=ArmSpace(lengths=((0.1, 0.7), (0.05, 0.5)))), x64=True,
-                                         resolution=81)
+                                         resolution=81, chunk=17 * 17)
     free_d = unconstrained.design
     *_, lj, lc = np_terms(free_d, pts, limits, 0.01, discs)
     assert lj + lc > 0  # the unconstrained optimum breaks a limit or hits the post

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -17,6 +16,8 @@ manip = jax.jit(K.manipulability)
 manip_cf = jax.jit(K.manipulability_closed_form)
 
 N_CFG = 2048  # one batch size everywhere: each jitted function compiles once per dtype
+# safe_sqrt and its derivative, in one program (eagerly, each operation would compile on its own)
+safe_sqrt_and_grad = jax.jit(lambda x: (K.safe_sqrt(x), jax.vmap(jax.grad(K.safe_sqrt))(x)))
 
 
 def random_configs(rng, n, dtype):
@@ -109,6 +110,7 @@ def test_ik_then_fk_returns_target(rng, dtype):
         assert angles.dtype == dtype
         assert np.all(np.asarray(reachable)), "targets inside or on the annulus are reachable"
         err = np.linalg.norm(np.asarray(fk(lengths, angles), np.float64) - targets, axis=-1)
+        angles = np.asarray(angles)  # NumPy from here: no eager operations
         scale = lengths.sum(-1)
         tol = 2e-6 if dtype == np.float32 else 1e-12
         assert np.max(err / scale) < tol, np.max(err / scale)
@@ -127,14 +129,15 @@ def test_elbow_up_convention(rng):
     lengths = rng.uniform(0.05, 0.6, (N_CFG, 2)).astype(np.float32)
     targets = targets_in_annulus(rng, lengths, np.float32)
     angles, _ = ik(lengths, targets)
-    theta1, theta2 = np.asarray(angles[:, 0]), np.asarray(angles[:, 1])
+    theta1, theta2 = np.asarray(angles).T
     assert np.all(theta2 <= 0) and np.all(theta2 >= -np.pi - 1e-6)
     # The elbow lies on the counter-clockwise side of the base-to-target line (cross product >= 0),
     # i.e. above the line for a target on the +x axis.
     elbow = lengths[:, :1] * np.stack([np.cos(theta1), np.sin(theta1)], -1)
     cross = targets[:, 0] * elbow[:, 1] - targets[:, 1] * elbow[:, 0]
     assert np.all(cross >= -1e-6)
-    a, _ = ik(jnp.array([0.3, 0.2]), jnp.array([0.4, 0.0]))
+    # a target on the +x axis (the batch shape of the others: the same compiled program)
+    a = np.asarray(ik(np.tile(np.float32([0.3, 0.2]), (N_CFG, 1)), np.tile(np.float32([0.4, 0.0]), (N_CFG, 1)))[0])[0]
     elbow_y = 0.3 * np.sin(float(a[0]))
     assert float(a[1]) < 0 and elbow_y > 0
 
@@ -169,11 +172,12 @@ def test_unreachable_targets_give_finite_boundary_configuration(rng):
     r = np.where(np.arange(N_CFG) % 2 == 0, 1.5 * rmax, 0.5 * rmin)
     targets = (unit * r[:, None]).astype(np.float32)
     angles, reachable = ik(lengths, targets)
+    angles = np.asarray(angles)
     keep = rmin > 1e-3
     assert not np.any(np.asarray(reachable)[keep])
-    assert np.all(np.isfinite(np.asarray(angles)))
+    assert np.all(np.isfinite(angles))
     # Stretched (theta2 = 0) beyond r_max, folded (|theta2| = pi) inside r_min, pointing at the target.
-    t2 = np.asarray(angles[:, 1])
+    t2 = angles[:, 1]
     np.testing.assert_allclose(t2[::2], 0.0, atol=1e-6)
     np.testing.assert_allclose(np.abs(t2[1::2][keep[1::2]]), np.pi, atol=1e-6)
     p = np.asarray(fk(lengths, angles))
@@ -182,8 +186,8 @@ def test_unreachable_targets_give_finite_boundary_configuration(rng):
 
 
 def test_safe_sqrt():
-    x = jnp.array([-1.0, 0.0, 1e-30, 4.0])
-    np.testing.assert_allclose(K.safe_sqrt(x), [0.0, 0.0, 1e-15, 2.0], rtol=1e-6)
-    g = jax.vmap(jax.grad(K.safe_sqrt))(x)
+    x = np.array([-1.0, 0.0, 1e-30, 4.0], np.float32)
+    y, g = safe_sqrt_and_grad(x)
+    np.testing.assert_allclose(y, [0.0, 0.0, 1e-15, 2.0], rtol=1e-6)
     assert np.all(np.isfinite(np.asarray(g)))
     np.testing.assert_allclose(g[-1], 0.25)

@@ -34,6 +34,7 @@ import roboticstoolbox as rtb  # noqa: E402
 fk = jax.jit(nc.forward_kinematics)
 jac = jax.jit(nc.jacobian, static_argnums=2)
 self_dist = jax.jit(nc.self_distances)
+grad_det3 = jax.jit(nc._grad_det3)
 
 
 def pinocchio_arm(design, n):
@@ -73,13 +74,12 @@ def test_fk_and_se2_jacobian_equal_pinocchio(x64, rng, n):
         model, tool = pinocchio_arm(design, n)
         pq = q + design[n + 3:]  # Pinocchio's joints carry the offsets
         tip, angle, data = pin_fk(model, tool, pq)
-        joints, phi = fk(jnp.asarray(design), jnp.asarray(q))
-        np.testing.assert_allclose(np.asarray(joints[-1]), tip, atol=1e-12)
-        np.testing.assert_allclose(np.asarray(joints[1:-1]), [data.oMi[i + 1].translation[:2] for i in range(1, n)],
-                                   atol=1e-12)
+        joints, phi = (np.asarray(x) for x in fk(design, q))
+        np.testing.assert_allclose(joints[-1], tip, atol=1e-12)
+        np.testing.assert_allclose(joints[1:-1], [data.oMi[i + 1].translation[:2] for i in range(1, n)], atol=1e-12)
         assert abs(np.angle(np.exp(1j * (float(phi) - angle)))) < 1e-12
         j6 = pin.computeFrameJacobian(model, data, pq, tool, pin.LOCAL_WORLD_ALIGNED)
-        np.testing.assert_allclose(np.asarray(jac(jnp.asarray(design), jnp.asarray(q), 3)), j6[[0, 1, 5]], atol=1e-12)
+        np.testing.assert_allclose(np.asarray(jac(design, q, 3)), j6[[0, 1, 5]], atol=1e-12)
 
 
 def test_null_space_gradient_of_the_se2_manipulability_is_its_derivative(x64, rng):
@@ -88,11 +88,11 @@ def test_null_space_gradient_of_the_se2_manipulability_is_its_derivative(x64, rn
     lengths, theta = rng.uniform(0.1, 0.4, n), rng.uniform(-3, 3, n)
 
     def det(t):
-        j = np.asarray(jac(jnp.asarray(np.r_[lengths, np.zeros(n + 3)]), jnp.asarray(t), 3)) * [[1], [1], [ell]]
+        j = np.asarray(jac(np.r_[lengths, np.zeros(n + 3)], t, 3)) * [[1], [1], [ell]]
         return np.linalg.det(j @ j.T)
 
-    j = np.asarray(jac(jnp.asarray(np.r_[lengths, np.zeros(n + 3)]), jnp.asarray(theta), 3)) * [[1], [1], [ell]]
-    g = np.asarray(nc._grad_det3(jnp.asarray(lengths), jnp.asarray(theta), jnp.asarray(j)))
+    j = np.asarray(jac(np.r_[lengths, np.zeros(n + 3)], theta, 3)) * [[1], [1], [ell]]
+    g = np.asarray(grad_det3(lengths, theta, j))
     h = 1e-6
     fd = [(det(theta + h * e) - det(theta - h * e)) / (2 * h) for e in np.eye(n)]
     np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-10)  # differences of an O(1e-3) determinant
@@ -128,8 +128,8 @@ def test_limited_ik_agrees_with_robotics_toolbox(x64, rng, rows):
     free = rng.uniform(-np.pi, np.pi, (m // 2, n))
     targets[m // 2:] = [np.r_[pin_fk(model, tool, q + DESIGN_IK[n + 3:])[:2]] for q in free]
     targets = np.c_[targets[:, :2], targets[:, 2]][:, :rows]
-    q, err = ik_batch(jnp.asarray(DESIGN_IK), jnp.asarray(targets))
-    q, err = np.asarray(q[:, 0]), np.asarray(err[:, 0])
+    q, err = ik_batch(DESIGN_IK, targets)
+    q, err = np.asarray(q)[:, 0], np.asarray(err)[:, 0]
     tol = IKConfig().tol * DESIGN_IK[:n].sum()
     ours = err <= tol
     assert np.all((q >= LIM_IK[:, 0]) & (q <= LIM_IK[:, 1]))  # every posture within the limits
@@ -166,12 +166,19 @@ def np_point_segment(p, a, b):
     return np.linalg.norm(p - a - t * ab)
 
 
+def np_points_segment(p, a, b):
+    """:func:`np_point_segment` for points ``p`` ``(k, 2)`` at once (the same formula)."""
+    ab = b - a
+    t = np.clip((p - a) @ ab / np.dot(ab, ab), 0.0, 1.0)
+    return np.linalg.norm(p - a - t[:, None] * ab, axis=-1)
+
+
 def np_segment_distance(a, b, c, d):
     """Brute force: ``min_s dist(a + s (b - a), [c, d])`` (convex in ``s``) on a dense grid, then
     golden-section search around the best grid point."""
     f = lambda s: np_point_segment(a + s * (b - a), c, d)  # noqa: E731
     grid = np.linspace(0, 1, 401)
-    k = int(np.argmin([f(s) for s in grid]))
+    k = int(np.argmin(np_points_segment(a + grid[:, None] * (b - a), c, d)))
     lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, 400)]
     g = (np.sqrt(5) - 1) / 2
     for _ in range(80):
@@ -193,8 +200,8 @@ def test_self_distances_equal_numpy_brute_force(x64, rng):
     for _ in range(12):
         lengths = rng.uniform(0.1, 0.4, n)
         q = rng.uniform(-np.pi, np.pi, n) if _ % 2 else rng.choice([-1, 1], n) * rng.uniform(1.8, 3.1, n)  # folded
-        joints = np.asarray(fk(jnp.asarray(np.r_[lengths, np.zeros(n + 3)]), jnp.asarray(q))[0])
-        sd = np.asarray(self_dist(jnp.asarray(joints)))
+        joints = np.asarray(fk(np.r_[lengths, np.zeros(n + 3)], q)[0])
+        sd = np.asarray(self_dist(joints))
         pairs = [(i, j) for i in range(n) for j in range(i + 2, n)]
         assert sd.shape == (len(pairs),)
         for k, (i, j) in enumerate(pairs):
@@ -356,6 +363,9 @@ def _total(a, p):
 
 # rewards of a batch of actions, and each one's gradient (the rewards do not couple the rows)
 _value_grad = jax.jit(jax.value_and_grad(_total, has_aux=True))
+# one program each, not one per eager operation
+reward_of_terms = jax.jit(reward_from_terms, static_argnums=1)
+from_design = jax.jit(lambda space, d: space.from_design(d))
 
 
 def value_grad(a, p):
@@ -368,13 +378,13 @@ def test_smooth_reward_tends_to_the_exact_one_and_gradients_are_finite(x64):
     the hand-counted one, so its exact program is shared): every cause of loss occurs."""
     exact = problem_file.loads(circle_cell_toml(20.0, 150.0, clearance=0.01, radius=0.02, disc=(-0.3, 0.1)), "c.toml")
     l1s = np.r_[np.linspace(0.2, 0.4, 6), 0.2, 0.4]
-    terms = [nc._status(exact, jnp.asarray(full(exact, l1)))[0] for l1 in l1s]
-    r_exact = np.array([float(reward_from_terms(t, exact.kind)) for t in terms])
+    terms = [nc._status(exact, full(exact, l1))[0] for l1 in l1s]
+    r_exact = np.array([float(reward_of_terms(t, exact.kind)) for t in terms])
     for t in terms:
-        shares = float(t.lost_unreachable + t.lost_joint_limit + t.lost_collision)
+        shares = float(t.lost_unreachable) + float(t.lost_joint_limit) + float(t.lost_collision)
         assert abs(shares - (1 - float(t.coverage))) < 1e-12
     assert any(float(t.lost_collision) > 0 for t in terms) and all(float(t.lost_joint_limit) > 0 for t in terms)
-    a = jnp.asarray(exact.space.from_design(jnp.asarray([full(exact, l1) for l1 in l1s])))
+    a = from_design(exact.space, np.array([full(exact, l1) for l1 in l1s]))
     gaps = []
     for temp in (1e-2, 1e-3, 1e-5, 1e-8):
         r, g = value_grad(a, exact.replace(temperature=temp))
