@@ -22,6 +22,13 @@ FAMILY = am.EllipseFamily(a=(0.36, 0.44), b=(0.20, 0.28))
 BASE = jm.problems.paper("ellipse")  # the paper's box and r_hyb: where every design is re-scored
 
 
+@jax.jit
+def box_action(designer, task):
+    """``designer.box_action(task)`` as one compiled program per task shape (the designer is data;
+    eagerly, each of its ops would compile on its own)."""
+    return designer.box_action(task)
+
+
 @pytest.fixture(scope="module")
 def trained():
     return am.amortize(FAMILY, steps=300, batch=32, widths=(16, 16), lr=1e-2, finetune_steps=0, seed=0)
@@ -86,13 +93,23 @@ def test_family_describes_only_its_own_task_kind():
 # ---------------------------------------------------------------------------------------------
 def test_ordered_space_is_the_box_up_to_the_link_swap():
     space = am.OrderedSpace()
-    u = jax.random.uniform(jax.random.PRNGKey(0), (200, 3), minval=-1, maxval=1)
-    d = space.to_design(u)
+    u = np.asarray(jax.random.uniform(jax.random.PRNGKey(0), (200, 3), minval=-1, maxval=1))
+
+    # the maps in one compiled program (eagerly, each of their ops would compile alone). The spaces
+    # are arguments, not captured constants: jax 0.10 keeps the float32 buffer it made of a captured
+    # NumPy leaf and hands it to a later float64 (x64) call given the same leaf (score, below).
+    @jax.jit
+    def maps(space, box, u):
+        d = space.to_design(u)
+        swapped = d[:, jnp.array([1, 0, 2])]
+        # the mirror design in the paper's box
+        return d, space.from_design(d), space.from_design(swapped), box.from_design(swapped)
+
+    d, back, back_swapped, box_actions = (np.asarray(x) for x in maps(space, BASE.space, u))
     assert np.all(d[:, 0] >= d[:, 1]) and np.all(d[:, 1] >= 0.05 - 1e-7) and np.all(d[:, 0] <= 0.60 + 1e-7)
-    np.testing.assert_allclose(space.from_design(d), u, atol=2e-5)
-    np.testing.assert_allclose(space.from_design(d[:, [1, 0, 2]]), u, atol=2e-5)  # swapped links: the same
+    np.testing.assert_allclose(back, u, atol=2e-5)
+    np.testing.assert_allclose(back_swapped, u, atol=2e-5)  # swapped links: the same
     ordered = BASE.replace(space=space)
-    box_actions = BASE.space.from_design(d[:, [1, 0, 2]])  # the mirror design in the paper's box
     np.testing.assert_allclose(score(ordered, u), score(BASE, box_actions), atol=1e-6)
 
 
@@ -103,12 +120,17 @@ def test_designer_is_a_pure_function_of_the_task(trained, unseen):
     designer = trained.designer
     eager = designer(unseen)
     chex.assert_shape(eager, (5, 3))
-    jitted = jax.jit(lambda d, t: d(t))(designer, unseen)
-    one_by_one = jax.vmap(lambda a, b: designer(jm.Ellipse(a, b)))(unseen.a, unseen.b)
+
+    @jax.jit  # the designer passed through jit as data; vmapped and single-task calls traced in it
+    def traced(d, t):
+        one_by_one = jax.vmap(lambda a, b: d(jm.Ellipse(a, b)))(t.a, t.b)
+        return d(t), one_by_one, d(cx.task_at(t, 2))
+
+    jitted, one_by_one, single = traced(designer, unseen)
     np.testing.assert_allclose(jitted, eager, atol=1e-6)
     np.testing.assert_allclose(one_by_one, eager, atol=1e-6)
-    single = designer(cx.task_at(unseen, 2))
-    np.testing.assert_allclose(single, eager[2], atol=1e-6)
+    chex.assert_shape(single, (3,))
+    np.testing.assert_allclose(single, np.asarray(eager)[2], atol=1e-6)
     # a pytree: its leaves are the parameters, so it passes through jit as data
     assert len(jax.tree_util.tree_leaves(designer)) == len(jax.tree_util.tree_leaves(designer.params)) + len(
         jax.tree_util.tree_leaves(designer.space))
@@ -116,9 +138,9 @@ def test_designer_is_a_pure_function_of_the_task(trained, unseen):
 
 def test_designer_answers_are_near_each_tasks_own_optimum(trained, unseen, truths):
     opt = np.array([g.reward for g in truths])
-    gap = opt - score(BASE.replace(task=unseen), trained.designer.box_action(unseen))
+    gap = opt - score(BASE.replace(task=unseen), box_action(trained.designer, unseen))
     assert np.all(gap >= -1e-9), gap  # the ground truth is the maximum
-    heur = cx.heuristic_actions(BASE, unseen)
+    heur = jax.jit(cx.heuristic_actions)(BASE, unseen)  # the problem is an argument (data)
     band_gap = opt - score(BASE.replace(task=unseen), heur["band-match"])
     assert np.all(gap < band_gap), (gap, band_gap)  # better than the paper's closed form on every task
     assert np.all(gap < 2e-3), gap
@@ -134,30 +156,44 @@ def test_training_curve_and_evaluation_count(trained):
     assert np.mean(trained.curve[-50:]) > np.mean(trained.curve[:50])  # the reward went up
 
 
-@pytest.mark.parametrize("output", am.OUTPUTS)
-def test_gradient_of_the_training_loss_is_finite(trained, output):
+@pytest.fixture(scope="module")
+def loss_and_grads(trained):
+    """``{output: (value, grads)}`` of the training loss for every output map, in one compiled
+    program (the designer, the problem and the tasks are its arguments)."""
     problem = BASE.replace(space=am.OrderedSpace())
-    designer = trained.designer.replace(output=output)
+    designers = tuple(trained.designer.replace(output=o) for o in am.OUTPUTS)
     # tasks inside the family, and tasks far outside it (outputs beyond the bounds: clipped)
     tasks = jm.Ellipse(jnp.array([0.40, 0.36, 2.0, 0.01]), jnp.array([0.25, 0.27, 1.5, 0.005]))
-    value, grads = jax.jit(jax.value_and_grad(lambda p: am.loss(designer.replace(params=p), problem, tasks)))(
-        designer.params)
+
+    @jax.jit
+    def value_and_grads(designers, problem, tasks):
+        return [jax.value_and_grad(lambda p, d=d: am.loss(d.replace(params=p), problem, tasks))(d.params)
+                for d in designers]
+
+    return dict(zip(am.OUTPUTS, value_and_grads(designers, problem, tasks)))
+
+
+@pytest.mark.parametrize("output", am.OUTPUTS)
+def test_gradient_of_the_training_loss_is_finite(loss_and_grads, output):
+    value, grads = loss_and_grads[output]
     assert np.isfinite(value)
     assert all(np.all(np.isfinite(g)) for g in jax.tree_util.tree_leaves(grads))
     assert any(np.any(g != 0) for g in jax.tree_util.tree_leaves(grads))
 
 
 def test_clip_output_reaches_a_bound_exactly():
-    # circles of R <= 0.6 have their optimum on the L2 = 0.05 bound (box and hybrid reward)
+    # circles of R <= 0.6 have their optimum on the L2 = 0.05 bound (box and hybrid reward). The
+    # fine-tuning phase has the main phase's steps and batch, so both phases run one compiled
+    # program (its learning rates are traced data).
     family = am.CircleFamily(radius=(0.35, 0.45))
-    out = am.amortize(family, steps=200, batch=16, widths=(8,), lr=1e-2, finetune_steps=20, finetune_batch=16)
+    out = am.amortize(family, steps=200, batch=16, widths=(8,), lr=1e-2, finetune_steps=200, finetune_batch=16)
     tasks = family.sample(jax.random.PRNGKey(1), 3)
     d = np.asarray(out.designer(tasks))
     truths = [optimum(BASE.replace(task=cx.task_at(tasks, i)), resolution=101, x64=True) for i in range(3)]
     assert all(g.design[1] == pytest.approx(0.05, abs=1e-9) for g in truths)  # the truth is on the bound
     np.testing.assert_allclose(d[:, 1], 0.05, atol=1e-7)
-    chex.assert_shape(out.curve, (220,))  # both phases
-    assert out.n_evals == 200 * 16 + 20 * 16
+    chex.assert_shape(out.curve, (400,))  # both phases
+    assert out.n_evals == 200 * 16 + 200 * 16
 
 
 # ---------------------------------------------------------------------------------------------
@@ -168,14 +204,14 @@ def test_warm_lbfgs_from_the_centre_is_the_gradient_method():
     # 30 evaluations: the count of the designer's warm start below (one compiled warm_lbfgs)
     res = jm.optimize("gradient", problem, seeds=(0,), budget=30)
     actions, rewards = am.warm_lbfgs(problem, jnp.zeros(3), 30)
-    np.testing.assert_allclose(rewards, res.rewards[0], rtol=1e-5)  # float32, two programs
+    np.testing.assert_allclose(rewards, np.asarray(res.rewards)[0], rtol=1e-5)  # float32, two programs
     chex.assert_shape(actions, (30, 3))
 
 
 def test_warm_lbfgs_from_a_designer_starts_at_its_answer(trained, unseen, truths):
     problem = BASE.replace(task=cx.task_at(unseen, 0))
-    start = trained.designer.box_action(cx.task_at(unseen, 0))
-    actions, rewards = am.warm_lbfgs(problem, start, 30)
+    start = np.asarray(box_action(trained.designer, cx.task_at(unseen, 0)))
+    actions, rewards = (np.asarray(x) for x in am.warm_lbfgs(problem, start, 30))
     np.testing.assert_allclose(actions[0, :2], start[:2], atol=1e-5)
     assert float(np.max(rewards)) >= float(rewards[0])
     best = score(problem, actions[int(np.argmax(rewards))])

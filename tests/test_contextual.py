@@ -22,6 +22,16 @@ def single_reward(a, b, action):
     return jm.problems.paper("ellipse").replace(task=jm.Ellipse(a, b))(action)
 
 
+# A trained policy's GREEDY actions, jit-compiled once per context shape (eagerly, each op of the
+# networks would compile on its own); the config is static.
+policy_action = jax.jit(ppo.policy_action, static_argnums=2)
+
+
+def seed_row(tree, s):
+    """Seed ``s`` of every array of ``tree``, indexed on the host (NumPy: no program per shape)."""
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[s], tree)
+
+
 # ----------------------------------------------------------------------------------------------
 # Sampling and indexing task pools.
 
@@ -81,17 +91,23 @@ def test_evaluate_policy_rewards_each_design_on_its_own_task(base):
     actions, rewards = jax.jit(lambda t: cx.evaluate_policy(lambda c: fixed, base, t))(tasks)
     np.testing.assert_array_equal(actions, fixed)
     chex.assert_shape(rewards, (5,))
+    a, b, fixed, rewards = (np.asarray(x) for x in (tasks.a, tasks.b, fixed, rewards))
     for i in range(5):  # one single-task problem per design, built from scratch
-        np.testing.assert_allclose(rewards[i], single_reward(tasks.a[i], tasks.b[i], fixed[i]), atol=1e-6)
+        np.testing.assert_allclose(rewards[i], single_reward(a[i], b[i], fixed[i]), atol=1e-6)
 
 
 def test_heuristic_actions_are_the_papers_closed_forms(base):
     tasks = jm.Ellipse(jnp.array([0.40, 0.35]), jnp.array([0.25, 0.20]))
-    h = cx.heuristic_actions(base, tasks)
+
+    @jax.jit  # one compiled program (eagerly, each op would compile alone); the problem is an argument
+    def designs(base, tasks):
+        return {k: base.design(u) for k, u in cx.heuristic_actions(base, tasks).items()}
+
+    d = designs(base, tasks)
     a, b = np.array([0.40, 0.35]), np.array([0.25, 0.20])
     l_eq = np.sqrt((a**2 + b**2) / 4)  # sqrt(E[r^2] / 2), E[r^2] = (a^2 + b^2) / 2
-    np.testing.assert_allclose(base.design(h["equal-dex"])[:, :2], np.stack([l_eq, l_eq], -1), atol=1e-6)
-    np.testing.assert_allclose(base.design(h["band-match"])[:, :2], np.stack([(a + b) / 2, (a - b) / 2], -1), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(d["equal-dex"])[:, :2], np.stack([l_eq, l_eq], -1), atol=1e-6)
+    np.testing.assert_allclose(np.asarray(d["band-match"])[:, :2], np.stack([(a + b) / 2, (a - b) / 2], -1), atol=1e-6)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -113,15 +129,16 @@ def test_pool_run_greedy_is_per_task_and_contexts_are_standardised(pool_run):
     pool = prob.task
     chex.assert_shape(res.greedy_action, (2, 64, 3))
     chex.assert_shape(res.greedy_reward, (2, 64))
-    for s in range(2):
-        params = jax.tree_util.tree_map(lambda x: x[s], res.extras)
-        np.testing.assert_allclose(ppo.policy_action(params, pool.context(), ppo.PPOConfig(**POOL_CFG)),
-                                   res.greedy_action[s], atol=1e-6)
-        for i in (0, 31, 63):  # GREEDY reward of pool task i is its own task's reward
-            r = single_reward(pool.a[i], pool.b[i], res.greedy_action[s, i])
-            np.testing.assert_allclose(res.greedy_reward[s, i], r, atol=1e-6)
     ctx = np.asarray(pool.context())
-    shift, scale = np.asarray(res.extras["obs_shift"][0]), np.asarray(res.extras["obs_scale"][0])
+    a, b = np.asarray(pool.a), np.asarray(pool.b)
+    greedy_action, greedy_reward = np.asarray(res.greedy_action), np.asarray(res.greedy_reward)
+    for s in range(2):
+        params = seed_row(res.extras, s)
+        np.testing.assert_allclose(policy_action(params, ctx, ppo.PPOConfig(**POOL_CFG)), greedy_action[s], atol=1e-6)
+        for i in (0, 31, 63):  # GREEDY reward of pool task i is its own task's reward
+            r = single_reward(a[i], b[i], greedy_action[s, i])
+            np.testing.assert_allclose(greedy_reward[s, i], r, atol=1e-6)
+    shift, scale = np.asarray(res.extras["obs_shift"])[0], np.asarray(res.extras["obs_scale"])[0]
     np.testing.assert_allclose(shift[3:5], ctx[:, 3:5].mean(0), rtol=1e-5)
     np.testing.assert_allclose(scale[3:5], ctx[:, 3:5].std(0), rtol=1e-5)
     # entries constant over the pool (kind one-hot, centre) are fed as they are
@@ -148,9 +165,9 @@ def test_policy_designs_for_unseen_tasks_beat_naive_baselines(base, pool_run):
     u_single = grid[int(np.argmax(np.asarray(jax.jit(lambda x: mean_task(x))(jnp.asarray(grid, jnp.float32)))))]
     r_single = rewards(np.broadcast_to(u_single, (len(a), 3)))
 
+    contexts = np.asarray(unseen.context())
     for s in range(res.n_seeds):
-        params = jax.tree_util.tree_map(lambda x: x[s], res.extras)
-        u = np.asarray(ppo.policy_action(params, unseen.context(), ppo.PPOConfig(**POOL_CFG)))
+        u = np.asarray(policy_action(seed_row(res.extras, s), contexts, ppo.PPOConfig(**POOL_CFG)))
         r = rewards(u)
         assert np.all(r > r_eq), (r, r_eq)  # every unseen task, no re-optimisation
         assert np.mean(r - r_eq) > 0.15

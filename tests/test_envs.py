@@ -74,6 +74,17 @@ def ref_reward(action, a=0.40, b=0.25):
     return float(out[0]) if single else out
 
 
+def host_keys(n, seed):
+    """``n`` raw PRNG keys, uint32 pairs drawn on the host (every pair is a threefry key; an eager
+    ``jax.random.split`` would compile a program for every count)."""
+    return jnp.asarray(np.random.default_rng(seed).integers(0, 2**32, (n, 2), dtype=np.uint32))
+
+
+def host_actions(n, seed, dim=3):
+    """``n`` actions uniform in ``[-1, 1]^dim``, float32, drawn on the host by NumPy."""
+    return jnp.asarray(np.random.default_rng(seed).uniform(-1.0, 1.0, (n, dim)), jnp.float32)
+
+
 @pytest.fixture(scope="module")
 def env():
     return envs.MorphologyEnv()
@@ -171,10 +182,9 @@ def test_bad_input_is_refused_with_a_clear_message(env):
 
 
 def test_jit_and_vmap_over_keys(env):
-    keys = jax.random.split(jax.random.PRNGKey(7), 16)
-    states = jax.jit(jax.vmap(env.reset))(keys)
+    states = jax.jit(jax.vmap(env.reset))(host_keys(16, 7))
     assert states.obs.shape == (16, 7) and states.done.shape == (16,)
-    actions = jax.random.uniform(jax.random.PRNGKey(8), (16, 3), jnp.float32, -1.0, 1.0)
+    actions = host_actions(16, 8)
     out = jax.jit(jax.vmap(env.step))(states, actions)
     assert out.reward.shape == (16,) and out.info["design"].shape == (16, 3)
     np.testing.assert_array_equal(np.asarray(out.done), np.ones(16, np.float32))
@@ -188,7 +198,7 @@ def test_n_link_problems_two_links_reward_is_the_closed_form_2r_reward():
     env2 = envs.MorphologyEnv(jm.arms.problem("ellipse", n=2))  # DLS IK, no closed form inside
     assert env2.action_size == 2 and env2.design_names == ("L1", "L2")
     actions = np.array([[-0.0857, -0.7171], [0.0, -0.4], [0.3, 0.1], [-0.9, 0.9]], np.float32)
-    states = jax.vmap(env2.reset)(jax.random.split(jax.random.PRNGKey(0), 4))
+    states = jax.vmap(env2.reset)(host_keys(4, 0))
     out = jax.jit(jax.vmap(env2.step))(states, jnp.asarray(actions))
     np.testing.assert_array_equal(np.asarray(out.done), np.ones(4))
     np.testing.assert_allclose(np.asarray(out.info["design"]), box_design(np.c_[actions, np.zeros(4)])[:, :2], atol=1e-6)
@@ -204,15 +214,15 @@ def test_n_link_problems_two_links_reward_is_the_closed_form_2r_reward():
 def test_pool_reset_draws_tasks_uniformly_and_rewards_on_the_drawn_task(pool_env):
     assert pool_env.n_tasks == 4
     n = 4000
-    states = jax.jit(jax.vmap(pool_env.reset))(jax.random.split(jax.random.PRNGKey(11), n))
+    states = jax.jit(jax.vmap(pool_env.reset))(host_keys(n, 11))
     idx = np.asarray(states.info["task_index"])
     counts = np.bincount(idx, minlength=4)
     assert counts.sum() == n and np.all(np.abs(counts - n / 4) < 4 * np.sqrt(n * 0.25 * 0.75))  # 4 sigma
     expected_obs = np.stack([ellipse_context(POOL_A[i], POOL_B[i]) for i in idx])
     np.testing.assert_allclose(np.asarray(states.obs), expected_obs, atol=1e-7)
     sub = slice(0, 12)
-    actions = jax.random.uniform(jax.random.PRNGKey(12), (12, 3), jnp.float32, -1.0, 1.0)
-    sub_states = jax.tree_util.tree_map(lambda x: x[sub], states)
+    actions = host_actions(12, 12)
+    sub_states = jax.tree_util.tree_map(lambda x: np.asarray(x)[sub], states)  # on the host
     out = jax.jit(jax.vmap(pool_env.step))(sub_states, actions)
     expected = ref_reward(np.asarray(actions), POOL_A[idx[sub]], POOL_B[idx[sub]])
     np.testing.assert_allclose(np.asarray(out.reward), expected, atol=2e-6)
@@ -220,11 +230,11 @@ def test_pool_reset_draws_tasks_uniformly_and_rewards_on_the_drawn_task(pool_env
 
 def _roll(wrapped, n_envs, n_steps, seed):
     """Step a batched wrapped env; per step the observation the action saw, the action, the reward."""
-    state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(seed), n_envs))
+    state = jax.jit(wrapped.reset)(host_keys(n_envs, seed))
     step = jax.jit(wrapped.step)
     rows = []
     for t in range(n_steps):
-        action = jax.random.uniform(jax.random.PRNGKey(100 + t), (n_envs, 3), jnp.float32, -1.0, 1.0)
+        action = host_actions(n_envs, 100 + t)
         nxt = step(state, action)
         rows.append((np.asarray(state.obs), np.asarray(action), np.asarray(nxt.reward), np.asarray(nxt.done)))
         state = nxt

@@ -67,7 +67,14 @@ def singles(ellipse, counted):
 
 
 def row(res, i):
-    return jax.tree_util.tree_map(lambda x: x[i], res)
+    """Row ``i`` of every array of ``res``, indexed on the host (NumPy: no program per shape)."""
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[i], res)
+
+
+# The exported-policy functions, jit-compiled once per input shape (eagerly, each of their ops
+# would compile on its own); the config is static (its activation picks the network).
+policy_action = jax.jit(ppo.policy_action, static_argnums=2)
+value = jax.jit(ppo.value, static_argnums=2)
 
 
 def assert_same_run(a, b):
@@ -89,11 +96,14 @@ def assert_same_run(a, b):
 
 def test_ellipse_within_2_percent_of_the_dense_grid(five, ellipse, optimum):
     assert five.n_evals == BUDGET and five.n_seeds == 5 and five.best_reward.dtype == jnp.float64
-    with jax.enable_x64(True):
-        for actions in (five.best_action, five.greedy_action):
-            rel_gap = (optimum - np.asarray(ellipse(actions))) / optimum
-            np.testing.assert_array_less(rel_gap, 0.02)
-        np.testing.assert_allclose(ellipse(five.greedy_action), five.greedy_reward, atol=1e-12)
+    # BEST's and GREEDY's actions re-evaluated by the problem itself in float64, in one call
+    # (ground_truth.score: the problem's reward under x64, jitted; its (10, 3) program is also the
+    # one that re-scores the converge test's ten ellipse seeds below)
+    r = ground_truth.score(ellipse, np.concatenate([five.best_action, five.greedy_action]))
+    for rewards in (r[:5], r[5:]):
+        rel_gap = (optimum - rewards) / optimum
+        np.testing.assert_array_less(rel_gap, 0.02)
+    np.testing.assert_allclose(r[5:], five.greedy_reward, atol=1e-12)
     # GREEDY is tanh of the policy mean: strictly inside the box
     assert np.all(np.abs(np.asarray(five.greedy_action)) < 1)
 
@@ -124,7 +134,7 @@ def test_value_net_learns_the_mean_reward_of_a_constant_reward(circle_runs):
     np.testing.assert_allclose(r, 1.0, rtol=0, atol=1e-6)  # the probe really is constant
     ctx = probe.task.context()
     for i in range(res.n_seeds):
-        v = float(ppo.value(row(res.extras, i), ctx))  # widths read off the parameters
+        v = float(value(row(res.extras, i), ctx, None))  # widths read off the parameters
         assert v == pytest.approx(1.0, abs=0.02)  # from V = 0 at initialisation
 
 
@@ -164,7 +174,7 @@ def test_a_sweep_row_is_the_run_with_that_rows_values(ellipse, singles):
                         clip_eps=[0.3, 0.2])
     chex.assert_shape(sw.best_reward, (2, 1))
     assert_same_run(row(sw, 1), singles[0])
-    assert not np.allclose(np.asarray(sw.rewards[0]), np.asarray(sw.rewards[1]))
+    assert not np.allclose(np.asarray(sw.rewards)[0], np.asarray(sw.rewards)[1])
 
 
 # ----------------------------------------------------------------------------------------------
@@ -173,15 +183,16 @@ def test_a_sweep_row_is_the_run_with_that_rows_values(ellipse, singles):
 
 def test_extras_give_the_greedy_policy_for_any_context(five, ellipse):
     cfg = ppo.PPOConfig(**CFG)
+    greedy = np.asarray(five.greedy_action)
     with jax.enable_x64(True):
         for i in range(five.n_seeds):
-            a = ppo.policy_action(row(five.extras, i), ellipse.task.context(), cfg)
-            np.testing.assert_allclose(a, five.greedy_action[i], atol=1e-12)
+            a = policy_action(row(five.extras, i), ellipse.task.context(), cfg)
+            np.testing.assert_allclose(a, greedy[i], atol=1e-12)
         # with the seed axis, and without the config (widths are read off the parameters)
         batch = jnp.stack([ellipse.task.context(), jm.Ellipse(0.3, 0.2).context()])
-        both = ppo.policy_action(five.extras, batch)
+        both = policy_action(five.extras, batch, None)
         chex.assert_shape(both, (5, 2, 3))
-        np.testing.assert_allclose(both[:, 0], five.greedy_action, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(both)[:, 0], greedy, atol=1e-12)
     # a single task: the context is fed as it is (no standardisation over a one-task "pool")
     np.testing.assert_array_equal(five.extras["obs_shift"], 0.0)
     np.testing.assert_array_equal(five.extras["obs_scale"], 1.0)
