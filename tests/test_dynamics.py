@@ -25,6 +25,28 @@ rnea_2r = jax.jit(dyn.inverse_dynamics_2r)
 mass_matrix = jax.jit(dyn.mass_matrix)
 gravity_torques = jax.jit(dyn.gravity_torques)
 timing = jax.jit(dyn.joint_trajectory)
+inertials = jax.jit(dyn.link_inertials)
+stats = jax.jit(dyn.torque_stats)
+
+PAD = 720  # batched per-state calls are padded to this many rows: one program per arm size and model layout
+
+
+def _pad(x):
+    x = np.asarray(x)
+    assert len(x) <= PAD
+    return np.concatenate([x, np.repeat(x[-1:], PAD - len(x), 0)])
+
+
+def rows(fn, lengths, *states, model, base=None):
+    """``fn(lengths, *states, model[, base])`` on ``k`` states ``(k, n)`` (and base angles, one
+    number or ``(k,)``), evaluated on the states padded to ``PAD`` rows: every call of one arm size
+    and model layout is the same compiled program. Rows are independent, so the first ``k`` are
+    those of the unpadded call."""
+    k = len(states[0])
+    args = [_pad(x) for x in states]
+    if base is not None:
+        args.append(_pad(np.broadcast_to(np.asarray(base, np.float64), (k,))))
+    return np.asarray(fn(lengths, *args[: len(states)], model, *args[len(states):]))[:k]
 
 
 def rod(rho, ro, ri, length):
@@ -78,28 +100,28 @@ def test_rnea_and_mass_matrix_match_pinocchio(x64, rng, n):
         pm = pinocchio_arm(lengths, *raw, base_angle=base)
         data = pm.createData()
         q, qd, qdd = (rng.uniform(-np.pi, np.pi, (6, n)), rng.normal(0, 3, (6, n)), rng.normal(0, 10, (6, n)))
-        ours = np.asarray(rnea(lengths, q, qd, qdd, model, base))
+        ours = rows(rnea, lengths, q, qd, qdd, model=model, base=base)
         ref = np.stack([pin.rnea(pm, data, *x) for x in zip(q, qd, qdd)])
         np.testing.assert_allclose(ours, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
-        mm = np.asarray(mass_matrix(lengths, q, model))
+        mm = rows(mass_matrix, lengths, q, model=model)
         for k in range(len(q)):
             c = pin.crba(pm, data, q[k])
             c = np.triu(c) + np.triu(c, 1).T
             np.testing.assert_allclose(mm[k], c, rtol=1e-9, atol=1e-12 * np.abs(c).max())
         np.testing.assert_allclose(mm, np.swapaxes(mm, -1, -2), atol=1e-14 * np.abs(mm).max())
-        grav = np.asarray(gravity_torques(lengths, q, model, base))
+        grav = rows(gravity_torques, lengths, q, model=model, base=base)
         ref_g = np.stack([pin.computeGeneralizedGravity(pm, data, x) for x in q])
         np.testing.assert_allclose(grav, ref_g, rtol=1e-9, atol=1e-12 + 1e-9 * np.abs(ref_g).max())
 
 
 def test_defaults_are_a_solid_aluminium_rod(x64):
     lengths = np.array([0.5, 0.3])
-    m, c, izz = dyn.link_inertials(lengths)
+    m, c, izz = (np.asarray(x) for x in inertials(lengths))
     m_ref, i_ref = rod(2700.0, 0.02, 0.0, lengths)
     np.testing.assert_allclose(m, m_ref, rtol=1e-14)
     np.testing.assert_allclose(c, lengths / 2, rtol=1e-14)
     np.testing.assert_allclose(izz, i_ref, rtol=1e-14)
-    assert float(dyn.gravity_torques(lengths, np.zeros(2))[0]) == 0.0  # no gravity by default
+    assert float(gravity_torques(lengths, np.zeros(2))[0]) == 0.0  # no gravity by default
 
 
 # --------------------------------------------------------------------------------------------
@@ -112,7 +134,7 @@ def test_2r_closed_form_equals_rnea(x64, rng):
         lengths, _, model = random_arm(rng, 2, g)
         q, qd, qdd = rng.uniform(-np.pi, np.pi, (64, 2)), rng.normal(0, 3, (64, 2)), rng.normal(0, 10, (64, 2))
         base = rng.uniform(-np.pi, np.pi, 64)
-        a = np.asarray(rnea(lengths, q, qd, qdd, model, base))
+        a = rows(rnea, lengths, q, qd, qdd, model=model, base=base)  # the Pinocchio test's program (n = 2)
         b = np.asarray(rnea_2r(lengths, q, qd, qdd, model, base))
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(a).max())
     with pytest.raises(ValueError, match="2 links"):
@@ -145,12 +167,12 @@ def test_uniform_circular_motion_by_hand(x64):
     tau2 = l1 * (m2 * l2 / 2 + payload * l2) * np.sin(q2) * omega**2
     q = np.stack([np.linspace(-np.pi, np.pi, 7), np.full(7, q2)], -1)
     qd = np.tile([omega, 0.0], (7, 1))
-    out = np.asarray(rnea(lengths, q, qd, np.zeros_like(q), model, 0.0))
+    out = rows(rnea, lengths, q, qd, np.zeros_like(q), model=model, base=0.0)
     np.testing.assert_allclose(out[:, 0], 0.0, atol=1e-13)
     np.testing.assert_allclose(out[:, 1], tau2, rtol=1e-13)
     # The same through the timing of the circle it traces (centred at the base).
     tr, tip = centred_circle(lengths, q2, 720, omega)
-    out = np.asarray(rnea(lengths, tr[1], tr[0].qd, tr[0].qdd, model, 0.0))
+    out = rows(rnea, lengths, tr[1], tr[0].qd, tr[0].qdd, model=model, base=0.0)
     np.testing.assert_allclose(out[:, 0], 0.0, atol=1e-9 * abs(tau2))
     np.testing.assert_allclose(out[:, 1], tau2, rtol=1e-9)
 
@@ -168,7 +190,7 @@ def centred_circle(lengths, q2, n, omega):
     a12 = q1 + q2
     tip = np.stack([lengths[0] * np.cos(q1) + lengths[1] * np.cos(a12), lengths[0] * np.sin(q1) + lengths[1] * np.sin(a12)], -1)
     radius = np.hypot(*tip[0])
-    return (timing(q, tip, speed=omega * radius), q), tip
+    return (timing(q, tip, speed=float(omega * radius)), q), tip  # a Python float, as the other timings' speeds
 
 
 def test_timing_of_a_circle_centred_at_the_base_is_exact(x64):
@@ -221,6 +243,13 @@ def sampled_ellipse(s, axes):
     return jax.vmap(ik_2r)(tip), tip
 
 
+def on_samples(fn, s, *args):
+    """``fn(s, *args)`` (one of the two above, each sample on its own) for the samples ``s`` ``(n,)``,
+    padded to ``PAD`` entries: one program for every ``n``. NumPy out."""
+    n = len(s)
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], fn(_pad(s), *args))
+
+
 @jax.jit
 def tip_speed(u, axes):
     """|p'(u)| of the ellipse at the parameters ``u`` (one program, not op-by-op)."""
@@ -228,16 +257,16 @@ def tip_speed(u, axes):
 
 
 def timing_errors(axes, v, n):
-    s = jnp.arange(n) / n
-    tr = timing(*sampled_ellipse(s, axes), speed=v)
-    qd, qdd = exact_timing(s, axes, v)
-    rel = lambda a, b: float(jnp.max(jnp.abs(a - b)) / jnp.max(jnp.abs(b)))  # noqa: E731
+    s = np.arange(n) / n
+    tr = timing(*on_samples(sampled_ellipse, s, axes), speed=v)
+    qd, qdd = on_samples(exact_timing, s, axes, v)
+    rel = lambda a, b: float(np.max(np.abs(np.asarray(a) - b)) / np.max(np.abs(b)))  # noqa: E731
     return tr, rel(tr.qd, qd), rel(tr.qdd, qdd)
 
 
 @pytest.mark.parametrize("axes", [(0.15, 0.15), (0.18, 0.09)], ids=["circle", "ellipse"])
 def test_timing_off_centre_matches_exact_derivatives_at_4th_order(x64, axes):
-    axes, v = jnp.asarray(axes), 0.5
+    axes, v = np.asarray(axes), 0.5
     _, e1_360, e2_360 = timing_errors(axes, v, 360)
     tr, e1, e2 = timing_errors(axes, v, 720)
     # measured: qd 3.6e-8 (circle) and 3.8e-8 (ellipse), qdd 6.0e-8 and 6.7e-8 of the peaks
@@ -247,7 +276,7 @@ def test_timing_off_centre_matches_exact_derivatives_at_4th_order(x64, axes):
     x, w = np.polynomial.legendre.leggauss(8)
     h = 1 / 720
     nodes = (np.arange(720)[:, None] + (x + 1) / 2) * h
-    speed = np.asarray(tip_speed(jnp.asarray(nodes.ravel()), axes))
+    speed = np.asarray(tip_speed(nodes.ravel(), axes))
     steps = (speed.reshape(720, 8) @ w) * h / 2 / v
     t_ref = np.concatenate([[0.0], np.cumsum(steps)[:-1]])
     np.testing.assert_allclose(tr.t, t_ref, atol=1e-10 * t_ref[-1])
@@ -259,11 +288,11 @@ def test_timing_in_float32_loses_accelerations_as_n_squared():
     qdd errors of 2.9e-4 (N = 180) and 4.5e-3 (N = 720) of the peak, qd 1.2e-5 and 3.2e-5."""
     errors = []
     for n in (180, 720):
-        with jax.enable_x64(True):
-            s = jnp.arange(n) / n
-            axes = jnp.array([0.18, 0.09])
-            q, tip = sampled_ellipse(s, axes)
-            qd, qdd = (np.asarray(x) for x in exact_timing(s, axes, 0.5))
+        with jax.enable_x64(True):  # the float64 path and its exact derivatives (the programs above)
+            s = np.arange(n) / n
+            axes = np.array([0.18, 0.09])
+            q, tip = on_samples(sampled_ellipse, s, axes)
+            qd, qdd = on_samples(exact_timing, s, axes, 0.5)
         tr = timing(np.asarray(q, np.float32), np.asarray(tip, np.float32), speed=0.5)
         assert tr.qd.dtype == jnp.float32
         tr = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64), tr)
@@ -319,48 +348,49 @@ def test_mass_model_validation_names_the_field():
 
 def test_vmap_over_models_and_float32(rng):
     lengths, q, qd, qdd = rng.uniform(0.1, 0.6, 3), *rng.normal(size=(3, 3))
-    models = dyn.MassModel(density=jnp.array([1000.0, 2700.0, 7800.0]), gravity=9.81, motor_mass=jnp.tile(jnp.array([0.0, 0.5, 0.2]), (3, 1)))
+    models = dyn.MassModel(density=np.array([1000.0, 2700.0, 7800.0]), gravity=9.81, motor_mass=np.tile([0.0, 0.5, 0.2], (3, 1)))
     axes = dyn.MassModel(density=0, outer_radius=None, inner_radius=None, motor_mass=0, payload=None, gravity=None)
     batched = jax.vmap(lambda m: rnea(lengths, q, qd, qdd, m, 0.0), in_axes=(axes,))(models)
     assert batched.dtype == jnp.float32 and batched.shape == (3, 3)
     # broadcasting of batched fields without vmap gives the same
     np.testing.assert_allclose(rnea(lengths, q, qd, qdd, models, 0.0), batched, rtol=1e-6)
-    with jax.enable_x64(True):
+    batched = np.asarray(batched)
+    with jax.enable_x64(True):  # each model on its own, in float64 (one compiled program for the three)
         for k, d in enumerate([1000.0, 2700.0, 7800.0]):
-            ref = dyn.inverse_dynamics(lengths, q, qd, qdd, dyn.MassModel(density=d, gravity=9.81, motor_mass=[0.0, 0.5, 0.2]))
-            np.testing.assert_allclose(batched[k], ref, rtol=2e-5, atol=1e-5 * float(jnp.max(jnp.abs(ref))))
+            model = dyn.MassModel(density=d, gravity=9.81, motor_mass=[0.0, 0.5, 0.2])
+            ref = np.asarray(rnea(lengths, q, qd, qdd, model))
+            np.testing.assert_allclose(batched[k], ref, rtol=2e-5, atol=1e-5 * np.max(np.abs(ref)))
 
 
 def test_torque_stats_by_hand():
-    tau = jnp.array([[1.0, -2.0], [-3.0, 0.5], [2.0, 1.0]])
-    qd = jnp.array([[0.5, 1.0], [1.0, -4.0], [-2.0, 0.0]])
-    dt = jnp.array([0.1, 0.2, 0.3])
-    st = dyn.torque_stats(tau, qd, dt)
+    tau = np.array([[1.0, -2.0], [-3.0, 0.5], [2.0, 1.0]], np.float32)
+    qd = np.array([[0.5, 1.0], [1.0, -4.0], [-2.0, 0.0]], np.float32)
+    dt = np.array([0.1, 0.2, 0.3], np.float32)
+    st = stats(tau, qd, dt)
     np.testing.assert_allclose(st.peak_torque, [3.0, 2.0])
     np.testing.assert_allclose(st.rms_torque, np.sqrt([(0.1 + 1.8 + 1.2) / 0.6, (0.4 + 0.05 + 0.3) / 0.6]), rtol=1e-6)
     np.testing.assert_allclose(st.peak_speed, [2.0, 4.0])
     np.testing.assert_allclose(st.energy, 0.1 * (0.5 + 2.0) + 0.2 * (3.0 + 2.0) + 0.3 * (4.0 + 0.0), rtol=1e-6)
-    batched = dyn.torque_stats(jnp.stack([tau, 2 * tau]), jnp.stack([qd, qd]), jnp.stack([dt, dt]))
+    batched = stats(np.stack([tau, 2 * tau]), np.stack([qd, qd]), np.stack([dt, dt]))
     np.testing.assert_allclose(batched.energy, [st.energy, 2 * st.energy], rtol=1e-6)
     with pytest.raises(ValueError, match="dt"):
         dyn.torque_stats(tau, qd, dt[:2])
 
 
 def test_net_work_over_a_cycle_is_zero_and_energy_is_not(x64):
-    s = jnp.arange(180) / 180
-    q, tip = sampled_ellipse(s, jnp.array([0.18, 0.09]))
-    tr = timing(q, tip, period=1.5)
+    q, tip = on_samples(sampled_ellipse, np.arange(180) / 180, np.array([0.18, 0.09]))
+    tr = jax.tree_util.tree_map(np.asarray, timing(q, tip, period=1.5))
     model = dyn.MassModel(motor_mass=1.0, payload=0.5, gravity=9.81)
-    tau = rnea(jnp.asarray(L2R), q, tr.qd, tr.qdd, model, 0.0)
-    net = float(jnp.sum(tau * tr.qd * tr.dt[:, None]))
-    energy = float(dyn.torque_stats(tau, tr.qd, tr.dt).energy)
+    tau = rows(rnea, np.asarray(L2R), q, tr.qd, tr.qdd, model=model, base=0.0)  # the circular-motion test's program
+    net = float(np.sum(tau * tr.qd * tr.dt[:, None]))
+    energy = float(stats(tau, tr.qd, tr.dt).energy)
     assert energy > 0.1 and abs(net) < 1e-5 * energy, (net, energy)
 
 
 def test_gradient_of_torque_criteria_matches_finite_differences(x64):
     """d/dL of a peak and an RMS torque and the energy along an ellipse tracked by a 2R arm (the
     IK, the timing and the dynamics all depend on L)."""
-    s = jnp.arange(64) / 64
+    s = np.arange(64) / 64
     model = dyn.MassModel(motor_mass=0.8, payload=0.5, gravity=9.81)
 
     def ik(lengths, p):
@@ -370,17 +400,22 @@ def test_gradient_of_torque_criteria_matches_finite_differences(x64):
         return jnp.stack([jnp.arctan2(p[1], p[0]) - jnp.arctan2(l2 * jnp.sin(t2), l1 + l2 * jnp.cos(t2)), t2])
 
     def criteria(lengths):
-        tip = jax.vmap(ellipse, (0, None))(s, jnp.array([0.18, 0.09]))
+        tip = jax.vmap(ellipse, (0, None))(s, np.array([0.18, 0.09]))
         q = jax.vmap(ik, (None, 0))(lengths, tip)
         tr = dyn.joint_trajectory(q, tip, period=2.0)
         st = dyn.torque_stats(dyn.inverse_dynamics(lengths, q, tr.qd, tr.qdd, model), tr.qd, tr.dt)
         return jnp.stack([st.peak_torque[0], st.rms_torque[1], st.energy])
 
-    lengths = jnp.asarray(L2R)
-    jac = np.asarray(jax.jit(jax.jacrev(criteria))(lengths))
-    f = jax.jit(criteria)
-    h = 1e-6
-    fd = np.stack([(f(lengths.at[i].add(h)) - f(lengths.at[i].add(-h))) / (2 * h) for i in range(2)], -1)
+    @jax.jit
+    def value_and_jacobian(lengths):  # reverse mode: one pullback per criterion (jax.jacrev's)
+        value, pullback = jax.vjp(criteria, lengths)
+        return value, jax.vmap(pullback)(jnp.eye(3))[0]
+
+    lengths = np.asarray(L2R)
+    jac = np.asarray(value_and_jacobian(lengths)[1])
+    h, e = 1e-6, np.eye(2)
+    f = lambda x: np.asarray(value_and_jacobian(x)[0])  # noqa: E731  (the criteria at x, from the same program)
+    fd = np.stack([(f(lengths + h * e[i]) - f(lengths - h * e[i])) / (2 * h) for i in range(2)], -1)
     assert np.all(np.isfinite(jac))
     np.testing.assert_allclose(jac, fd, rtol=1e-6, atol=1e-7 * np.abs(fd).max())
 
@@ -388,6 +423,14 @@ def test_gradient_of_torque_criteria_matches_finite_differences(x64):
 # --------------------------------------------------------------------------------------------
 # Dynamics terms of a problem, against Pinocchio along a spectrally differentiated path
 # --------------------------------------------------------------------------------------------
+
+
+@jax.jit
+def coverage_and_criteria(prob, design):
+    """The coverage and the criteria terms of one design (the space's design vector) of ``prob``:
+    only the terms these tests read, so that XLA drops the rest of the program."""
+    terms = prob.terms(prob.space.from_design(design))
+    return terms.coverage, terms.criteria
 
 
 def _spectral(q, order):
@@ -422,8 +465,8 @@ def test_problem_dynamics_terms_equal_pinocchio_along_the_path(x64):
                       dynamics=dyn.Dynamics(mass, period=period, torque_limit=(3.0, 1.0)))
     l1, l2 = 0.34, 0.21
     design = np.array([l1, l2, *base, turn, 0.0, 0.0])
-    terms = jax.jit(prob.terms)(space.from_design(jnp.asarray(design)))
-    assert float(terms.coverage) == 1.0
+    coverage, criteria = coverage_and_criteria(prob, design)
+    assert float(coverage) == 1.0
     # the path, its derivatives in s, and the time law at a constant speed v = perimeter / period
     s = np.arange(n) / n
     t = 2 * np.pi * s
@@ -458,7 +501,7 @@ def test_problem_dynamics_terms_equal_pinocchio_along_the_path(x64):
     expect["torque_excess"] = max(expect["peak_torque_1"] / 3.0 - 1, 0) + max(expect["peak_torque_2"] / 1.0 - 1, 0)
     assert expect["torque_excess"] > 0  # the limits bind
     for k, want in expect.items():
-        np.testing.assert_allclose(float(terms.criteria[k]), want, rtol=1e-6, err_msg=k)
+        np.testing.assert_allclose(float(criteria[k]), want, rtol=1e-6, err_msg=k)
 
 
 def test_nlink_dynamics_terms_equal_pinocchio_on_the_ik_postures(x64):
@@ -477,15 +520,15 @@ def test_nlink_dynamics_terms_equal_pinocchio_on_the_ik_postures(x64):
                          payload=raw[4], gravity=raw[5])
     prob = jm.arms.problem(jm.Circle(radius, center=center), n=3, n_points=n,
                            dynamics=dyn.Dynamics(mass, period=period))
-    terms = jax.jit(prob.terms)(prob.space.from_design(jnp.asarray(lengths)))
-    assert float(terms.coverage) == 1.0
-    pts = np.asarray(jm.Circle(radius, center=center).sample(n))
+    coverage, criteria = coverage_and_criteria(prob, lengths)
+    assert float(coverage) == 1.0
+    pts = np.asarray(jax.jit(lambda task: task.sample(n))(jm.Circle(radius, center=center)))
     r = np.linalg.norm(pts, axis=-1)
     cfg = IKConfig(segment=n)
-    targets = jnp.stack([jnp.asarray(r), jnp.zeros(n)], -1)
+    targets = np.stack([r, np.zeros(n)], -1)
     ik_path = jax.jit(_ik_path, static_argnums=3)  # one program for both cycles (eager: op by op)
-    q1 = ik_path(jnp.asarray(lengths), targets, default_posture(3), cfg)
-    q = np.array(ik_path(jnp.asarray(lengths), targets, q1[-1], cfg))
+    q1 = ik_path(lengths, targets, np.asarray(default_posture(3)), cfg)
+    q = np.array(ik_path(lengths, targets, np.asarray(q1)[-1], cfg))
     q[:, 0] += np.arctan2(pts[:, 1], pts[:, 0])  # the postures turned back onto the points
     q = np.unwrap(q, axis=0)
     sdot = np.full(n, 1.0 / period)  # a circle at uniform parameter: s advances at 1 / period
@@ -496,6 +539,6 @@ def test_nlink_dynamics_terms_equal_pinocchio_on_the_ik_postures(x64):
     tau = np.array([pin.rnea(model, data, q[k], qd[k], qdd[k]) for k in range(n)])
     for i in range(3):
         scale = np.abs(tau[:, i]).max()
-        np.testing.assert_allclose(float(terms.criteria[f"peak_torque_{i + 1}"]), scale, rtol=5e-4)
+        np.testing.assert_allclose(float(criteria[f"peak_torque_{i + 1}"]), scale, rtol=5e-4)
         rms = np.sqrt(np.mean(tau[:, i] ** 2))
-        np.testing.assert_allclose(float(terms.criteria[f"rms_torque_{i + 1}"]), rms, rtol=5e-4)
+        np.testing.assert_allclose(float(criteria[f"rms_torque_{i + 1}"]), rms, rtol=5e-4)

@@ -15,9 +15,9 @@ import pytest
 import jaxmorph as jm
 from jaxmorph.scene import Disc, Scene
 
-# one compiled program per problem structure
-rewards = jax.jit(lambda prob, a: prob(a))
-evaluate = jax.jit(lambda prob, a: (prob(a), prob.terms(a)))
+# Compilation is most of this module's time, and each program costs some on top of its size: the
+# float64 facts of every task below are one program (float64_facts), the float32 ones another
+# (float32_facts), and each test of tasks in problems or of batches compiles one or two more.
 sample = jax.jit(lambda task, n: task.sample(n), static_argnums=1)
 
 # a non-convex simple polygon (an L with a notch), away from the origin, and one around it
@@ -50,12 +50,38 @@ REGIONS = regions()
 NS = (1, 7, 50, 3000)
 
 
+CENTRED = (jm.DiscRegion(0.3), jm.AnnulusRegion(0.1, 0.3))  # the equal-area polar grid, 101 samples
+SHIFT = (0.05, -0.02)  # the centre of the shifted polylines (4000 samples)
+
+
+@jax.jit
+def _float64_facts(regions, centred, paths, shifted):
+    out = dict(regions=[([t.sample(n) for n in NS], t.band(), t.mean_sq_radius()) for t in regions],
+               centred=[(t.sample(101), t.mean_sq_radius()) for t in centred],
+               shifted=[(t.sample(4000), t.band(), t.mean_sq_radius()) for t in shifted])
+    open_path, closed_path = paths
+    out["paths"] = dict(open57=open_path.sample(57), closed57=closed_path.sample(57), closed50=closed_path.sample(50),
+                        closed_length=closed_path.length())
+    return out
+
+
 @functools.cache
-def facts(i):
-    """Samples (for each of NS), band and E[r^2] of REGIONS[i] in float64: one compiled program."""
+def float64_facts():
+    """In float64, in one compiled program (NumPy out): ``regions``: for each of REGIONS its samples
+    (for each of NS), band and E[r^2]; ``centred``: samples (101) and E[r^2] of CENTRED;
+    ``paths``: of Polyline(PATH) open and closed, 57 samples, the closed one's 50 samples and its
+    length; ``shifted``: samples (4000), band and E[r^2] of Polyline(PATH, center=SHIFT), open and
+    closed."""
     with jax.enable_x64(True):
-        out = jax.jit(lambda t: ([t.sample(n) for n in NS], t.band(), t.mean_sq_radius()))(REGIONS[i][0])
+        paths = (jm.Polyline(PATH), jm.Polyline(PATH, closed=True))
+        shifted = tuple(jm.Polyline(PATH, closed=closed, center=SHIFT) for closed in (False, True))
+        out = _float64_facts([r[0] for r in REGIONS], CENTRED, paths, shifted)
         return jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64), out)
+
+
+def facts(i):
+    """Samples (for each of NS), band and E[r^2] of REGIONS[i] in float64."""
+    return float64_facts()["regions"][i]
 
 
 def vertices_of(task):
@@ -132,8 +158,20 @@ def test_exact_counts_and_every_sample_inside():
             assert len(np.unique(pts.round(12), axis=0)) == n, task  # n distinct points
 
 
+@functools.cache
+def float32_facts():
+    """In float32 (the default), in one compiled program: the 16 samples of a centred rectangle and
+    the bands of tasks with the origin inside or outside (test_band_is_the_radial_extent)."""
+    tasks = dict(disc=jm.DiscRegion(0.3, center=(0.1, 0.0)), hole=jm.AnnulusRegion(0.2, 0.3, center=(0.05, 0.0)),
+                 annulus=jm.AnnulusRegion(0.2, 0.3, center=(0.5, 0.0)), polygon=jm.PolygonRegion(AROUND))
+    with jax.enable_x64(False):
+        out = jax.jit(lambda rect, tasks: (rect.sample(16), {k: t.band() for k, t in tasks.items()}))(
+            jm.RectangleRegion(0.4, 0.2), tasks)
+        return jax.tree_util.tree_map(np.asarray, out)
+
+
 def test_grid_of_a_square_number_is_the_regular_grid():
-    pts = np.asarray(jm.RectangleRegion(0.4, 0.2).sample(16))
+    pts = float32_facts()[0]  # RectangleRegion(0.4, 0.2).sample(16)
     xs, ys = np.unique(pts[:, 0].round(12)), np.unique(pts[:, 1].round(12))
     np.testing.assert_allclose(xs, -0.2 + 0.1 * (np.arange(4) + 0.5), atol=1e-7)
     np.testing.assert_allclose(ys, -0.1 + 0.05 * (np.arange(4) + 0.5), atol=1e-7)
@@ -148,10 +186,11 @@ def test_band_is_the_radial_extent():
         ref_lo = 0.0 if inside(np.zeros((1, 2)))[0] else r.min()
         assert abs(lo - ref_lo) < 1e-9 and abs(hi - r.max()) < 1e-9, (task, (lo, hi), (ref_lo, r.max()))
     # the origin inside the disc, the annulus hole, the rectangle and the polygon (min 0), and outside
-    assert float(jm.DiscRegion(0.3, center=(0.1, 0.0)).band()[0]) == 0
-    np.testing.assert_allclose(jm.AnnulusRegion(0.2, 0.3, center=(0.05, 0.0)).band(), (0.15, 0.35), atol=1e-7)
-    np.testing.assert_allclose(jm.AnnulusRegion(0.2, 0.3, center=(0.5, 0.0)).band(), (0.2, 0.8), atol=1e-7)
-    assert float(jm.PolygonRegion(AROUND).band()[0]) == 0
+    bands = float32_facts()[1]
+    assert float(bands["disc"][0]) == 0  # DiscRegion(0.3, center=(0.1, 0.0))
+    np.testing.assert_allclose(bands["hole"], (0.15, 0.35), atol=1e-7)  # AnnulusRegion(0.2, 0.3, center=(0.05, 0.0))
+    np.testing.assert_allclose(bands["annulus"], (0.2, 0.8), atol=1e-7)  # AnnulusRegion(0.2, 0.3, center=(0.5, 0.0))
+    assert float(bands["polygon"][0]) == 0  # PolygonRegion(AROUND)
 
 
 def test_mean_sq_radius_closed_forms_and_quadrature():
@@ -174,11 +213,9 @@ def test_sampled_mean_converges_to_the_area_mean():
         errs = [abs(np.mean(np.sum(samples[NS.index(n)] ** 2, -1)) - m) / m for n in (50, 3000)]
         # (a polygon's strip grid: second order in the strip height times its edges' slope dx/dy)
         assert errs[1] < 1e-2 and errs[1] < errs[0] + 1e-12, (task, errs)
-    # the equal-area polar grid integrates r^2 exactly on a centred disc and annulus
-    with jax.enable_x64(True):
-        for task in (jm.DiscRegion(0.3), jm.AnnulusRegion(0.1, 0.3)):
-            r2 = np.sum(np.asarray(task.sample(101)) ** 2, -1)
-            assert abs(np.mean(r2) - float(task.mean_sq_radius())) < 1e-13
+    # the equal-area polar grid integrates r^2 exactly on a centred disc and annulus (CENTRED, float64)
+    for pts, m in float64_facts()["centred"]:
+        assert abs(np.mean(np.sum(pts**2, -1)) - float(m)) < 1e-13
 
 
 # ----------------------------------------------------------------------------------------------
@@ -204,23 +241,20 @@ def arc_positions(pts, chain):
 
 def test_polyline_equal_arc_length_steps():
     v = np.array(PATH)
-    with jax.enable_x64(True):
-        open_pts = np.asarray(sample(jm.Polyline(v), 57))
-        closed_pts = np.asarray(sample(jm.Polyline(v, closed=True), 57))
+    paths = float64_facts()["paths"]  # Polyline(PATH) and Polyline(PATH, closed=True), float64
+    open_pts, closed_pts = paths["open57"], paths["closed57"]
     s, total = arc_positions(open_pts, v)
     assert len(s) == 57 and np.all(open_pts[0] == v[0]) and np.all(open_pts[-1] == v[-1])
     np.testing.assert_allclose(np.diff(s), total / 56, rtol=0, atol=1e-12)
     s, perim = arc_positions(closed_pts, np.concatenate([v, v[:1]]))
     assert len(s) == 57 and np.all(closed_pts[0] == v[0])
     np.testing.assert_allclose(np.diff(np.concatenate([s, [perim]])), perim / 57, rtol=0, atol=1e-12)
-    with jax.enable_x64(True):
-        assert abs(float(jm.Polyline(v, closed=True).length()) - perim) < 1e-12
+    assert abs(float(paths["closed_length"]) - perim) < 1e-12
 
 
 @pytest.mark.parametrize("closed", [False, True])
 def test_polyline_band_and_mean_sq_radius(closed):
-    v = np.array(PATH) + [0.05, -0.02]
-    task = jm.Polyline(PATH, closed=closed, center=(0.05, -0.02))
+    v = np.array(PATH) + SHIFT  # Polyline(PATH, closed=closed, center=SHIFT)
     chain = np.concatenate([v, v[:1]]) if closed else v
     dense = edge_points(chain[:-1], chain[1:], 200_000)
     r = np.linalg.norm(dense, axis=-1)
@@ -228,10 +262,8 @@ def test_polyline_band_and_mean_sq_radius(closed):
     g, wg = np.polynomial.legendre.leggauss(2)  # exact for the quadratic |p(t)|^2
     quad = sum(l * np.sum(wg / 2 * np.sum((a + ((g + 1) / 2)[:, None] * (b - a)) ** 2, -1))
                for a, b, l in zip(chain[:-1], chain[1:], seg)) / seg.sum()
-    with jax.enable_x64(True):
-        lo, hi = (float(x) for x in task.band())
-        m = float(task.mean_sq_radius())
-        pts = np.asarray(sample(task, 4000))
+    pts, (lo, hi), m = float64_facts()["shifted"][int(closed)]  # float64
+    lo, hi, m = float(lo), float(hi), float(m)
     assert abs(lo - r.min()) < 1e-9 and abs(hi - r.max()) < 1e-12
     assert abs(m - quad) < 1e-12
     assert abs(np.mean(np.sum(pts**2, -1)) - m) < 1e-3 * m
@@ -241,64 +273,84 @@ def test_polyline_band_and_mean_sq_radius(closed):
 # Weighted points
 
 
+def points_facts(design, task):
+    """Every reward kind of ``design`` on a Points ``task`` (the public ``jm.reward``; ``"default"``:
+    its default kind), its band, E[r^2] and its squared radii with multiplicities."""
+    kinds = {kind: jm.reward(design, task, kind) for kind in jm.REWARD_KINDS}
+    kinds["default"] = jm.reward(design, task)
+    return kinds, task.band(), task.mean_sq_radius(), task.radii_sq()
+
+
+@jax.jit
+def _weights_facts(design, tasks, actions, problems):
+    """points_facts of each task and the rewards of each problem at the actions, in one program."""
+    return [points_facts(design, t) for t in tasks], [prob(actions) for prob in problems]
+
+
 def test_weights_equal_repeated_points():
     xy = np.array([[0.3, 0.1], [0.1, 0.45], [-0.2, -0.25]])
     weighted = jm.Points(xy, weights=[1.0, 2.0, 3.0])
     repeated = jm.Points(np.repeat(xy, [1, 2, 3], axis=0))
+    dropped = jm.Points(xy, weights=[1.0, 0.0, 1.0])  # a zero weight drops the point
     design = np.random.default_rng(0).uniform([0.05, 0.05, -1], [0.6, 0.6, 1], (64, 3))
-    for kind in jm.REWARD_KINDS:
-        np.testing.assert_allclose(jm.reward(design, weighted, kind), jm.reward(design, repeated, kind),
-                                   rtol=1e-6, atol=1e-6, err_msg=kind)
-    np.testing.assert_allclose(weighted.band(), repeated.band())
-    np.testing.assert_allclose(weighted.mean_sq_radius(), repeated.mean_sq_radius(), rtol=1e-6)
-    r2, w = weighted.radii_sq()
-    np.testing.assert_allclose(w, [0.5, 1.0, 1.5])
-    # a zero weight drops the point: from the band as well
-    dropped = jm.Points(xy, weights=[1.0, 0.0, 1.0])
-    np.testing.assert_allclose(jm.reward(design, dropped), jm.reward(design, jm.Points(xy[[0, 2]])), rtol=1e-6,
-                               atol=1e-6)
     # ArmSpace, fast path (base at the origin) and general path (a fixed base elsewhere)
     actions = np.random.default_rng(1).uniform(-1, 1, (32, 2))
-    for base in ((0.0, 0.0), (0.05, -0.02)):
-        space = jm.ArmSpace(base=base)
-        a = rewards(jm.Problem(weighted, space), actions)
-        b = rewards(jm.Problem(repeated, space), actions)
-        np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-6, err_msg=str(base))
+    bases = ((0.0, 0.0), (0.05, -0.02))
+    problems = [jm.Problem(task, jm.ArmSpace(base=base)) for base in bases for task in (weighted, repeated)]
+    facts, rewards = _weights_facts(design, (weighted, repeated, dropped, jm.Points(xy[[0, 2]])), actions, problems)
+    (r_w, band_w, msr_w, (r2, w)), (r_r, band_r, msr_r, _), dropped_facts, kept_facts = facts
+    for kind in jm.REWARD_KINDS:
+        np.testing.assert_allclose(r_w[kind], r_r[kind], rtol=1e-6, atol=1e-6, err_msg=kind)
+    np.testing.assert_allclose(band_w, band_r)
+    np.testing.assert_allclose(msr_w, msr_r, rtol=1e-6)
+    np.testing.assert_allclose(w, [0.5, 1.0, 1.5])
+    # a zero weight drops the point: from the band as well
+    np.testing.assert_allclose(dropped_facts[0]["default"], kept_facts[0]["default"], rtol=1e-6, atol=1e-6)
+    for i, base in enumerate(bases):
+        np.testing.assert_allclose(rewards[2 * i], rewards[2 * i + 1], rtol=1e-6, atol=1e-6, err_msg=str(base))
 
 
 # ----------------------------------------------------------------------------------------------
 # In problems
 
 
+@jax.jit
+def _cell_facts(design, task, problems, actions, free_base, free_actions):
+    """In one program: the coverage of the reward terms of ``design`` on ``task`` (50 samples); the
+    rewards, the coverage and the designs of ``actions`` for each problem (only what the test
+    reads: XLA drops the rest); the rewards of ``free_base`` at ``free_actions``."""
+    cells = [(prob(actions), prob.terms(actions).coverage, prob.space.to_design(actions)) for prob in problems]
+    return jm.reward_terms(design, task, n_points=50).coverage, cells, free_base(free_actions)
+
+
 def test_regions_in_the_reward_and_in_a_cell():
     task = REGIONS[3][0]  # the notched polygon, grid
     design = np.array([[0.3, 0.25, 0.0], [0.4, 0.1, 0.0], [0.2, 0.2, 0.0]])
-    terms = jm.reward_terms(design, task, n_points=50)
-    r = np.linalg.norm(facts(3)[0][NS.index(50)], axis=-1)
-    l1, l2 = design[:, :1], design[:, 1:2]
-    np.testing.assert_allclose(terms.coverage, np.mean((r >= np.abs(l1 - l2)) & (r <= l1 + l2), -1), atol=1e-7)
     # a cell: no limits, a post far away (the general path); coverage is the share of reachable samples
     far = Scene((Disc(center=(10.0, 10.0), radius=0.1),))
-    with jax.enable_x64(True):
-        path = jm.Polyline(PATH, closed=True)
-        path_samples = np.asarray(sample(path, 50))
-    for task, pts in ((REGIONS[0][0], facts(0)[0][NS.index(50)]), (REGIONS[8][0], facts(8)[0][NS.index(50)]),
-                      (path, path_samples)):
-        prob = jm.Problem(task, jm.ArmSpace(scene=far), n_points=50)
-        assert not prob.space.fast_path
-        actions = np.random.default_rng(2).uniform(-1, 1, (16, 2))
-        values, t = evaluate(prob, actions)
-        assert np.all(np.isfinite(values))
-        d = np.asarray(prob.space.to_design(actions), np.float64)
+    path = jm.Polyline(PATH, closed=True)
+    cases = ((REGIONS[0][0], facts(0)[0][NS.index(50)]), (REGIONS[8][0], facts(8)[0][NS.index(50)]),
+             (path, float64_facts()["paths"]["closed50"]))  # (task, its 50 samples in float64)
+    problems = [jm.Problem(t, jm.ArmSpace(scene=far), n_points=50) for t, _ in cases]
+    assert not any(prob.space.fast_path for prob in problems)
+    actions = np.random.default_rng(2).uniform(-1, 1, (16, 2))
+    # a free base: the region is shifted to each design's base
+    free_base = jm.Problem(REGIONS[3][0], jm.ArmSpace(base=((-0.2, 0.2), (-0.2, 0.2))), n_points=50)
+    coverage, cells, free_rewards = _cell_facts(design, task, problems, actions, free_base,
+                                                np.random.default_rng(3).uniform(-1, 1, (8, 4)))
+    r = np.linalg.norm(facts(3)[0][NS.index(50)], axis=-1)
+    l1, l2 = design[:, :1], design[:, 1:2]
+    np.testing.assert_allclose(coverage, np.mean((r >= np.abs(l1 - l2)) & (r <= l1 + l2), -1), atol=1e-7)
+    for (task, pts), (values, coverage, d) in zip(cases, cells):
+        assert np.all(np.isfinite(np.asarray(values)))
+        d = np.asarray(d, np.float64)
         r = np.linalg.norm(pts, axis=-1)
         lo, hi = np.abs(d[:, :1] - d[:, 1:2]), d[:, :1] + d[:, 1:2]
         reach = (r >= lo) & (r <= hi)
         near = (np.abs(r - lo) < 1e-5) | (np.abs(r - hi) < 1e-5)  # float32 samples may fall either side
         assert reach.mean() not in (0.0, 1.0)
-        assert np.all(np.abs(np.asarray(t.coverage) - reach.mean(-1)) <= near.mean(-1) + 1e-6), task
-    # a free base: the region is shifted to each design's base
-    prob = jm.Problem(REGIONS[3][0], jm.ArmSpace(base=((-0.2, 0.2), (-0.2, 0.2))), n_points=50)
-    assert np.all(np.isfinite(rewards(prob, np.random.default_rng(3).uniform(-1, 1, (8, 4)))))
+        assert np.all(np.abs(np.asarray(coverage) - reach.mean(-1)) <= near.mean(-1) + 1e-6), task
+    assert np.all(np.isfinite(np.asarray(free_rewards)))
 
 
 def test_problem_files():
@@ -367,11 +419,12 @@ def test_pytree_and_batches():
     assert disc.batch_shape == (2,) and sample(disc, 10).shape == (2, 10, 2)
     poly = jm.PolygonRegion(np.stack([np.array(NOTCHED), np.array(NOTCHED) * 0.5]))
     assert poly.batch_shape == (2,)
-    np.testing.assert_allclose(poly.mean_sq_radius()[1], 0.25 * poly.mean_sq_radius()[0], rtol=1e-6)
     moved = poly.replace(center=jnp.array([0.1, 0.2]))
-    both = jax.jit(lambda a, b: (a.sample(12), b.sample(12)))(poly, moved)
+    *both, msr = jax.jit(lambda a, b: (a.sample(12), b.sample(12), a.mean_sq_radius()))(poly, moved)
+    np.testing.assert_allclose(msr[1], 0.25 * msr[0], rtol=1e-6)
+    both = [np.asarray(x) for x in both]
     assert both[0].shape == (2, 12, 2)
-    np.testing.assert_allclose(both[1], both[0] + jnp.array([0.1, 0.2]), atol=1e-6)
+    np.testing.assert_allclose(both[1], both[0] + np.array([0.1, 0.2]), atol=1e-6)
     np.testing.assert_allclose(both[0][1], 0.5 * both[0][0], atol=1e-6)  # the strip grid scales with the polygon
     leaves, tree = jax.tree_util.tree_flatten(jm.AnnulusRegion(0.1, 0.2, sampling="halton"))
     assert len(leaves) == 2 and jax.tree_util.tree_unflatten(tree, leaves).sampling == "halton"

@@ -23,11 +23,17 @@ from scipy.stats import norm
 import jaxmorph as jm
 from jaxmorph import ground_truth
 from jaxmorph.cell import ArmSpace
-from jaxmorph.reward import reward_from_terms
 from jaxmorph.robust import RobustProblem, Tolerances, parameter_names, robust_terms, sensitivity
 
 rewards = jax.jit(lambda prob, a: prob(a))
-terms_of = jax.jit(lambda prob, a: prob.terms(a))
+# the rewards of several problems at the same actions, in one program (what they share is computed once)
+rewards_of_each = jax.jit(lambda probs, a: [prob(a) for prob in probs])
+# the rewards of designs (the space's design vectors), through their actions
+rewards_of_designs = jax.jit(lambda prob, d: prob(prob.space.from_design(d)))
+# the terms and the reward of a design, through its action
+terms_of_design = jax.jit(lambda prob, d: (prob.terms(prob.space.from_design(d)), prob(prob.space.from_design(d))))
+_from_design = jax.jit(lambda space, d: space.from_design(d))
+built = jax.jit(lambda rp, d: rp.built(d))
 
 
 def ellipse(n_points=60, **kw):
@@ -36,7 +42,7 @@ def ellipse(n_points=60, **kw):
 
 def action_of(problem, design):
     with jax.enable_x64(True):
-        return np.asarray(problem.space.from_design(jnp.asarray(np.asarray(design, np.float64))), np.float64)
+        return np.asarray(_from_design(problem.space, np.asarray(design, np.float64)), np.float64)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -81,10 +87,11 @@ def test_tiny_tolerance_recovers_the_nominal_rewards_and_optimum():
     rp = RobustProblem(prob, Tolerances(lengths=1e-10), n_samples=2)
     acts = np.random.default_rng(0).uniform(-0.9, 0.9, (16, 3))
     with jax.enable_x64(True):
-        a = jnp.asarray(acts)
-        np.testing.assert_allclose(np.asarray(rewards(rp, a)), np.asarray(rewards(prob, a)), rtol=0, atol=1e-8)
-    gt_nom = ground_truth.optimum(prob, resolution=101, x64=True)
-    gt_rob = ground_truth.optimum(rp, resolution=101, x64=True)
+        robust, nominal = rewards_of_each((rp, prob), jnp.asarray(acts))
+        np.testing.assert_allclose(np.asarray(robust), np.asarray(nominal), rtol=0, atol=1e-8)
+    # a 17 x 17 initial grid, the size of the refinement windows: one compiled block shape per problem
+    gt_nom = ground_truth.optimum(prob, resolution=17, x64=True)
+    gt_rob = ground_truth.optimum(rp, resolution=17, x64=True)
     assert gt_rob.reward == pytest.approx(gt_nom.reward, abs=1e-8)
     np.testing.assert_allclose(gt_rob.design, gt_nom.design, atol=1e-6)
 
@@ -108,7 +115,7 @@ def test_quadrature_integrates_polynomials_of_the_parameters_exactly_to_its_degr
     mu, s = np.array([0.3, 0.15]), np.array([0.02, 0.01])
     rp = RobustProblem(ellipse(), Tolerances(lengths=s), method="quadrature", nodes=3)  # degree 5 per parameter
     with jax.enable_x64(True):
-        arms, w = rp.built(jnp.asarray([mu[0], mu[1], 1.0]))
+        arms, w = built(rp, np.array([mu[0], mu[1], 1.0]))
     x, y, w = np.asarray(arms[:, 0]), np.asarray(arms[:, 1]), np.asarray(w)
     assert np.all(np.asarray(arms[:, 2]) == 1.0)  # theta2 untouched
 
@@ -128,29 +135,35 @@ def test_quadrature_integrates_polynomials_of_the_parameters_exactly_to_its_degr
 # CVaR and worst against NumPy
 
 
-@pytest.mark.parametrize("alpha", [0.1, 0.13])
-def test_cvar_and_worst_agree_with_numpy_on_independently_perturbed_designs(alpha):
+def test_cvar_and_worst_agree_with_numpy_on_independently_perturbed_designs():
     prob = ellipse(60)
     n, seed, sig = 200, 7, np.array([6e-3, 4e-3])
     mu = np.array([0.33, 0.10, 0.5])
     z = np.random.default_rng(seed).standard_normal((n, 2))  # the documented draws
     designs = np.tile(mu, (n, 1))
     designs[:, :2] += z * sig
+    alphas = (0.1, 0.13)
     with jax.enable_x64(True):
-        r = np.asarray(rewards(prob, prob.space.from_design(jnp.asarray(designs))), np.float64)
+        r = np.asarray(rewards_of_designs(prob, designs), np.float64)
         a = jnp.asarray(action_of(prob, mu))
-        got = {s: float(rewards(RobustProblem(prob, Tolerances(lengths=sig), statistic=s, alpha=alpha, n_samples=n,
-                                              seed=seed), a)) for s in ("mean", "cvar", "worst")}
-    # lower-tail CVaR, Rockafellar-Uryasev: max over t of t - E[(t - r)+] / alpha (attained at a sample)
-    cvar = max(t - np.mean(np.maximum(t - r, 0)) / alpha for t in r)
-    assert got["mean"] == pytest.approx(np.mean(r), abs=1e-12)
-    assert got["cvar"] == pytest.approx(cvar, abs=1e-12)
-    assert got["worst"] == pytest.approx(np.min(r), abs=1e-12)
-    if alpha == 0.1:
-        assert got["cvar"] == pytest.approx(np.mean(np.sort(r)[:20]), abs=1e-12)
-    rep = robust_terms(mu, RobustProblem(prob, Tolerances(lengths=sig), alpha=alpha, n_samples=n, seed=seed), of="design")
-    assert rep["cvar"] == pytest.approx(cvar, abs=1e-12) and rep["worst"] == pytest.approx(np.min(r), abs=1e-12)
-    assert rep["mean_se"] == pytest.approx(np.std(r, ddof=1) / math.sqrt(n))
+        # every statistic of both alphas in one program (the built arms' rewards are computed once)
+        rps = {(s, alpha): RobustProblem(prob, Tolerances(lengths=sig), statistic=s, alpha=alpha, n_samples=n,
+                                         seed=seed) for alpha in alphas for s in ("mean", "cvar", "worst")}
+        values = rewards_of_each(tuple(rps.values()), a)
+        stats = {key: float(v) for key, v in zip(rps, values)}
+    for alpha in alphas:
+        got = {s: stats[s, alpha] for s in ("mean", "cvar", "worst")}
+        # lower-tail CVaR, Rockafellar-Uryasev: max over t of t - E[(t - r)+] / alpha (attained at a sample)
+        cvar = max(t - np.mean(np.maximum(t - r, 0)) / alpha for t in r)
+        assert got["mean"] == pytest.approx(np.mean(r), abs=1e-12)
+        assert got["cvar"] == pytest.approx(cvar, abs=1e-12)
+        assert got["worst"] == pytest.approx(np.min(r), abs=1e-12)
+        if alpha == 0.1:
+            assert got["cvar"] == pytest.approx(np.mean(np.sort(r)[:20]), abs=1e-12)
+        rep = robust_terms(mu, RobustProblem(prob, Tolerances(lengths=sig), alpha=alpha, n_samples=n, seed=seed),
+                           of="design")
+        assert rep["cvar"] == pytest.approx(cvar, abs=1e-12) and rep["worst"] == pytest.approx(np.min(r), abs=1e-12)
+        assert rep["mean_se"] == pytest.approx(np.std(r, ddof=1) / math.sqrt(n))
 
 
 def test_an_invalid_built_arm_is_the_worst_outcome():
@@ -165,10 +178,10 @@ def test_an_invalid_built_arm_is_the_worst_outcome():
 # Sensitivity against finite differences
 
 
-def _flat(t, kind):
+def _flat(t, reward):
     out = {k: float(v) for k, v in t._asdict().items() if k != "criteria"}
     out.update({k: float(v) for k, v in t.criteria.items()})
-    out["reward"] = float(reward_from_terms(t, kind))
+    out["reward"] = float(reward)
     return out
 
 
@@ -181,7 +194,7 @@ def _central_differences(problem, design, step=1e-6):
             hi, lo = np.array(design, np.float64), np.array(design, np.float64)
             hi[i] += step
             lo[i] -= step
-            fh, fl = (_flat(terms_of(problem, jnp.asarray(action_of(problem, d))), problem.kind) for d in (hi, lo))
+            fh, fl = (_flat(*terms_of_design(problem, d)) for d in (hi, lo))
             for term in fh:
                 out.setdefault(term, {})[name] = (fh[term] - fl[term]) / (2 * step)
     return out
