@@ -123,17 +123,21 @@ def _cache_command(args) -> int:
 
 
 def _optimize(method: str, problem, seeds, budget, x64: bool, preset: str | None = None):
-    """``method`` on ``problem`` over ``seeds`` in one compiled call: the result and its seconds."""
+    """``method`` on ``problem`` over ``seeds`` in one compiled call: the result and its seconds.
+    GREEDY is not scored (``Result.greedy_reward`` is NaN): the commands score the designs they
+    print in float64 themselves, and the float32 score would compile the reward once more."""
     import jax
 
     import jaxmorph as jm
+    from jaxmorph.methods import core, registry
 
     if method not in jm.available():
         _die(f"unknown method {method!r}; accepted: {', '.join(jm.available())}")
     t0 = time.perf_counter()
     try:
         with jax.enable_x64(x64):
-            res = jm.optimize(method, problem, seeds=seeds, budget=budget, preset=preset)
+            m = registry.get_method(method, preset=preset)
+            res = core.solve_seeds(m, problem, core.keys_from_seeds(seeds), budget, score_greedy=False)
             jax.block_until_ready(res)
     except (ValueError, TypeError) as exc:
         _die(str(exc))

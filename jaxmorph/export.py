@@ -947,7 +947,8 @@ def simulate(design, problem, mass=None, n_points: int | None = None, period: fl
             timing = dict(period=dyn.period, speed=dyn.speed) if dyn is not None else dict(period=2.0, speed=None)
         traj = _jit(joint_trajectory, ())(jnp.asarray(q), jnp.asarray(points), timing["speed"], timing["period"])
         t_k, qd_k, qdd_k = (np.asarray(x, np.float64) for x in (traj.t, traj.qd, traj.qdd))
-        tau_k = np.asarray(inverse_dynamics(arm.lengths, q + arm.offsets, qd_k, qdd_k, model, arm.base_angle), np.float64)
+        tau_k = np.asarray(_jit(inverse_dynamics, ())(jnp.asarray(arm.lengths), jnp.asarray(q + arm.offsets), traj.qd,
+                                                      traj.qdd, model, jnp.asarray(arm.base_angle)), np.float64)
     cycle = float(np.sum(np.asarray(traj.dt)))
     # one more knot closes the cycle (a joint that turns a full revolution comes back a turn on)
     wrap = (q[0] - q[-1] + np.pi) % (2 * np.pi) - np.pi

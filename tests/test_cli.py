@@ -65,6 +65,29 @@ def test_optimize_prints_designs_beside_the_optimum_and_the_gap(capsys):
     assert "jax " in out
 
 
+def test_a_design_above_the_ground_truth_becomes_the_reference_with_a_note(monkeypatch, capsys):
+    # a ground truth 1e-3 below the true optimum (as a grid search that missed a narrow peak would
+    # give): CMA-ES's designs beat it, so the gaps are to the best of them, none negative
+    true_gt, how = cli._timed_optimum(jm.problems.paper("ellipse"))
+    low = true_gt._replace(reward=true_gt.reward - 1e-3)
+    monkeypatch.setattr(cli, "_timed_optimum", lambda problem: (low, how))
+    assert cli.main(["optimize", "--method", "cmaes", "--problem", "ellipse", "--seeds", "1", "2"]) == 0
+    out = capsys.readouterr().out
+    rows = [list(map(float, ln.split()[3:7])) for ln in out.splitlines() if re.match(r"^\s+[12]\s", ln)]
+    assert len(rows) == 2
+    scores = [v for best, _, greedy, _ in rows for v in (best, greedy)]
+    reference = max(scores)
+    assert reference > low.reward
+    for best, gap, greedy, ggap in rows:
+        # printed to 6 decimals (rewards) and 3 digits (gaps)
+        assert gap == pytest.approx(reference - best, rel=1e-2, abs=1.1e-6)
+        assert ggap == pytest.approx(reference - greedy, rel=1e-2, abs=1.1e-6)
+        assert gap >= 0 and ggap >= 0
+    assert min(min(r[1], r[3]) for r in rows) == 0.0
+    note = re.search(r"a returned design scores ([0-9.e+-]+) above the ground truth", out)
+    assert note is not None and float(note.group(1)) == pytest.approx(reference - low.reward, rel=0.06)
+
+
 def test_bad_flags_exit_2_with_one_line(capsys):
     with pytest.raises(SystemExit) as exc:
         cli.main(["optimize", "--method", "nope"])

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import jaxmorph as jm
-from jaxmorph.methods import core
+from jaxmorph.methods import core, registry
 
 
 @pytest.fixture(scope="module")
@@ -104,6 +104,21 @@ def test_loop_compiles_once(ellipse):
     jm.optimize("random", jm.problems.paper("ellipse").replace(task=jm.Ellipse(0.35, 0.2), name="ellipse"),
                 seeds=(1, 2), budget=BUDGET)
     assert core._solve_seeds_jit._cache_size() == before
+
+
+def test_greedy_is_scored_by_one_program_for_every_method_or_left_to_the_caller(ellipse):
+    keys = core.keys_from_seeds((11, 12))
+    cmaes = core.solve_seeds(registry.get_method("cmaes"), ellipse, keys, budget=60)
+    size = core._score_greedy._cache_size()
+    pso = core.solve_seeds(registry.get_method("pso"), ellipse, keys, budget=60)
+    assert core._score_greedy._cache_size() == size  # PSO's GREEDY reuses CMA-ES's program
+    for res in (cmaes, pso):
+        np.testing.assert_allclose(res.greedy_reward, reward(ellipse, res.greedy_action), rtol=0, atol=1e-6)
+    bare = core.solve_seeds(registry.get_method("cmaes"), ellipse, keys, budget=60, score_greedy=False)
+    assert np.isnan(np.asarray(bare.greedy_reward)).all() and np.shape(bare.greedy_reward) == (2,)
+    chex.assert_trees_all_equal(bare.replace(greedy_reward=cmaes.greedy_reward), cmaes)
+    with pytest.raises(TypeError, match="score_greedy"):
+        core.solve_seeds(registry.get_method("cmaes"), ellipse, keys, budget=60, score_greedy=1)
 
 
 def test_budget_never_exceeded(ellipse):

@@ -324,7 +324,7 @@ def n_steps_for_budget(method: Method, budget: int | None, n_seeds: int = 1) -> 
 
 
 def solve(method: Method, problem: Problem, key: jax.Array, n_steps: int, report: Callable | None = None):
-    """Run one seed: ``init``, then ``n_steps`` steps under ``lax.scan``.
+    """Run one seed: ``init``, then ``n_steps`` steps under ``lax.scan``, and score GREEDY.
 
     ``report``, if given, is called inside the scan body (so it is traced) as
     ``report(step, best_reward)`` after each step, with the step's index (0-based, not batched)
@@ -332,6 +332,20 @@ def solve(method: Method, problem: Problem, key: jax.Array, n_steps: int, report
 
     Returns a dict of per-seed arrays (see :class:`Result`).
     """
+    out = _run(method, problem, key, n_steps, report)
+    return {**out, "greedy_reward": _greedy_reward(method, problem, out)}
+
+
+def _greedy_reward(method: Method, problem: Problem, out: dict) -> jax.Array:
+    """GREEDY's reward: BEST's where GREEDY is BEST (the same evaluation), else the problem's
+    reward of the recommended action."""
+    return out["best_reward"] if method.recommend is None else problem(out["greedy_action"])
+
+
+def _run(method: Method, problem: Problem, key: jax.Array, n_steps: int, report: Callable | None = None):
+    """:func:`solve` without GREEDY's reward. The seeds' drivers leave it out and score every
+    GREEDY action in one program after the run (:func:`_add_greedy_rewards`): evaluated inside the
+    driver, the reward would be compiled twice into it, once in the loop and once after."""
     k_init, k_loop = _random.split(key)
     state, ev0 = method.init(k_init, problem)
     dtype = jnp.result_type(float)
@@ -360,7 +374,6 @@ def solve(method: Method, problem: Problem, key: jax.Array, n_steps: int, report
         best_reward=best_r,
         greedy_action=greedy_a,
         greedy_design=problem.design(greedy_a),
-        greedy_reward=problem(greedy_a),
         curve=curve,
         rewards=rewards,
         extras={} if method.extras is None else method.extras(state, problem),
@@ -412,11 +425,29 @@ def _progress_report(method: Method, n_steps: int, problem: Problem) -> Callable
 
 
 def _solve_seeds(method, n_steps, problem, keys, progress: bool = False):
+    """Every seed's run, vmapped; GREEDY's reward is added by :func:`_add_greedy_rewards`."""
     report = _progress_report(method, n_steps, problem) if progress else None
-    return jax.vmap(lambda k: solve(method, problem, k, n_steps, report), axis_name=_SEED_AXIS)(keys)
+    return jax.vmap(lambda k: _run(method, problem, k, n_steps, report), axis_name=_SEED_AXIS)(keys)
 
 
 _solve_seeds_jit = jax.jit(_solve_seeds, static_argnums=(0, 1), static_argnames=("progress",))
+
+
+@jax.jit
+def _score_greedy(problem, actions):
+    return jax.vmap(problem)(actions)
+
+
+def _add_greedy_rewards(method: Method, problem: Problem, out: dict, n_lead: int = 1) -> dict:
+    """``out`` (runs with ``n_lead`` leading batch axes) with ``greedy_reward``: BEST's reward
+    where GREEDY is BEST, else every run's GREEDY action scored in one program per problem
+    structure and action shape, whatever the method (so it compiles once for all of them)."""
+    if method.recommend is None:
+        return {**out, "greedy_reward": out["best_reward"]}
+    a = out["greedy_action"]
+    lead = a.shape[:n_lead]
+    r = _score_greedy(problem, a.reshape((-1,) + a.shape[n_lead:]))
+    return {**out, "greedy_reward": r.reshape(lead + r.shape[1:])}
 
 
 #: Seeds are integers in ``[0, MAX_SEED]``: a threefry key holds 64 bits, so every such seed has
@@ -459,7 +490,7 @@ def keys_from_seeds(seeds) -> jax.Array:
 
 def solve_seeds(
     method: Method, problem: Problem, keys: jax.Array, budget: int | None = None, devices=None,
-    progress: bool = False,
+    progress: bool = False, score_greedy: bool = True,
 ) -> Result:
     """All seeds (one per key) in one jit-compiled call; compiled once per method/structure/budget.
 
@@ -478,9 +509,15 @@ def solve_seeds(
         run; a bar redrawn in place when stderr is a terminal, plain lines otherwise (with
         ``devices``, each device reports on its own seeds). A host callback compiled into the
         program only when ``True``; the results are the same either way.
+      score_greedy: score each seed's GREEDY recommendation with ``problem`` (in a second,
+        small program shared by every method on the problem). ``False`` leaves
+        ``Result.greedy_reward`` NaN and compiles nothing more, for a caller that scores the
+        GREEDY actions itself (the command line re-scores them in float64).
     """
     if not isinstance(progress, bool):
         raise TypeError(f"progress must be True or False, got {progress!r}")
+    if not isinstance(score_greedy, bool):
+        raise TypeError(f"score_greedy must be True or False, got {score_greedy!r}")
     keys = check_keys(keys)
     if not method.pools:
         check_single_task(problem, f"method {method.name!r}")
@@ -491,6 +528,11 @@ def solve_seeds(
         out = _solve_seeds_jit(method, n_steps, problem, keys, progress=progress)
     else:
         out = _solve_seeds_sharded(method, n_steps, problem, keys, devices, progress)
+    if score_greedy:
+        out = _add_greedy_rewards(method, problem, out)
+    else:
+        shape = np.shape(out["best_reward"]) if method.recommend is None else np.shape(out["greedy_action"])[:-1]
+        out = {**out, "greedy_reward": np.full(shape, np.nan, jnp.result_type(float))}
     return Result(**out, n_evals=n_evals, method=method.name, problem=problem.name)
 
 
@@ -628,7 +670,7 @@ def sweep(
     n_runs = int(np.shape(keys)[0]) * next(iter(arrays.values())).shape[0]
     n_steps = n_steps_for_budget(m, budget, n_seeds=n_runs)
     traced = {k: jnp.asarray(a, dtype) for k, a in arrays.items()}
-    out = _sweep_jit(build, config, n_steps, problem, keys, traced)
+    out = _add_greedy_rewards(m, problem, _sweep_jit(build, config, n_steps, problem, keys, traced), n_lead=2)
     n_evals = m.init_evals + n_steps * m.evals_per_step
     return Result(**out, n_evals=n_evals, method=m.name, problem=problem.name)
 
