@@ -48,5 +48,5 @@ def test_differentiable_reward_notebook_climbs_to_the_optimum(tmp_path, monkeypa
     monkeypatch.setenv("JAXMORPH_QUICK", "1")
     _, text = execute("differentiable_reward.ipynb", tmp_path)
     gap = float(re.search(r"^gap: (\S+)$", text, re.M).group(1))
-    assert 0 <= gap < 1e-5 or abs(gap) < 1e-7  # float32 reward vs the float64 ground truth
+    assert 0 <= gap < 1e-5  # the design scored in float64, as the ground truth is
     assert re.search(r"d r_hyb / d theta2 = (-?0\.0)$", text, re.M)
