@@ -63,6 +63,11 @@ def _score(problem, actions):
     return problem(actions)
 
 
+@jax.jit
+def _design(problem, action):
+    return problem.design(action)
+
+
 def score(problem: Problem, actions) -> np.ndarray:
     """Float64 rewards of ``problem`` at ``actions`` ``(..., dim)``: the action is mapped to its
     design in float64 too (so the circle's phi design stays on ``L1^2 + L2^2 = R^2``, which a
@@ -195,12 +200,16 @@ def _search(problem, dims, resolution, n_starts, zoom, window, tol, x64, chunk) 
         dtype = np.float64 if x64 else np.float32
         n_evals = 0
 
+        small = window**k  # a zoom round's candidates; one point is padded to as many
+
         def f(points):
             nonlocal n_evals
             out = []
             for i in range(0, len(points), chunk):
                 block = points[i : i + chunk]
-                pad = chunk - len(block) if len(points) > chunk else 0
+                # padded to one of two shapes (the grid's blocks, a zoom round's): two compiles
+                size = chunk if len(points) > chunk else max(len(block), small)
+                pad = size - len(block)
                 padded = np.concatenate([block, np.zeros((pad, k))]) if pad else block
                 out.append(np.asarray(_evaluate(problem, jnp.asarray(padded, dtype), dims))[: len(block)])
             n_evals += len(points)
@@ -232,7 +241,7 @@ def _search(problem, dims, resolution, n_starts, zoom, window, tol, x64, chunk) 
                 best_x, best_v = x, v
         action = np.zeros(problem.dim)
         action[list(dims)] = best_x
-        design = problem.design(jnp.asarray(action, dtype))
+        design = _design(problem, jnp.asarray(action, dtype))
         # swapping the links is a symmetry of the paper's terms only, not of criteria or torques
         design = problem.space.canonical(design) if not (problem.criteria or problem.dynamics) else np.array(
             design, np.float64)

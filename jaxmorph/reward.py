@@ -361,11 +361,20 @@ def reward(
     Works under ``jax.jit``, ``jax.vmap`` and ``jax.grad`` (in design, task and weights).
     """
     if not isinstance(kind, str):
-        pairs = composition(kind, tuple(f for f in Terms._fields if f != "criteria"))
-        return reward_from_terms(reward_terms(design, task, n_points, weights, temperature), pairs)
-    _checks.check_choice("reward kind", kind, REWARD_KINDS)
-    check_relative(task, kind)
-    return reward_from_terms(reward_terms(design, task, n_points, weights, temperature), kind)
+        kind = composition(kind, tuple(f for f in Terms._fields if f != "criteria"))
+    else:
+        _checks.check_choice("reward kind", kind, REWARD_KINDS)
+        check_relative(task, kind)
+    _split_design(design)
+    n, weights = _resolve(task, n_points, weights, temperature)
+    return _reward_jit(design, task, n, weights, temperature, kind)
+
+
+@partial(jax.jit, static_argnames=("n_points", "kind"))
+def _reward_jit(design, task, n_points, weights, temperature, kind):
+    # the terms and their combination in one program (called eagerly, the combination's few
+    # operations would each be a program of their own)
+    return reward_from_terms(_terms_jit(design, task, n_points, weights, temperature), kind)
 
 
 def _checked(design, task, kind, n_points, weights, temperature):

@@ -291,8 +291,9 @@ def _ellipse_extent(a, b, center, n_dense: int = 4096, newton: int = 4):
     vals = f(t)
     t_lo = jnp.take_along_axis(jnp.broadcast_to(t, vals.shape), jnp.argmin(vals, -1)[..., None], -1)
     t_hi = jnp.take_along_axis(jnp.broadcast_to(t, vals.shape), jnp.argmax(vals, -1)[..., None], -1)
-    lo = jnp.minimum(jnp.min(vals, -1), f(refine(t_lo))[..., 0])
-    hi = jnp.maximum(jnp.max(vals, -1), f(refine(t_hi))[..., 0])
+    both = f(refine(jnp.concatenate([t_lo, t_hi], -1)))  # one elementwise pass for the two
+    lo = jnp.minimum(jnp.min(vals, -1), both[..., 0])
+    hi = jnp.maximum(jnp.max(vals, -1), both[..., 1])
     return jnp.sqrt(lo), jnp.sqrt(hi)
 
 

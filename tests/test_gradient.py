@@ -67,13 +67,14 @@ def run_counted(counting):
 def test_lbfgs_from_the_centre_reaches_1e6_within_60_counted_evaluations(gap64, name, run_counted):
     prob = jm.problems.paper(name)
     res, calls = run_counted(gradient.GradientConfig(), prob, budget=60)
-    # 60 counted evaluations (1 at init + 59 steps), each one real call; +1 uncounted GREEDY
+    # 60 counted evaluations (1 at init + 59 steps), each one real call; GREEDY is BEST, whose
+    # reward is already known: no evaluation more
     assert res.n_evals == 60 and res.rewards.shape == (1, 60)
-    assert len(calls) == res.n_evals + 1
+    assert len(calls) == res.n_evals
     # the first evaluation is the centre of the box
     assert float(res.rewards[0, 0]) == pytest.approx(float(reward(prob, np.zeros(3))), abs=1e-6)
     # the recorded rewards are the exact rewards at the recorded actions
-    r_calls = np.sort(reward(prob, calls[:-1]))
+    r_calls = np.sort(reward(prob, calls))
     np.testing.assert_allclose(r_calls, np.sort(res.rewards[0]), atol=1e-6)
     # the gap, with BEST re-evaluated in float64 against the float64 dense-grid optimum
     gap = gap64(name, res.best_action[0])
@@ -82,12 +83,14 @@ def test_lbfgs_from_the_centre_reaches_1e6_within_60_counted_evaluations(gap64, 
     assert float(res.best_action[0, 2]) == 0.0
     # GREEDY is BEST
     np.testing.assert_array_equal(res.greedy_action, res.best_action)
+    np.testing.assert_array_equal(res.greedy_reward, res.best_reward)
 
 
 def test_adam_counts_one_evaluation_per_step_and_gets_within_1e3(gap64, run_counted):
     prob = jm.problems.paper("ellipse")
     res, calls = run_counted(gradient.GradientConfig(optimizer="adam"), prob)
-    assert res.n_evals == 60 and len(calls) == 61  # no evaluation at init, one per step
+    # no evaluation at init, one per step, none for GREEDY (it is BEST)
+    assert res.n_evals == 60 and len(calls) == 60
     gap = gap64("ellipse", res.best_action[0])
     assert -1e-9 <= gap <= 1e-3
 

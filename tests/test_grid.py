@@ -109,11 +109,11 @@ def test_every_counted_evaluation_is_a_real_call(counting):
     method = grid.build(grid.GridConfig(points=49, chunk=10))  # a fresh Method: compiled anew
     res = _host(core.solve_seeds(method, counting(plain), core.keys_from_seeds([0])))
     calls = counting.calls()
-    # 5 chunks of 10 = 50 counted evaluations, plus the driver's one uncounted GREEDY evaluation
-    assert res.n_evals == 50 and len(calls) == res.n_evals + 1
+    # 5 chunks of 10 = 50 counted evaluations; none more for GREEDY (it is BEST, already scored)
+    assert res.n_evals == 50 and len(calls) == res.n_evals
     expected = np.c_[_numpy_grid(7, 2)[np.arange(50) % 49], np.zeros(50)].astype(np.float32)
-    greedy = np.asarray(res.greedy_action)
-    np.testing.assert_allclose(_sorted_rows(calls), _sorted_rows(np.r_[expected, greedy]), atol=1e-7)
+    np.testing.assert_allclose(_sorted_rows(calls), _sorted_rows(expected), atol=1e-7)
+    np.testing.assert_array_equal(res.greedy_reward, res.best_reward)
     # the recorded rewards are the problem's rewards at exactly those actions, in grid order
     # (evaluated in a batch of 2025 rows, the brute force's program above: rows are independent)
     padded = np.concatenate([expected, np.zeros((2025 - len(expected), 3), np.float32)])
