@@ -11,7 +11,9 @@ optimisers' loops, not of the reward. Our fronts are re-scored in float64, pymoo
 float32 objective scored them (a difference of float32 rounding); each front's exact hypervolume is
 taken against one reference point. Printed: the median hypervolume over the seeds
 and the wall times (ours: one compiled call for all seeds, compile shown apart; pymoo: its seeds one
-after another), and how long pymoo takes to reach our median hypervolume, if it does.
+after another), how long pymoo takes to reach our median hypervolume, if it does, and the time each
+side takes to reach pymoo's median hypervolume at the budget (ours: the smallest budget, in tenths
+of the full one, whose call reaches it, each budget compiled before it is timed).
 """
 
 from __future__ import annotations
@@ -76,7 +78,7 @@ def main(argv=None) -> None:
 
     Ellipse()._evaluate(np.zeros((40, 3)), {})  # compile our objective before timing pymoo
     gens = budget // 40
-    peer_f, peer_t, reach_t = [], [], []
+    peer_f, peer_t, reach_t, peer_hist = [], [], [], []
     target = float(np.median(ours_hv))
     for s in range(seeds):
         history = []
@@ -90,9 +92,10 @@ def main(argv=None) -> None:
         out = minimize(Ellipse(), NSGA2(pop_size=40), ("n_gen", gens), seed=s, verbose=False, callback=callback)
         peer_t.append(time.perf_counter() - t0)
         peer_f.append(-np.asarray(out.F, np.float64) * signs)
-        for t, f_gen in history:  # the first generation whose front reaches our median hypervolume
-            if pareto.hypervolume(f_gen, signs, REFERENCE) >= target:
-                reach_t.append(t - t0)
+        peer_hist.append([(t - t0, pareto.hypervolume(f_gen, signs, REFERENCE)) for t, f_gen in history])
+        for t, hv in peer_hist[-1]:  # the first generation whose front reaches our median hypervolume
+            if hv >= target:
+                reach_t.append(t)
                 break
     peer_hv = []
     for f in peer_f:  # pymoo's final fronts, as our float32 objective scored them
@@ -111,6 +114,29 @@ def main(argv=None) -> None:
     else:
         print(f"pymoo reached our median hypervolume {target:.6f} in {len(reach_t)} of {seeds} seeds within the budget")
     print(f"median hypervolume, ours - pymoo's: {np.median(ours_hv) - np.median(peer_hv):+.2e}")
+    # Time to the same hypervolume, both sides measured: the level is pymoo's median at the budget.
+    # pymoo: per seed, the time of its first generation whose front reaches it (its whole run where
+    # none does), summed over the seeds. Ours: the call (compiled beforehand) with the smallest
+    # budget of a ladder whose median hypervolume over the seeds reaches it.
+    level = float(np.median(peer_hv))
+    peer_reach = sum(next((t for t, hv in h if hv >= level), t_run) for h, t_run in zip(peer_hist, peer_t))
+    ours_reach = None
+    for b in [budget * i // 10 for i in range(1, 11)]:
+        if b < 80:
+            continue
+        fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=b, reference=REFERENCE)  # compile
+        t0 = time.perf_counter()
+        r = fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=b, reference=REFERENCE)
+        t_b = time.perf_counter() - t0
+        if np.median(r.hypervolumes) >= level:
+            ours_reach = (b, t_b)
+            break
+    if ours_reach is None:
+        print(f"time to pymoo's median hypervolume {level:.6f}: ours does not reach it within the budget")
+    else:
+        print(f"time to pymoo's median hypervolume {level:.6f} (its median at the budget), {seeds} seeds: "
+              f"pymoo {peer_reach:.3f} s, ours {ours_reach[1]:.4f} s (budget {ours_reach[0]}): "
+              f"{peer_reach / ours_reach[1]:.1f}x")
     if args.figure:
         pareto.plot_front(res.fronts[0], prob, path=args.figure)
         print(f"wrote {args.figure}")

@@ -42,12 +42,25 @@ def _minimised(objectives, signs):
     return -s * f
 
 
+#: Up to this many finite rows, :func:`nondominated` compares every pair at once; beyond, row by row.
+_PAIRWISE = 1024
+
+
 def nondominated(objectives, signs) -> np.ndarray:
     """A boolean mask ``(k,)`` of the non-dominated rows of ``objectives`` ``(k, m)`` (rows with a
     NaN are dominated; of identical rows the first is kept)."""
     g = _minimised(objectives, signs)
     ok = np.all(np.isfinite(g), 1)
     keep = ok.copy()
+    if 0 < ok.sum() <= _PAIRWISE:  # every pair at once: (k, k, m) comparisons
+        h = g[ok]
+        le = np.all(h[:, None] <= h[None], -1)  # le[j, i]: row j is nowhere worse than row i
+        lt = np.any(h[:, None] < h[None], -1)
+        same = np.all(h[:, None] == h[None], -1)
+        dominated = np.any(le & lt, 0)
+        repeated = np.any(np.triu(same, 1), 0)  # equal to an earlier row
+        keep[np.flatnonzero(ok)] = ~(dominated | repeated)
+        return keep
     for i in np.flatnonzero(ok):
         if not keep[i]:
             continue

@@ -56,9 +56,10 @@ def test_hypervolume_of_a_known_staircase_and_bad_input():
         pareto.hypervolume(f, (-1, 0), (4, 4))
 
 
-def test_nondominated_equals_a_brute_force_check(rng):
-    for _ in range(10):
-        f = rng.integers(0, 5, (30, 3)).astype(float)  # ties on purpose
+@pytest.mark.parametrize("k", [30, pareto._PAIRWISE + 30])  # all pairs at once; row by row
+def test_nondominated_equals_a_brute_force_check(rng, k):
+    for _ in range(10 if k < 100 else 1):
+        f = rng.integers(0, 5, (k, 3)).astype(float)  # ties on purpose
         signs = np.array([1.0, -1.0, 1.0])
         f[3] = np.nan
         keep = pareto.nondominated(f, signs)
