@@ -115,6 +115,7 @@ jnp.zeros(1).block_until_ready()
 T1 = time.perf_counter()
 import jaxmorph as jm
 from jaxmorph import cli, ground_truth
+from jaxmorph.methods import core
 T2 = time.perf_counter()
 parts = {"trace": {}, "lower": {}, "compile": {}}  # per program (jit's function name)
 EVENTS = {"/jax/core/compile/jaxpr_trace_duration": "trace",
@@ -135,7 +136,7 @@ def timed(name, fn):
         finally:
             spent[name] = spent.get(name, 0.0) + time.perf_counter() - t0
     return wrapper
-jm.optimize = timed("optimize", jm.optimize)
+core.solve_seeds = timed("optimize", core.solve_seeds)  # what the command calls
 ground_truth.optimum = timed("ground truth", ground_truth.optimum)
 ground_truth.score = timed("re-scoring", ground_truth.score)
 with contextlib.redirect_stdout(io.StringIO()):

@@ -159,7 +159,8 @@ class Result:
     Attributes:
       best_action, best_design, best_reward: BEST, the best design evaluated during the run.
       greedy_action, greedy_design, greedy_reward: GREEDY, the method's final recommendation,
-        evaluated once more (that evaluation is not counted in ``n_evals``).
+        scored after the run (not counted in ``n_evals``; where the method has no
+        recommendation, GREEDY is BEST and its reward BEST's).
       curve: ``(S, n_evals)`` best-so-far reward after each evaluation.
       rewards: ``(S, n_evals)`` the reward of each evaluation in order (training curves).
       extras: what the method's ``extras`` exported from its final state (``{}`` if nothing).
