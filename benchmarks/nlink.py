@@ -12,6 +12,11 @@ Run:  python benchmarks/nlink.py [--batch 256] [--ns 2 3 4 5 6 7 8] [--seeds 5] 
    run, including a long CMA-ES run (5,000 evaluations). The best 3-link design is compared with the
    2-link optimum (``jaxmorph.ground_truth.optimum`` of the paper problem), and re-scored with an IK
    solve 5x longer to show that its reward is not an artefact of the IK's iteration budget.
+3. Why an n-link cell has no radius fast path: on a rotation-invariant 3-link problem (base at the
+   origin, free joints, no obstacles: the paper ellipse, N = 72), the cell pipeline solves every
+   sample in path order and :class:`jaxmorph.arms.NLinkSpace` the symmetry-compressed radii; the
+   IK resolves the arm's redundancy by warm-starting from the previous sample, so the two reach
+   other postures, and their ``w_bar`` differ far beyond float32 rounding (coverage agrees).
 """
 
 from __future__ import annotations
@@ -104,6 +109,24 @@ def methods(names, n_seeds):
     print(f"({load()})")
 
 
+def pipelines(n_designs: int = 64) -> None:
+    """Section 3: the cell's every-sample solve against the compressed radii, 3 links."""
+    task = jm.Ellipse(0.40, 0.25)
+    free = ((0.05, 0.60),) * 3
+    cell = jm.Problem(task, jm.ArmSpace(lengths=free), n_points=72)
+    compressed = jm.Problem(task, jm.NLinkSpace(3), n_points=72)
+    a = jnp.asarray(np.random.default_rng(0).uniform(-0.8, 0.8, (n_designs, 3)), jnp.float32)
+    same = np.array_equal(np.asarray(jax.jit(cell.design)(a))[:, :3], np.asarray(jax.jit(compressed.design)(a)))
+    tc, tn = jax.jit(cell.terms)(a), jax.jit(compressed.terms)(a)
+    print(f"\n3-link ellipse, {n_designs} random designs (the same lengths in both: {same}), N = 72: "
+          "every sample solved in path order (cell) against the compressed radii (NLinkSpace)")
+    for f in ("coverage", "w_bar"):
+        x, y = np.asarray(getattr(tc, f)), np.asarray(getattr(tn, f))
+        rel = np.abs(x - y) / np.maximum(np.abs(y), 1e-9)
+        print(f"  {f:<9} relative difference: max {rel.max():.2e}, median {np.median(rel):.2e}, "
+              f"{int((rel > 1e-5).sum())} of {n_designs} above 1e-5")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--batch", type=int, default=256)
@@ -120,6 +143,7 @@ def main():
         throughput(args.ns, args.batch, args.repeats)
     if not args.skip_methods:
         methods(args.tasks, args.seeds)
+    pipelines()
 
 
 if __name__ == "__main__":

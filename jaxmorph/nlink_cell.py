@@ -71,8 +71,13 @@ arm's annulus), unreachability and length penalties are the paper's.
 limited IK's residual is the joint limit's smooth penalty), and each capsule's clearance margin goes
 through ``sigmoid(margin / T)``; their product tends to the exact tests as ``T -> 0`` (tested).
 
-There is no radius fast path for n >= 3 cells: every sample is solved (for the free n-link arm at
-the origin, :class:`~jaxmorph.arms.NLinkSpace` is that fast path).
+There is no radius fast path for n >= 3 cells: every sample is solved, even where the problem is
+rotation invariant. The IK resolves the arm's redundancy by warm-starting each sample from the one
+before it, so a sample's posture, and its manipulability, depends on the samples before it and not
+only on its radius: the symmetry-compressed radii (what :class:`~jaxmorph.arms.NLinkSpace` solves
+for the free n-link arm at the origin) reach other postures, with a mean manipulability up to
+7e-3 apart on the paper's ellipse (``python benchmarks/nlink.py``), not the float32 agreement a
+fast path must have.
 """
 
 from __future__ import annotations
