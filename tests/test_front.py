@@ -126,7 +126,7 @@ def _relative_errors(front):
 
 @pytest.mark.parametrize("method, kw, max_rel, median_rel", [
     ("chebyshev", dict(inner="gradient"), 1e-6, 1e-6),
-    ("chebyshev", dict(n_weights=8), 2e-2, 2e-4),
+    ("chebyshev", dict(n_weights=8), 3e-4, 5e-5),  # measured here: 4.5e-5 / 7.7e-6 at most
     ("nsga2", dict(), 5e-2, 1e-2),
 ], ids=["chebyshev-lbfgs", "chebyshev-cmaes", "nsga2"])
 def test_front_methods_find_the_circle_front(circle_problem, method, kw, max_rel, median_rel):
