@@ -1,6 +1,12 @@
 """Pareto fronts on the paper's ellipse: jaxmorph's NSGA-II (10 seeds in one call) against pymoo's.
 
 Run:  python benchmarks/front.py [--seeds 10] [--budget 2000] [--quick] [--figure docs/figures/front_ellipse.png]
+      python benchmarks/front.py --circle-accuracy
+
+``--circle-accuracy`` prints instead how far each front method's points fall short of the centred
+circle's closed-form front ``(R/2) sqrt(S^2 - R^2)`` (R = 0.3, N = 16; seeds 0 and 1; relative to
+the front's largest manipulability) for NSGA-II at several budgets and populations, for the
+Chebyshev batches, and for pymoo's NSGA-II at two budgets.
 
 Two objectives of the paper's ellipse (N = 720) over its 2R box: dexterity ``w_bar - D_unr``
 (mean manipulability, less the paper's penalty for unreachable samples), to maximise, and the total
@@ -42,13 +48,64 @@ def problem():
                                                     ("length", "min", {"r_max": 1.0})])
 
 
+def circle_accuracy() -> None:
+    """How far the front methods' points lie below the circle's closed-form front."""
+    r = 0.3
+    prob = jm.Problem(jm.Circle(r), jm.ArmSpace(), kind="raw", n_points=16,
+                      objectives=[("w_bar", "max"), ("r_max", "min")], name="circle")
+    print("shortfall below (R/2) sqrt(S^2 - R^2) at each point's total length S > R, relative to the front's "
+          "largest manipulability; seeds 0 and 1: max / median of each seed")
+    runs = [("nsga2", 2000, {}), ("nsga2", 20000, {}), ("nsga2", 100000, {}), ("nsga2", 20000, dict(pop_size=100)),
+            ("nsga2", 40000, dict(pop_size=200)), ("chebyshev", 2000, dict(n_weights=8)),
+            ("chebyshev", 2000, dict(inner="gradient"))]
+    for method, budget, kw in runs:
+        res = fr.optimize_front(method, prob, seeds=(0, 1), budget=budget, **kw)
+        cells = []
+        for front in res.fronts:
+            s, w = front.objectives[:, 1], front.objectives[:, 0]
+            true = (r / 2) * np.sqrt(np.maximum(s**2 - r**2, 0))
+            rel = np.abs(w - true)[s > r] / true.max()
+            cells.append(f"{rel.max():.1e} / {np.median(rel):.1e} ({rel.size} points)")
+        label = f"{method} {budget} {kw or ''}"
+        print(f"  {label:<44} " + "   ".join(cells), flush=True)
+    # pymoo's NSGA-II (pop 40) on the same jitted objectives, for the same budgets
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+    from pymoo.core.problem import Problem as PymooProblem
+    from pymoo.optimize import minimize
+
+    signs = np.asarray(prob.objective_signs)
+    objective = jax.jit(prob.objective_values)
+
+    class Circle(PymooProblem):
+        def __init__(self):
+            super().__init__(n_var=prob.dim, n_obj=2, xl=-1.0, xu=1.0)
+
+        def _evaluate(self, x, out, *a, **k):
+            out["F"] = -np.asarray(objective(jnp.asarray(x, jnp.float32)), np.float64) * signs
+
+    for budget in (2000, 20000):
+        cells = []
+        for seed in (0, 1):
+            f = -minimize(Circle(), NSGA2(pop_size=40), ("n_gen", budget // 40), seed=seed, verbose=False).F * signs
+            s, w = f[:, 1], f[:, 0]
+            true = (r / 2) * np.sqrt(np.maximum(s**2 - r**2, 0))
+            rel = np.abs(w - true)[s > r] / true.max()
+            cells.append(f"{rel.max():.1e} / {np.median(rel):.1e} ({rel.size} points)")
+        print(f"  {'pymoo NSGA2 ' + str(budget):<44} " + "   ".join(cells), flush=True)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--budget", type=int, default=2000)
     ap.add_argument("--quick", action="store_true", help="3 seeds, budget 800")
     ap.add_argument("--figure", default=None, help="write the first seed's front here (PNG)")
+    ap.add_argument("--circle-accuracy", action="store_true", help="the methods' distance to the circle's front")
     args = ap.parse_args(argv)
+    if args.circle_accuracy:
+        print(header())
+        circle_accuracy()
+        return
     seeds, budget = (3, 800) if args.quick else (args.seeds, args.budget)
     print(header())
     from pymoo.algorithms.moo.nsga2 import NSGA2
