@@ -110,10 +110,15 @@ def test_greedy_is_scored_by_one_program_for_every_method_or_left_to_the_caller(
     keys = core.keys_from_seeds((11, 12))
     cmaes = core.solve_seeds(registry.get_method("cmaes"), ellipse, keys, budget=60)
     size = core._score_greedy._cache_size()
-    pso = core.solve_seeds(registry.get_method("pso"), ellipse, keys, budget=60)
-    assert core._score_greedy._cache_size() == size  # PSO's GREEDY reuses CMA-ES's program
-    for res in (cmaes, pso):
+    # another method (CMA-ES with another population: a program of its own) reuses that program
+    other = core.solve_seeds(registry.get_method("cmaes", popsize=6), ellipse, keys, budget=60)
+    assert core._score_greedy._cache_size() == size
+    for res in (cmaes, other):
         np.testing.assert_allclose(res.greedy_reward, reward(ellipse, res.greedy_action), rtol=0, atol=1e-6)
+    # PSO's GREEDY is its global best, BEST: its reward is BEST's, with no evaluation
+    pso = core.solve_seeds(registry.get_method("pso"), ellipse, keys, budget=60)
+    np.testing.assert_array_equal(pso.greedy_action, pso.best_action)
+    np.testing.assert_array_equal(pso.greedy_reward, pso.best_reward)
     bare = core.solve_seeds(registry.get_method("cmaes"), ellipse, keys, budget=60, score_greedy=False)
     assert np.isnan(np.asarray(bare.greedy_reward)).all() and np.shape(bare.greedy_reward) == (2,)
     chex.assert_trees_all_equal(bare.replace(greedy_reward=cmaes.greedy_reward), cmaes)

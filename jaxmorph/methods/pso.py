@@ -28,7 +28,8 @@ dividing by the space's half-range per action unit:
 
 ``velocity_units="action"`` takes ``init_velocity`` in action units directly.
 
-The recommendation (GREEDY) is the global best ``g``, which is also BEST.
+The recommendation (GREEDY) is the global best ``g``, which is BEST: the method leaves it to the
+driver (``recommend=None``).
 """
 
 from __future__ import annotations
@@ -135,11 +136,10 @@ def build(config: PSOConfig) -> Method:
         g_x, g_r = keep_best(p_x, p_r, state.g_x, state.g_r)  # the best personal best, if better
         return PSOState(x, v, p_x, p_r, g_x, g_r), Evals(x, rewards)
 
-    def recommend(state, problem):
-        return state.g_x
-
     budget = n_p * (config.iterations + 1)
-    return Method("pso", init, step, recommend, n_p, n_p, budget, config)
+    # no recommendation of its own: the global best g is the driver's BEST (the same point, found
+    # by the same strict improvements), so GREEDY is BEST and needs no evaluation
+    return Method("pso", init, step, None, n_p, n_p, budget, config)
 
 
 register("pso", PSOConfig, build)
