@@ -16,8 +16,8 @@ evaluates our jitted objectives (float32, batched per generation), so the compar
 optimisers' loops, not of the reward. Our fronts are re-scored in float64, pymoo's kept as our
 float32 objective scored them (a difference of float32 rounding); each front's exact hypervolume is
 taken against one reference point. Printed: the median hypervolume over the seeds
-and the wall times (ours: one compiled call for all seeds, compile shown apart; pymoo: its seeds one
-after another), how long pymoo takes to reach our median hypervolume, if it does, and the time each
+and the wall times (ours: one compiled call for all seeds, the fastest of 5, compile shown apart;
+pymoo: its seeds one after another), how long pymoo takes to reach our median hypervolume, if it does, and the time each
 side takes to reach pymoo's median hypervolume at the budget (ours: the smallest budget, in tenths
 of the full one, whose call reaches it, each budget compiled before it is timed).
 """
@@ -46,6 +46,17 @@ REFERENCE = (0.0, 1.3)  # dexterity 0, total length 1.3 m (past the box's 1.2 m)
 def problem():
     return jm.problems.paper("ellipse", objectives=[("dexterity", "max", {"w_bar": 1.0, "unreach_penalty": -1.0}),
                                                     ("length", "min", {"r_max": 1.0})])
+
+
+def timed_front(prob, seeds: int, budget: int, repeats: int = 5):
+    """Our compiled call's result and its fastest wall time over ``repeats`` calls (a call of
+    tens of milliseconds varies by as much from one call to the next)."""
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        res = fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=budget, reference=REFERENCE)
+        times.append(time.perf_counter() - t0)
+    return res, min(times)
 
 
 def circle_accuracy() -> None:
@@ -119,9 +130,7 @@ def main(argv=None) -> None:
     t0 = time.perf_counter()
     res = fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=budget, reference=REFERENCE)
     t_first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    res = fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=budget, reference=REFERENCE)
-    t_ours = time.perf_counter() - t0
+    res, t_ours = timed_front(prob, seeds, budget)
     ours_hv = res.hypervolumes
 
     objective = jax.jit(prob.objective_values)
@@ -182,9 +191,7 @@ def main(argv=None) -> None:
         if b < 80:
             continue
         fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=b, reference=REFERENCE)  # compile
-        t0 = time.perf_counter()
-        r = fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=b, reference=REFERENCE)
-        t_b = time.perf_counter() - t0
+        r, t_b = timed_front(prob, seeds, b)
         if np.median(r.hypervolumes) >= level:
             ours_reach = (b, t_b)
             break

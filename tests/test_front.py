@@ -96,6 +96,12 @@ def test_jax_ranks_and_domination_equal_numpy(rng):
         assert np.all(rank[idx[keep]] == level)
         left[idx[keep]] = False
         level += 1
+    # peeled only until `enough` rows have a rank (NSGA-II's survival): the first fronts that hold
+    # them keep their ranks, the later ones get len(g)
+    for enough in (1, 10, 25):
+        part = np.asarray(jax.jit(fr.ranks, static_argnums=1)(jnp.asarray(g), enough))
+        depth = next(r for r in range(level) if np.sum(rank <= r) >= enough)
+        np.testing.assert_array_equal(part, np.where(rank <= depth, rank, len(g)))
 
 
 # --------------------------------------------------------------------------------------------

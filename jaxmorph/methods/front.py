@@ -80,9 +80,13 @@ def dominates_matrix(g):
     return (ge & gt & ok[:, None] & ok[None, :]) | (ok[:, None] & ~ok[None, :])
 
 
-def ranks(g):
-    """Non-domination rank (0 = the first front) of each row of ``g`` ``(k, m)``."""
+def ranks(g, enough: int | None = None):
+    """Non-domination rank (0 = the first front) of each row of ``g`` ``(k, m)``.
+
+    With ``enough``, the fronts are peeled only until at least ``enough`` rows have their rank
+    (what NSGA-II's survival needs); the rows of the later fronts get rank ``k``."""
     k = g.shape[0]
+    enough = k if enough is None else enough
     dom = dominates_matrix(g)
 
     def body(carry):
@@ -91,9 +95,12 @@ def ranks(g):
         front = left & ~dominated
         return i + 1, jnp.where(front, i, rank), left & ~front
 
-    # peel one front per iteration, until every row has its rank (usually far fewer than k fronts)
-    _, rank, _ = jax.lax.while_loop(lambda c: jnp.any(c[2]), body,
-                                    (jnp.int32(0), jnp.full((k,), k, jnp.int32), jnp.ones((k,), bool)))
+    def more(carry):
+        left = carry[2]
+        return jnp.any(left) & (k - jnp.sum(left) < enough)
+
+    # peel one front per iteration, until enough rows have their rank (usually few fronts)
+    _, rank, _ = jax.lax.while_loop(more, body, (jnp.int32(0), jnp.full((k,), k, jnp.int32), jnp.ones((k,), bool)))
     return rank
 
 
@@ -188,7 +195,7 @@ def _nsga2(cfg: NSGA2Config, generations: int, problem, key):
         kids = jax.vmap(lambda kk, x: _mutate(kk, x, cfg.eta_m, pm))(_random.split(km, p), kids)
         gk = _signed(problem, kids)
         both, gb = jnp.concatenate([pop, kids]), jnp.concatenate([g, gk])
-        rb = ranks(gb)
+        rb = ranks(gb, enough=p)  # the survivors' fronts; the rows of later ones are never kept
         cb = crowding(gb, rb)
         keep = jnp.lexsort((-cb, rb))[:p]
         return (both[keep], gb[keep], rb[keep], cb[keep]), None
