@@ -17,9 +17,9 @@ optimisers' loops, not of the reward. Our fronts are re-scored in float64, pymoo
 float32 objective scored them (a difference of float32 rounding); each front's exact hypervolume is
 taken against one reference point. Printed: the median hypervolume over the seeds
 and the wall times (ours: one compiled call for all seeds, the fastest of 5, compile shown apart;
-pymoo: its seeds one after another), how long pymoo takes to reach our median hypervolume, if it does, and the time each
-side takes to reach pymoo's median hypervolume at the budget (ours: the smallest budget, in tenths
-of the full one, whose call reaches it, each budget compiled before it is timed).
+pymoo: its seeds one after another), how long pymoo takes to reach our median hypervolume, if it
+does, and the time each side takes to reach pymoo's median hypervolume at the budget (ours: the
+smallest budget, in tenths of the full one, whose call reaches it, compiled before it is timed).
 """
 
 from __future__ import annotations
@@ -59,6 +59,32 @@ def timed_front(prob, seeds: int, budget: int, repeats: int = 5):
     return res, min(times)
 
 
+def pymoo_problem(prob):
+    """``prob``'s objectives as a pymoo problem (minimised), evaluated by our jitted objectives."""
+    from pymoo.core.problem import Problem as PymooProblem
+
+    signs = np.asarray(prob.objective_signs)
+    objective = jax.jit(prob.objective_values)
+
+    class Objectives(PymooProblem):
+        def __init__(self):
+            super().__init__(n_var=prob.dim, n_obj=len(signs), xl=-1.0, xu=1.0)
+
+        def _evaluate(self, x, out, *a, **k):
+            out["F"] = -np.asarray(objective(jnp.asarray(x, jnp.float32)), np.float64) * signs
+
+    return Objectives
+
+
+def shortfall(objectives, r: float) -> str:
+    """Max / median shortfall of front points ``(w_bar, S)`` below ``(r/2) sqrt(S^2 - r^2)`` at
+    ``S > r``, relative to the front's largest manipulability."""
+    s, w = objectives[:, 1], objectives[:, 0]
+    true = (r / 2) * np.sqrt(np.maximum(s**2 - r**2, 0))
+    rel = np.abs(w - true)[s > r] / true.max()
+    return f"{rel.max():.1e} / {np.median(rel):.1e} ({rel.size} points)"
+
+
 def circle_accuracy() -> None:
     """How far the front methods' points lie below the circle's closed-form front."""
     r = 0.3
@@ -71,37 +97,17 @@ def circle_accuracy() -> None:
             ("chebyshev", 2000, dict(inner="gradient"))]
     for method, budget, kw in runs:
         res = fr.optimize_front(method, prob, seeds=(0, 1), budget=budget, **kw)
-        cells = []
-        for front in res.fronts:
-            s, w = front.objectives[:, 1], front.objectives[:, 0]
-            true = (r / 2) * np.sqrt(np.maximum(s**2 - r**2, 0))
-            rel = np.abs(w - true)[s > r] / true.max()
-            cells.append(f"{rel.max():.1e} / {np.median(rel):.1e} ({rel.size} points)")
         label = f"{method} {budget} {kw or ''}"
-        print(f"  {label:<44} " + "   ".join(cells), flush=True)
-    # pymoo's NSGA-II (pop 40) on the same jitted objectives, for the same budgets
+        print(f"  {label:<44} " + "   ".join(shortfall(f.objectives, r) for f in res.fronts), flush=True)
+    # pymoo's NSGA-II (pop 40) on the same jitted objectives, for two of the budgets
     from pymoo.algorithms.moo.nsga2 import NSGA2
-    from pymoo.core.problem import Problem as PymooProblem
     from pymoo.optimize import minimize
 
     signs = np.asarray(prob.objective_signs)
-    objective = jax.jit(prob.objective_values)
-
-    class Circle(PymooProblem):
-        def __init__(self):
-            super().__init__(n_var=prob.dim, n_obj=2, xl=-1.0, xu=1.0)
-
-        def _evaluate(self, x, out, *a, **k):
-            out["F"] = -np.asarray(objective(jnp.asarray(x, jnp.float32)), np.float64) * signs
-
+    circle = pymoo_problem(prob)
     for budget in (2000, 20000):
-        cells = []
-        for seed in (0, 1):
-            f = -minimize(Circle(), NSGA2(pop_size=40), ("n_gen", budget // 40), seed=seed, verbose=False).F * signs
-            s, w = f[:, 1], f[:, 0]
-            true = (r / 2) * np.sqrt(np.maximum(s**2 - r**2, 0))
-            rel = np.abs(w - true)[s > r] / true.max()
-            cells.append(f"{rel.max():.1e} / {np.median(rel):.1e} ({rel.size} points)")
+        cells = [shortfall(-minimize(circle(), NSGA2(pop_size=40), ("n_gen", budget // 40), seed=seed,
+                                     verbose=False).F * signs, r) for seed in (0, 1)]
         print(f"  {'pymoo NSGA2 ' + str(budget):<44} " + "   ".join(cells), flush=True)
 
 
@@ -120,7 +126,6 @@ def main(argv=None) -> None:
     seeds, budget = (3, 800) if args.quick else (args.seeds, args.budget)
     print(header())
     from pymoo.algorithms.moo.nsga2 import NSGA2
-    from pymoo.core.problem import Problem as PymooProblem
     from pymoo.optimize import minimize
     import pymoo
 
@@ -133,15 +138,7 @@ def main(argv=None) -> None:
     res, t_ours = timed_front(prob, seeds, budget)
     ours_hv = res.hypervolumes
 
-    objective = jax.jit(prob.objective_values)
-
-    class Ellipse(PymooProblem):
-        def __init__(self):
-            super().__init__(n_var=3, n_obj=2, xl=-1.0, xu=1.0)
-
-        def _evaluate(self, x, out, *a, **k):
-            out["F"] = -np.asarray(objective(jnp.asarray(x, jnp.float32)), np.float64) * signs
-
+    Ellipse = pymoo_problem(prob)
     Ellipse()._evaluate(np.zeros((40, 3)), {})  # compile our objective before timing pymoo
     gens = budget // 40
     peer_f, peer_t, reach_t, peer_hist = [], [], [], []

@@ -333,14 +333,7 @@ def solve(method: Method, problem: Problem, key: jax.Array, n_steps: int, report
 
     Returns a dict of per-seed arrays (see :class:`Result`).
     """
-    out = _run(method, problem, key, n_steps, report)
-    return {**out, "greedy_reward": _greedy_reward(method, problem, out)}
-
-
-def _greedy_reward(method: Method, problem: Problem, out: dict) -> jax.Array:
-    """GREEDY's reward: BEST's where GREEDY is BEST (the same evaluation), else the problem's
-    reward of the recommended action."""
-    return out["best_reward"] if method.recommend is None else problem(out["greedy_action"])
+    return _add_greedy_rewards(method, problem, _run(method, problem, key, n_steps, report), n_lead=0)
 
 
 def _run(method: Method, problem: Problem, key: jax.Array, n_steps: int, report: Callable | None = None):
