@@ -5,8 +5,8 @@ Run:  python benchmarks/compile_cache.py [--methods cmaes sac ddpg ppo] [--seeds
 
 For each method, ``jaxmorph.optimize(method, paper ellipse, seeds=1..S, budget=episodes)`` runs in
 fresh Python processes that share one new, empty cache directory: the first process is the cold
-start (trace, lower, compile, and write the executables), each later one is warm (trace and lower,
-then load the executables instead of compiling). ``--repeats`` pairs are run (each with its own
+start (trace, lower, compile, and write the programs and executables), each later one is warm (load
+the stored program and its executable instead of tracing and compiling). ``--repeats`` pairs are run (each with its own
 empty directory) and the minimum of each column is printed.
 
 Printed per method, in seconds: ``process`` is the whole child process from start to exit (the

@@ -1,10 +1,20 @@
-"""JAX's persistent compilation cache, turned on for jaxmorph's programs.
+"""JAX's persistent compilation cache, turned on for jaxmorph's programs, and a store of their
+traced programs.
 
 :func:`enable_cache` points JAX's persistent compilation cache (``jax_compilation_cache_dir``) at a
 directory and makes it keep every compile (no minimum compile time, no minimum entry size), so a
 later process that compiles the same program loads the XLA executable from disk instead of
-compiling it again. It does nothing else: tracing and lowering still happen in every process, and
-the results are those of a fresh compile (the executable is the same)::
+compiling it again. The results are those of a fresh compile (the executable is the same).
+
+It also keeps, in the directory's ``programs/`` folder, the traced and lowered program of each
+seeds' run of a built-in method (:func:`jaxmorph.methods.core.solve_seeds`) as a serialized
+:mod:`jax.export` module, so that a later process skips tracing and lowering too (about half a
+second for CMA-ES on a 2-core CPU, more for the RL agents) and hands XLA the same module. A stored
+program is used only when everything that decides the trace is the same: the method and its
+config, the budget, the problem's classes and static fields, the shapes and dtypes of its arrays
+and of the keys, JAX's tracing options (float64 among them), the JAX version and the platform, and
+jaxmorph's own source (a digest of its files); anything else (a method or problem class of your
+own, a progress report, several devices) is traced as usual::
 
     import jaxmorph as jm
     jm.enable_cache()  # $JAXMORPH_CACHE_DIR, else $XDG_CACHE_HOME/jaxmorph, else ~/.cache/jaxmorph
@@ -19,8 +29,11 @@ can write to.
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import os
 from pathlib import Path
+from typing import Any, Callable
 
 import jax
 
@@ -29,6 +42,18 @@ __all__ = ["enable_cache", "disable_cache", "cache_info", "clear_cache", "defaul
 #: JAX's cache stores entry ``KEY`` as the file ``KEY-cache`` and its last use as ``KEY-atime``.
 _ENTRY_SUFFIX = "-cache"
 _ATIME_SUFFIX = "-atime"
+
+#: Stored programs: ``programs/KEY.jaxexport`` in the cache directory (a serialized ``jax.export.Exported``).
+_PROGRAMS = "programs"
+_PROGRAM_SUFFIX = ".jaxexport"
+#: Bumped when what a stored program is keyed on changes.
+_PROGRAM_FORMAT = 1
+
+_store: Path | None = None  # the programs folder while the store is on (enable_cache), else None
+# key -> (the jitted call of its program, its serialized bytes), in this process: a key names
+# the same program whatever the directory, so a program is loaded or traced once per process
+_loaded: dict[str, tuple[Callable, bytes]] = {}
+_unstorable: set[str] = set()  # keys whose program jax.export refused, in this process
 
 
 def default_dir() -> Path:
@@ -53,7 +78,7 @@ def _reset_jax_cache() -> None:
     compilation_cache.reset_cache()
 
 
-def enable_cache(path: str | os.PathLike | None = None) -> Path:
+def enable_cache(path: str | os.PathLike | None = None, programs: bool = True) -> Path:
     """Turn on JAX's persistent compilation cache in ``path``, for every compile.
 
     Sets ``jax_compilation_cache_dir`` to ``path`` (created if absent),
@@ -63,10 +88,14 @@ def enable_cache(path: str | os.PathLike | None = None) -> Path:
 
     Args:
       path: the cache directory. Default: :func:`default_dir`.
+      programs: also keep the traced programs of the built-in methods' runs in ``path/programs``
+        (see the module's description), so that a later process skips their tracing.
 
     Returns:
       The cache directory.
     """
+    if not isinstance(programs, bool):
+        raise TypeError(f"programs must be True or False, got {programs!r}")
     root = _check_path(path)
     root = default_dir() if root is None else root
     try:
@@ -77,7 +106,13 @@ def enable_cache(path: str | os.PathLike | None = None) -> Path:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
     _reset_jax_cache()
+    _set_store(root / _PROGRAMS if programs else None)
     return root
+
+
+def _set_store(where: Path | None) -> None:
+    global _store
+    _store = where
 
 
 def disable_cache() -> None:
@@ -85,6 +120,7 @@ def disable_cache() -> None:
     unset); what is on disk stays."""
     jax.config.update("jax_compilation_cache_dir", None)
     _reset_jax_cache()
+    _set_store(None)
 
 
 def _current_dir() -> Path | None:
@@ -101,6 +137,13 @@ def _entries(root: Path) -> list[Path]:
         raise ValueError(f"path={str(root)!r} is not a directory") from e
 
 
+def _programs(root: Path) -> list[Path]:
+    try:
+        return [p for p in (root / _PROGRAMS).iterdir() if p.is_file() and p.name.endswith(_PROGRAM_SUFFIX)]
+    except (FileNotFoundError, NotADirectoryError):
+        return []
+
+
 def cache_info(path: str | os.PathLike | None = None) -> dict:
     """What a cache directory holds: ``{"dir", "enabled", "entries", "bytes"}``.
 
@@ -110,36 +153,160 @@ def cache_info(path: str | os.PathLike | None = None) -> dict:
 
     Returns:
       ``dir`` (a str), ``enabled`` (whether this process's JAX cache writes there), ``entries``
-      (compiled executables stored) and ``bytes`` (their files' total size, with their access-time
-      files). A directory that does not exist has 0 entries.
+      (compiled executables stored), ``programs`` (traced programs stored) and ``bytes`` (their
+      files' total size, with the executables' access-time files). A directory that does not exist
+      has 0 entries.
     """
     root = _check_path(path)
     current = _current_dir()
     root = (current or default_dir()) if root is None else root
     files = _entries(root)
+    programs = _programs(root)
     return {
         "dir": str(root),
         "enabled": current is not None and current.resolve() == root.resolve(),
         "entries": sum(p.name.endswith(_ENTRY_SUFFIX) for p in files),
-        "bytes": sum(p.stat().st_size for p in files),
+        "programs": len(programs),
+        "bytes": sum(p.stat().st_size for p in files + programs),
     }
 
 
 def clear_cache(path: str | os.PathLike | None = None) -> dict:
-    """Remove the cache's entries from ``path`` (default as :func:`cache_info`), and the directory
-    itself if nothing else is in it. Files that are not JAX cache entries are left alone.
+    """Remove the cache's entries and stored programs from ``path`` (default as
+    :func:`cache_info`), and the directory itself if nothing else is in it. Files that are neither
+    are left alone.
 
     Returns:
       :func:`cache_info` of the directory before it was cleared.
     """
     info = cache_info(path)
     root = Path(info["dir"])
-    for p in _entries(root):
+    for p in _entries(root) + _programs(root):
         p.unlink(missing_ok=True)
-    try:
-        root.rmdir()
-    except (FileNotFoundError, OSError):  # absent, or other files are in it
-        pass
+    for d in (root / _PROGRAMS, root):
+        try:
+            d.rmdir()
+        except (FileNotFoundError, OSError):  # absent, or other files are in it
+            pass
     if info["enabled"]:
         _reset_jax_cache()
     return info
+
+
+# --------------------------------------------------------------------------------------------
+# Stored programs (jax.export), keyed on everything that decides their trace.
+# --------------------------------------------------------------------------------------------
+
+@functools.lru_cache(maxsize=None)
+def _source_digest() -> str:
+    """A digest of jaxmorph's own source files (a stored program is the trace of this code)."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        h.update(p.relative_to(root).as_posix().encode())
+        h.update(b"\0")
+        h.update(p.read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def _own_tree(treedef) -> bool:
+    """Whether every node of ``treedef`` is a builtin container or one of jaxmorph's classes (so
+    its static fields, as printed in the treedef, decide the trace: nothing of a user's own)."""
+    data = treedef.node_data()
+    if data is not None:
+        kind = data[0]
+        if kind not in (tuple, list, dict, type(None)) and not kind.__module__.startswith("jaxmorph."):
+            return False
+    return all(_own_tree(c) for c in treedef.children())
+
+
+def _trace_options() -> str | None:
+    """JAX's options that decide a trace (those its own jit caches on), as text; ``None`` if this
+    JAX does not say."""
+    try:
+        from jax._src import config as _config
+
+        context = _config.trace_context()
+    except (ImportError, AttributeError):
+        return None
+    # the axis environment is an object (empty outside a trace); every other item is a plain value
+    return repr(tuple(x for x in context if " at 0x" not in repr(x)))
+
+
+def _program_key(name: str, static: Any, args: tuple) -> str | None:
+    """The store's key of program ``name`` at ``static`` (a plain value: its ``repr`` must decide
+    the trace) and ``args`` (pytrees of arrays), or ``None`` where it cannot be keyed safely."""
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    options = _trace_options()
+    if options is None or not _own_tree(treedef) or any(isinstance(x, jax.core.Tracer) for x in leaves):
+        return None
+    import jaxlib
+
+    device = jax.devices()[0]
+    text = repr((
+        _PROGRAM_FORMAT, name, static, str(treedef), [str(jax.typeof(x)) for x in leaves], options,
+        jax.__version__, jaxlib.__version__, device.platform, device.device_kind, _source_digest(),
+    ))
+    if " at 0x" in text:  # an object without a faithful repr (a function, say) in the key
+        return None
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def stored_call(name: str, fun: Callable, static: Any, args: tuple):
+    """``fun(*args)`` through the program store, or ``None`` (nothing run) when the store is off
+    or the program cannot be stored; the caller then runs its own jitted function.
+
+    ``fun`` is a pure function of ``args`` (pytrees of arrays whose classes are jaxmorph's or
+    builtin containers); ``static`` is a plain value whose ``repr`` names everything else that
+    decides ``fun``'s trace. A stored program is loaded and called; otherwise ``fun`` is exported
+    (traced and lowered once), written atomically and called. Either way XLA compiles (or loads
+    from JAX's cache) the same module, so the results are those of ``jax.jit(fun)(*args)``.
+    """
+    if _store is None:
+        return None
+    key = _program_key(name, static, args)
+    if key is None or key in _unstorable:
+        return None
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    path = _store / (key + _PROGRAM_SUFFIX)
+    entry = _loaded.get(key)
+    if entry is None:
+        entry = _load_or_export(path, lambda *xs: fun(*jax.tree_util.tree_unflatten(treedef, xs)), leaves)
+        if entry is None:
+            _unstorable.add(key)
+            return None
+        _loaded[key] = entry
+    elif not path.is_file():  # known to this process, not yet to this directory
+        _write(path, entry[1])
+    return entry[0](*leaves)
+
+
+def _load_or_export(path: Path, flat_fun: Callable, leaves: list) -> tuple[Callable, bytes] | None:
+    from jax import export
+
+    try:
+        blob = path.read_bytes()
+        exported = export.deserialize(bytearray(blob))
+    except FileNotFoundError:
+        exported = None
+    except Exception:  # a damaged or foreign file: trace afresh and replace it
+        exported = None
+    if exported is None:
+        try:
+            exported = export.export(jax.jit(flat_fun))(*leaves)
+            blob = exported.serialize()
+        except Exception:  # something jax.export cannot serialize (e.g. a host callback)
+            return None
+        _write(path, blob)
+    return jax.jit(exported.call), blob
+
+
+def _write(path: Path, blob: bytes) -> None:
+    from jaxmorph._io import atomic_write
+
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(path, blob)
+    except OSError:  # a read-only cache: the program still runs, it is just not kept
+        pass

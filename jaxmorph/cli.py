@@ -67,6 +67,7 @@ def _cache_scope(args):
     from jaxmorph import cache
 
     before = {k: getattr(jax.config, k) for k in _JAX_CACHE_OPTIONS}
+    before_store = cache._store
     try:
         if args.no_cache:
             cache.disable_cache()
@@ -87,6 +88,11 @@ def _cache_scope(args):
             cache.disable_cache()
         for k in _JAX_CACHE_OPTIONS[1:]:
             jax.config.update(k, before[k])
+        cache._set_store(before_store)
+
+
+def _count(n: int, one: str, many: str | None = None) -> str:
+    return f"{n} {one if n == 1 else (many or one + 's')}"
 
 
 def _size(n: int) -> str:
@@ -101,7 +107,8 @@ def _print_cache_line() -> None:
 
     if jax.config.jax_compilation_cache_dir:
         info = cache.cache_info(jax.config.jax_compilation_cache_dir)
-        print(f"compilation cache {info['dir']}: {info['entries']} entries, {_size(info['bytes'])}")
+        print(f"compilation cache {info['dir']}: {_count(info['entries'], 'entry', 'entries')}, "
+              f"{_count(info['programs'], 'program')}, {_size(info['bytes'])}")
 
 
 def _cache_command(args) -> int:
@@ -114,10 +121,12 @@ def _cache_command(args) -> int:
     except (TypeError, ValueError) as exc:
         _die(f"--dir: {exc}")
     if args.action == "clear":
-        print(f"removed {info['entries']} entries ({_size(info['bytes'])}) from {info['dir']}")
+        print(f"removed {_count(info['entries'], 'entry', 'entries')} and {_count(info['programs'], 'program')} "
+              f"({_size(info['bytes'])}) from {info['dir']}")
     else:
         print(f"location: {info['dir']}")
         print(f"entries:  {info['entries']}")
+        print(f"programs: {info['programs']}")
         print(f"size:     {_size(info['bytes'])}")
     return 0
 
@@ -619,7 +628,7 @@ def main(argv=None) -> int:
 
     p_cache = sub.add_parser("cache", help="show (info) or remove (clear) JAX's compilation cache of jaxmorph")
     p_cache.add_argument("action", choices=("info", "clear"),
-                         help="info: location, entries and size; clear: remove the entries (and the directory if empty)")
+                         help="info: location, entries, programs and size; clear: remove them (and the directory if empty)")
     p_cache.add_argument("--dir", default=None, metavar="DIR",
                          help="the cache directory (default: $JAXMORPH_CACHE_DIR, else $XDG_CACHE_HOME/jaxmorph, "
                               "else ~/.cache/jaxmorph)")

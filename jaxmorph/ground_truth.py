@@ -79,7 +79,10 @@ def score(problem: Problem, actions) -> np.ndarray:
         a = jnp.asarray(np.asarray(actions, np.float64))
         if a.ndim == 0 or a.shape[-1] != problem.dim:
             raise ValueError(f"actions must have shape (..., {problem.dim}), got {tuple(a.shape)}")
-        return np.asarray(_score(problem, a), np.float64)
+        from jaxmorph import cache
+
+        out = cache.stored_call("score", lambda p, x: p(x), None, (problem, a))  # a later process skips the trace
+        return np.asarray(_score(problem, a) if out is None else out, np.float64)
 
 
 def _fingerprint(problem: Problem):

@@ -2,10 +2,14 @@
 
 Facts checked: two fresh processes that share a cache directory, as a user re-running a script
 would: the first writes entries, the second loads every program from them (JAX reports cache hits
-and no writes through ``jax.monitoring``), adds no file and returns the same bits; what
+and no writes through ``jax.monitoring``), traces none of the stored programs, adds no file and
+returns the same bits, those of a process without the store; what
 ``cache_info`` reports is what a directory listing finds; ``clear_cache`` removes JAX's entries
 and nothing else; the JAX options are the ones that cache every compile, and ``disable_cache``
-stops writes.
+stops writes. The store of traced programs: runs that differ in anything that decides
+the trace (the method's config, the problem's static fields, float64, the seed count, the budget)
+get programs of their own; what jaxmorph cannot key safely (a class of the user's own) is not
+stored; a damaged file is traced afresh and replaced.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import json
 import subprocess
 import sys
 import textwrap
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -46,48 +51,18 @@ def jax_cache(tmp_path):
 
 
 def listing(root):
-    """``(entries, bytes, names)`` of a cache directory, from the file system alone."""
+    """``(entries, bytes, names)`` of a cache directory, from the file system alone (the bytes
+    and names include the stored programs in ``programs/``)."""
     files = [p for p in root.iterdir() if p.is_file()] if root.is_dir() else []
+    files += programs(root)
     entries = [p for p in files if p.name.endswith("-cache")]
     return len(entries), sum(p.stat().st_size for p in files), sorted(p.name for p in files)
 
 
-_CHILD = textwrap.dedent(
-    """
-    import json, sys
-    import jax, numpy as np
-    import jaxmorph as jm
-    events = {"hits": 0, "writes": 0}
-    def listen(name, **kw):
-        if name == "/jax/compilation_cache/cache_hits":
-            events["hits"] += 1
-        elif name == "/jax/compilation_cache/cache_misses":  # JAX records this as it writes an entry
-            events["writes"] += 1
-    jax.monitoring.register_event_listener(listen)
-    jm.enable_cache(sys.argv[1])
-    res = jm.optimize("cmaes", jm.problems.paper("ellipse"), seeds=(1, 2), budget=120)
-    out = {f: np.asarray(getattr(res, f)).tobytes().hex() for f in ("rewards", "best_action", "greedy_action")}
-    print(json.dumps({"results": out, "events": events}))
-    """
-)
-
-
-def _child(directory) -> dict:
-    p = subprocess.run([sys.executable, "-c", _CHILD, str(directory)], capture_output=True, text=True, timeout=600)
-    assert p.returncode == 0, p.stderr[-3000:]
-    return json.loads(p.stdout.strip().splitlines()[-1])
-
-
-def test_a_second_process_loads_every_program_from_the_cache_and_gets_the_same_bits(tmp_path):
-    root = tmp_path / "cache"
-    cold = _child(root)
-    n_cold, _, names_cold = listing(root)
-    assert n_cold >= 1 and cold["events"]["writes"] == n_cold and cold["events"]["hits"] == 0
-    warm = _child(root)
-    n_warm, _, names_warm = listing(root)
-    assert warm["events"] == {"hits": n_cold, "writes": 0}  # every compile of process 1, loaded
-    assert names_warm == names_cold  # nothing added for the same programs
-    assert warm["results"] == cold["results"]
+def programs(root):
+    """The stored programs' files of a cache directory."""
+    d = root / "programs"
+    return sorted(p for p in d.iterdir() if p.is_file()) if d.is_dir() else []
 
 
 def test_enable_cache_sets_jaxs_options_so_that_every_compile_is_written(jax_cache):
@@ -106,15 +81,17 @@ def test_enable_cache_sets_jaxs_options_so_that_every_compile_is_written(jax_cac
 
 def test_cache_info_reports_what_the_directory_holds(jax_cache):
     jax.jit(lambda x: jnp.sin(x) + 7)(jnp.ones(3)).block_until_ready()
+    problem = jm.problems.paper("ellipse")
+    cache.stored_call("test-info", lambda p, a: p(a), None, (problem, jnp.zeros(3)))  # one stored program
     info = jm.cache_info()
     n, size, _ = listing(jax_cache)
-    assert info == {"dir": str(jax_cache), "enabled": True, "entries": n, "bytes": size}
+    assert info == {"dir": str(jax_cache), "enabled": True, "entries": n, "programs": 1, "bytes": size}
     assert n >= 1 and size > 0
     jm.disable_cache()
     other = jm.cache_info(jax_cache)  # a directory given by name, with the cache off
-    assert other == {"dir": str(jax_cache), "enabled": False, "entries": n, "bytes": size}
+    assert other == {"dir": str(jax_cache), "enabled": False, "entries": n, "programs": 1, "bytes": size}
     assert jm.cache_info(jax_cache / "absent") == {
-        "dir": str(jax_cache / "absent"), "enabled": False, "entries": 0, "bytes": 0,
+        "dir": str(jax_cache / "absent"), "enabled": False, "entries": 0, "programs": 0, "bytes": 0,
     }
 
 
@@ -162,3 +139,119 @@ def test_bad_arguments_name_the_argument(tmp_path):
     with pytest.raises(ValueError, match="a_file"):
         jm.cache_info(blocker)
     assert jax.config.jax_compilation_cache_dir is None  # nothing was turned on by the failed calls
+
+
+# --- the store of traced programs ----------------------------------------------------------
+
+_CASES = [  # (method, problem, overrides, seeds, budget, x64, another kind of reward)
+    ("random", "ellipse", {}, (1, 2), 64, False, None),
+    ("random", "ellipse", {"batch": 16}, (1, 2), 64, False, None),  # another config
+    ("random", "ellipse", {}, (1, 2), 64, False, "raw"),  # another static field of the problem
+    ("random", "ellipse", {}, (1, 2), 64, True, None),  # float64
+    ("random", "ellipse", {}, (1, 2, 3), 64, False, None),  # another seed count
+    ("random", "ellipse", {}, (1, 2), 96, False, None),  # another budget
+    ("cmaes", "rectangle", {}, (5,), 60, False, None),  # a LAPACK call (eigh) in the program
+]
+
+_STORE_CHILD = textwrap.dedent(
+    """
+    import json, sys
+    import jax, numpy as np
+    import jaxmorph as jm
+    from jaxmorph.methods import core
+    events = {"hits": 0, "writes": 0}
+    def listen(name, **kw):
+        if name == "/jax/compilation_cache/cache_hits":
+            events["hits"] += 1
+        elif name == "/jax/compilation_cache/cache_misses":  # JAX records this as it writes an entry
+            events["writes"] += 1
+    jax.monitoring.register_event_listener(listen)
+    traces = []
+    _solve = core._solve_seeds
+    def counted(*a, **k):  # what the store traces (the plain jit path holds the original function)
+        traces.append(a[0].name)
+        return _solve(*a, **k)
+    core._solve_seeds = counted
+    store = sys.argv[1] != "-"
+    if store:
+        jm.enable_cache(sys.argv[1])
+    out = []
+    for method, task, over, seeds, budget, x64, kind in json.loads(sys.argv[2]):
+        with jax.enable_x64(x64):
+            problem = jm.problems.paper(task)
+            problem = problem if kind is None else problem.replace(kind=kind)
+            res = jm.optimize(method, problem, seeds=seeds, budget=budget, **over)
+            out.append({f: np.asarray(getattr(res, f)).tobytes().hex()
+                        for f in ("rewards", "curve", "best_action", "greedy_action", "greedy_reward")})
+    print(json.dumps({"results": out, "traces": traces, "events": events}))
+    """
+)
+
+
+def _store_child(directory, cases=_CASES) -> dict:
+    p = subprocess.run([sys.executable, "-c", _STORE_CHILD, str(directory), json.dumps(cases)],
+                       capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def test_a_second_process_loads_every_program_untraced_and_gets_the_bits_of_plain_jit(tmp_path):
+    root = tmp_path / "cache"
+    cold = _store_child(root)
+    n_cold, _, names_cold = listing(root)
+    stored = programs(root)
+    assert cold["traces"] == [c[0] for c in _CASES]  # each case traced once, by the store
+    assert len(stored) == len(_CASES)  # each case its own program: no two share a key
+    # every entry written by a compile of this process (a helper whose HLO is the same with and
+    # without float64 compiles twice, the second time loaded: a hit)
+    assert n_cold >= len(_CASES) and cold["events"]["writes"] == n_cold
+    warm = _store_child(root)
+    assert warm["traces"] == []  # every program loaded from the store, none traced
+    compiles = cold["events"]["hits"] + n_cold
+    assert warm["events"] == {"hits": compiles, "writes": 0}  # and every executable from JAX's cache
+    assert listing(root)[2] == names_cold  # nothing added for the same programs
+    assert warm["results"] == cold["results"]
+    # the bits of a process without the store (jax.jit as usual), for one case of each method
+    some = [0, len(_CASES) - 1]
+    plain = _store_child("-", [_CASES[i] for i in some])
+    assert plain["traces"] == []
+    assert plain["results"] == [cold["results"][i] for i in some]
+
+
+class _Mine(NamedTuple):  # a pytree of the user's own: its static parts are not jaxmorph's to key
+    x: jax.Array
+
+
+def test_the_store_keeps_what_it_can_key_and_replaces_a_damaged_file(jax_cache):
+    problem = jm.problems.paper("ellipse")
+    a = jnp.array([0.3, 0.1, 1.5])
+    expected = float(jax.jit(lambda p, a: p(a))(problem, a))
+    got = cache.stored_call("test-store", lambda p, a: p(a), None, (problem, a))
+    assert float(got) == expected
+    (path,) = programs(jax_cache)
+    # the same call again: the same program; another static value: another one
+    assert float(cache.stored_call("test-store", lambda p, a: p(a), None, (problem, a))) == expected
+    cache.stored_call("test-store", lambda p, a: p(a) * 2, "twice", (problem, a))
+    assert len(programs(jax_cache)) == 2
+    # a class of the user's own, or a static value without a faithful repr: run by the caller
+    assert cache.stored_call("test-store", lambda m: m.x + 1, None, (_Mine(a),)) is None
+    assert cache.stored_call("test-store", lambda p, a: p(a), (lambda: 0,), (problem, a)) is None
+    assert len(programs(jax_cache)) == 2
+    # a damaged file, in a process that has not loaded it yet: traced afresh and rewritten
+    path.write_bytes(b"not a program")
+    cache._loaded.clear()
+    assert float(cache.stored_call("test-store", lambda p, a: p(a), None, (problem, a))) == expected
+    assert jax.export.deserialize(bytearray(path.read_bytes())).in_avals[-1].shape == (3,)
+    # off: nothing stored, nothing run
+    jm.disable_cache()
+    assert cache.stored_call("test-store", lambda p, a: p(a), None, (problem, a)) is None
+
+
+def test_a_method_built_outside_the_registry_is_not_stored(jax_cache):
+    from jaxmorph.methods import cmaes, core
+
+    problem = jm.problems.paper("ellipse")
+    keys = core.keys_from_seeds((1,))
+    mine = cmaes.build(cmaes.CMAESConfig(popsize=6))  # its name says cmaes; its program is its own
+    core.solve_seeds(mine, problem, keys, budget=24)
+    assert programs(jax_cache) == []

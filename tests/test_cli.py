@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import jaxmorph as jm
-from jaxmorph import cli
+from jaxmorph import cache, cli
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -32,10 +32,17 @@ def xdg(tmp_path, monkeypatch):
 
 
 def listing(root: Path):
-    """``(entries, bytes, names)`` of a cache directory, from the file system alone."""
+    """``(entries, bytes, names)`` of a cache directory, from the file system alone (the bytes
+    and names include the stored programs in ``programs/``)."""
     files = [p for p in root.iterdir() if p.is_file()] if root.is_dir() else []
+    files += programs(root)
     return (sum(p.name.endswith("-cache") for p in files), sum(p.stat().st_size for p in files),
             sorted(p.name for p in files))
+
+
+def programs(root: Path) -> list[Path]:
+    d = root / "programs"
+    return sorted(p for p in d.iterdir() if p.is_file()) if d.is_dir() else []
 
 
 def run_cli(*args, env_home: Path):
@@ -120,8 +127,10 @@ def test_the_cache_is_on_by_default_and_a_second_process_loads_from_it(xdg):
     first = run_cli(*cmd, env_home=xdg)
     root = xdg / "jaxmorph"
     n, size, names = listing(root)
-    assert n >= 1
-    assert first.splitlines()[-1] == f"compilation cache {root}: {n} entries, {size} bytes ({size / 2**20:.1f} MiB)"
+    k = len(programs(root))
+    assert n >= 1 and k == 2  # the run's and the float64 re-scoring's traced programs
+    assert first.splitlines()[-1] == (f"compilation cache {root}: {cli._count(n, 'entry', 'entries')}, 2 programs, "
+                                      f"{size} bytes ({size / 2**20:.1f} MiB)")
     second = run_cli(*cmd, env_home=xdg)
     assert listing(root)[2] == names  # the same programs: loaded, nothing written
     assert len(seed_rows(first)) == 2 and seed_rows(second) == seed_rows(first)
@@ -145,11 +154,13 @@ def test_no_cache_turns_it_off_and_cache_dir_chooses_the_directory(xdg, tmp_path
 def test_cache_info_and_clear(xdg, capsys):
     root = xdg / "jaxmorph"
     assert cli.main(["cache", "info"]) == 0
-    assert capsys.readouterr().out.splitlines() == [f"location: {root}", "entries:  0", "size:     0 bytes (0.0 MiB)"]
+    assert capsys.readouterr().out.splitlines() == [f"location: {root}", "entries:  0", "programs: 0",
+                                                    "size:     0 bytes (0.0 MiB)"]
     before = {k: getattr(jax.config, k) for k in cli._JAX_CACHE_OPTIONS}
     jm.enable_cache(root)  # fill it as a run would
     try:
         jax.jit(lambda x: x * 11 + 2)(jax.numpy.ones(4)).block_until_ready()
+        cache.stored_call("test-cli", lambda p, a: p(a), None, (jm.problems.paper("ellipse"), jax.numpy.zeros(3)))
     finally:
         jm.disable_cache()
         for k, v in before.items():
@@ -157,12 +168,13 @@ def test_cache_info_and_clear(xdg, capsys):
     (root / "keep.txt").write_text("mine")  # not an entry: clear leaves it
     n, size, _ = listing(root)
     size -= len("mine")
-    assert n >= 1
+    assert n >= 1 and len(programs(root)) == 1
     assert cli.main(["cache", "info"]) == 0
     assert capsys.readouterr().out.splitlines() == [
-        f"location: {root}", f"entries:  {n}", f"size:     {size} bytes ({size / 2**20:.1f} MiB)"]
+        f"location: {root}", f"entries:  {n}", "programs: 1", f"size:     {size} bytes ({size / 2**20:.1f} MiB)"]
     assert cli.main(["cache", "clear"]) == 0
-    assert capsys.readouterr().out.strip() == f"removed {n} entries ({size} bytes ({size / 2**20:.1f} MiB)) from {root}"
+    assert capsys.readouterr().out.strip() == (f"removed {cli._count(n, 'entry', 'entries')} and 1 program ({size} bytes "
+                                               f"({size / 2**20:.1f} MiB)) from {root}")
     assert listing(root)[2] == ["keep.txt"]
     (root / "keep.txt").unlink()
     assert cli.main(["cache", "clear", "--dir", str(root)]) == 0

@@ -346,20 +346,22 @@ def test_ctrl_c_keeps_the_finished_runs_csvs_complete(tmp_path, capsys, monkeypa
 
 
 def test_a_full_disk_ends_with_one_line_naming_the_file_and_keeps_what_was_written(tmp_path, capsys, monkeypatch):
-    """ENOSPC on the third file written (after ground_truth.csv and a first run's CSV)."""
+    """ENOSPC on the third file written in the output directory (after ground_truth.csv and a
+    first run's CSV; the compilation cache's files elsewhere are not counted)."""
     tiny = ex.Protocol(seeds=(1, 2), episodes=128, tasks=("circle",), circle_methods=("grid", "gradient", "cmaes"),
                        label="tiny")
     monkeypatch.setattr(ex, "quick", lambda **kw: tiny)
     real_fsync, calls = report.os.fsync, []
+    out = tmp_path / "out"
 
     def fsync(fd):
-        calls.append(fd)
-        if len(calls) == 3:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        if Path(os.readlink(f"/proc/self/fd/{fd}")).parent == out:
+            calls.append(fd)
+            if len(calls) == 3:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         return real_fsync(fd)
 
     monkeypatch.setattr(report.os, "fsync", fsync)
-    out = tmp_path / "out"
     code, _, err = run_cli(["reproduce", "--out", str(out), "--quick"], capsys)
     monkeypatch.undo()
     lines = err.strip().splitlines()

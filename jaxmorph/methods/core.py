@@ -427,6 +427,35 @@ def _solve_seeds(method, n_steps, problem, keys, progress: bool = False):
 _solve_seeds_jit = jax.jit(_solve_seeds, static_argnums=(0, 1), static_argnames=("progress",))
 
 
+def _builtin_config(method: Method):
+    """``(name, config)`` of a method the registry built from a built-in's config (its program is
+    then decided by the two), else ``None``."""
+    from jaxmorph.methods import registry
+
+    if method.name not in registry.BUILTIN or method.config is None:
+        return None
+    try:
+        same = registry._build(method.name, method.config) is method
+    except Exception:  # a config the builder refuses: not one of the registry's methods
+        return None
+    return (method.name, method.config) if same else None
+
+
+def _solve_seeds_call(method, n_steps, problem, keys, progress: bool):
+    """``_solve_seeds_jit``, or the same program from the store of :mod:`jaxmorph.cache` (when it
+    is on, for a built-in method without progress reports), which skips tracing it again in a
+    later process."""
+    built = None if progress else _builtin_config(method)
+    if built is not None:
+        from jaxmorph import cache
+
+        out = cache.stored_call("solve_seeds", lambda p, k: _solve_seeds(method, n_steps, p, k),
+                                (built, n_steps), (problem, keys))
+        if out is not None:
+            return out
+    return _solve_seeds_jit(method, n_steps, problem, keys, progress=progress)
+
+
 @jax.jit
 def _score_greedy(problem, actions):
     return jax.vmap(problem)(actions)
@@ -519,7 +548,7 @@ def solve_seeds(
     n_steps = n_steps_for_budget(method, budget, n_seeds=int(np.shape(keys)[0]))
     n_evals = method.init_evals + n_steps * method.evals_per_step
     if devices is None:
-        out = _solve_seeds_jit(method, n_steps, problem, keys, progress=progress)
+        out = _solve_seeds_call(method, n_steps, problem, keys, progress)
     else:
         out = _solve_seeds_sharded(method, n_steps, problem, keys, devices, progress)
     if score_greedy:
