@@ -244,13 +244,22 @@ def _program_key(name: str, static: Any, args: tuple) -> str | None:
     import jaxlib
 
     device = jax.devices()[0]
+    aval = getattr(jax, "typeof", None) or jax.core.get_aval  # jax.typeof is JAX >= 0.4.36's name
     text = repr((
-        _PROGRAM_FORMAT, name, static, str(treedef), [str(jax.typeof(x)) for x in leaves], options,
+        _PROGRAM_FORMAT, name, static, str(treedef), [str(aval(x)) for x in leaves], options,
         jax.__version__, jaxlib.__version__, device.platform, device.device_kind, _source_digest(),
     ))
     if " at 0x" in text:  # an object without a faithful repr (a function, say) in the key
         return None
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+@functools.lru_cache(maxsize=None)
+def _can_serialize() -> bool:
+    """Whether ``jax.export`` can serialize here (it needs the ``flatbuffers`` package)."""
+    import importlib.util
+
+    return importlib.util.find_spec("flatbuffers") is not None
 
 
 def stored_call(name: str, fun: Callable, static: Any, args: tuple):
@@ -263,7 +272,7 @@ def stored_call(name: str, fun: Callable, static: Any, args: tuple):
     (traced and lowered once), written atomically and called. Either way XLA compiles (or loads
     from JAX's cache) the same module, so the results are those of ``jax.jit(fun)(*args)``.
     """
-    if _store is None:
+    if _store is None or not _can_serialize():
         return None
     key = _program_key(name, static, args)
     if key is None or key in _unstorable:
