@@ -13,10 +13,13 @@ Side by side, in one run (each row ``--repeats`` fresh processes; minimum and me
   with our popsize, step size, bounds and budget; Stable-Baselines3 for SAC/DDPG/PPO with our
   hyperparameters, networks and episodes (skipped when the peer is not installed).
 
-Then one more cold process per method, instrumented, shows where its time goes: interpreter and
-``import jax``, ``import jaxmorph``, tracing, lowering and XLA's compile of each program (from
-``jax.monitoring``), running, the ground truth and the float64 re-scoring, and the rest (argument
-parsing, printing). The columns ``cold - jax`` and ``warm - jax`` are the margins over the floor.
+Then one more cold process per method and a warm one after it, instrumented, show where their time
+goes: interpreter and ``import jax``, ``import jaxmorph``, tracing, lowering and XLA's compile of
+each program (from ``jax.monitoring``; in a warm process the program comes from the program store
+and the compile is a load from JAX's cache), running, the ground truth and the float64
+re-scoring, and the rest (argument parsing, printing). The columns ``cold-jax`` and ``warm-jax``
+are the margins over the floor, timed again beside each method's processes (the fastest of its
+``--repeats`` floor processes), so that a slow spell of the machine does not bias them.
 """
 
 from __future__ import annotations
@@ -204,36 +207,41 @@ def main() -> None:
     print(f"\n{'jaxmorph optimize --problem ellipse --seeds 1':<46} {'cold':>14} {'warm':>14} "
           f"{'cold-jax':>9} {'warm-jax':>9}   peer script (same settings)")
     for m in methods:
-        cold, warm = [], []
+        cold, warm, row_floor = [], [], []
         for r in range(args.repeats):
             cache = tmp / f"{m}-{r}"
             cmd = [py, "-m", "jaxmorph.cli", "optimize", "--method", m, "--problem", "ellipse", "--seeds", "1",
                    "--cache", str(cache)]
-            cold.append(timed_process(cmd, env)[0])
+            row_floor.append(timed_process([py, "-c", FLOOR], env)[0])  # the floor beside each pair: the
+            cold.append(timed_process(cmd, env)[0])                      # machine's speed drifts
             warm.append(timed_process(cmd, env)[0])
-        c, w = stats(cold), stats(warm)
+        c, w, f = stats(cold), stats(warm), min(row_floor)
         peer = "-" if args.no_peers else peer_row(m, py, data, args.repeats, env)
         print(f"{'  --method ' + m:<46} {c[0]:6.2f} / {c[1]:5.2f} {w[0]:6.2f} / {w[1]:5.2f} "
-              f"{c[0] - floor[0]:+9.2f} {w[0] - floor[0]:+9.2f}   {peer}", flush=True)
+              f"{c[0] - f:+9.2f} {w[0] - f:+9.2f}   {peer}", flush=True)
 
-    print("\nwhere a cold process's time goes (one instrumented process per method; seconds):")
     cols = ("jax", "jaxmorph", "trace", "lower", "compile", "run", "truth", "rescore", "rest", "total")
-    print("(trace, lower, compile: the method's program; truth and rescore: the whole calls, compiles included; "
-          "rest: interpreter start and exit, parsing, printing)")
-    print(f"{'method':<10}" + "".join(f"{c:>9}" for c in cols) + f"{'HLO ops':>9}   programs compiled (XLA seconds)")
-    for m in methods:
-        cmd = [py, "-c", PROFILE, "optimize", "--method", m, "--problem", "ellipse", "--seeds", "1",
-               "--cache", str(tmp / f"{m}-profile")]
-        total, p = timed_process(cmd, env)
-        d = json.loads(p.stdout.strip().splitlines()[-1])
-        sp, solve = d["spent"], "_solve_seeds"
-        t, lo, co = (d[k].get(solve, 0.0) for k in ("trace", "lower", "compile"))
-        parts = [d["import_jax"], d["import_jaxmorph"], t, lo, co, max(sp.get("optimize", 0.0) - t - lo - co, 0.0),
-                 sp.get("ground truth", 0.0), sp.get("re-scoring", 0.0)]
-        rest = total - sum(parts)
-        progs = ", ".join(f"{k} {v:.2f}" for k, v in sorted(d["compile"].items(), key=lambda kv: -kv[1]))
-        print(f"{m:<10}" + "".join(f"{v:9.2f}" for v in parts + [rest, total]) + f"{hlo_ops(m):>9}   {progs}",
-              flush=True)
+    for label in ("cold", "warm"):
+        print(f"\nwhere a {label} process's time goes (one instrumented process per method; seconds):")
+        print("(trace, lower, compile: the method's program, traced or loaded from the program store; truth and "
+              "rescore: the whole calls, compiles included; rest: interpreter start and exit, parsing, printing)")
+        print(f"{'method':<10}" + "".join(f"{c:>9}" for c in cols)
+              + (f"{'HLO ops':>9}   programs compiled (XLA seconds)" if label == "cold" else
+                 "   programs loaded from JAX's cache (seconds)"))
+        for m in methods:
+            cmd = [py, "-c", PROFILE, "optimize", "--method", m, "--problem", "ellipse", "--seeds", "1",
+                   "--cache", str(tmp / f"{m}-profile")]  # the cold process fills it, the warm one reads it
+            total, p = timed_process(cmd, env)
+            d = json.loads(p.stdout.strip().splitlines()[-1])
+            sp = d["spent"]
+            # the seeds' run: "solve_seeds" through the program store, "_solve_seeds" through jax.jit
+            t, lo, co = (sum(d[k].get(n, 0.0) for n in ("solve_seeds", "_solve_seeds")) for k in ("trace", "lower", "compile"))
+            parts = [d["import_jax"], d["import_jaxmorph"], t, lo, co, max(sp.get("optimize", 0.0) - t - lo - co, 0.0),
+                     sp.get("ground truth", 0.0), sp.get("re-scoring", 0.0)]
+            rest = total - sum(parts)
+            progs = ", ".join(f"{k} {v:.2f}" for k, v in sorted(d["compile"].items(), key=lambda kv: -kv[1]))
+            ops = f"{hlo_ops(m):>9}" if label == "cold" else ""
+            print(f"{m:<10}" + "".join(f"{v:9.2f}" for v in parts + [rest, total]) + f"{ops}   {progs}", flush=True)
     print(f"jax {_common.version('jax')}, jaxmorph from {Path(jm.__file__).parent}")
 
 

@@ -281,7 +281,11 @@ def stored_call(name: str, fun: Callable, static: Any, args: tuple):
     path = _store / (key + _PROGRAM_SUFFIX)
     entry = _loaded.get(key)
     if entry is None:
-        entry = _load_or_export(path, lambda *xs: fun(*jax.tree_util.tree_unflatten(treedef, xs)), leaves)
+        def flat(*xs):
+            return fun(*jax.tree_util.tree_unflatten(treedef, xs))
+
+        flat.__name__ = flat.__qualname__ = name  # the program's name in JAX's logs and cache entries
+        entry = _load_or_export(path, flat, leaves)
         if entry is None:
             _unstorable.add(key)
             return None
@@ -308,7 +312,12 @@ def _load_or_export(path: Path, flat_fun: Callable, leaves: list) -> tuple[Calla
         except Exception:  # something jax.export cannot serialize (e.g. a host callback)
             return None
         _write(path, blob)
-    return jax.jit(exported.call), blob
+
+    def call(*xs):
+        return exported.call(*xs)
+
+    call.__name__ = call.__qualname__ = flat_fun.__name__
+    return jax.jit(call), blob
 
 
 def _write(path: Path, blob: bytes) -> None:

@@ -434,6 +434,9 @@ def _builtin_config(method: Method):
 
     if method.name not in registry.BUILTIN or method.config is None:
         return None
+    build = registry._REGISTRY.get(method.name, (None, None))[1]
+    if not getattr(build, "__module__", "").startswith("jaxmorph."):  # a name re-registered by the user
+        return None
     try:
         same = registry._build(method.name, method.config) is method
     except Exception:  # a config the builder refuses: not one of the registry's methods
