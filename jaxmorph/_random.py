@@ -1,5 +1,5 @@
-"""``jax.random``'s numbers, quicker to compile: split, bits, uniform, normal, Bernoulli and
-permutation draws for threefry keys.
+"""``jax.random``'s numbers, quicker to compile: split, bits, uniform, normal, Bernoulli, integer
+and permutation draws for threefry keys.
 
 JAX lowers the Threefry-2x32 hash as a rolled loop, which XLA's CPU compiler takes about 0.3 s to
 compile at every call site of a program (a step of CMA-ES or PSO has several, the driver two
@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["threefry2x32", "split", "bits", "uniform", "normal", "bernoulli", "permutation"]
+__all__ = ["threefry2x32", "split", "bits", "uniform", "normal", "bernoulli", "randint", "permutation"]
 
 _ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
 
@@ -126,6 +126,25 @@ def bernoulli(key: jax.Array, p=0.5, shape: tuple[int, ...] | None = None) -> ja
     p = jax.lax.convert_element_type(p, dtype)
     shape = np.shape(p) if shape is None else tuple(shape)
     return uniform(key, shape, dtype) < p
+
+
+@partial(jax.jit, static_argnums=(1, 2, 3))
+def randint(key: jax.Array, shape: tuple[int, ...], minval: int, maxval: int) -> jax.Array:
+    """``jax.random.randint(key, shape, minval, maxval)`` (int32) for Python-int bounds: two words
+    per number, ``(hi * 2**32 + lo) mod span`` computed in 32 bits, as jax.random does."""
+    shape = tuple(shape)
+    i32 = np.iinfo(np.int32)
+    if (not all(isinstance(v, int) for v in (minval, maxval)) or not i32.min <= minval <= i32.max
+            or not i32.min <= maxval <= i32.max or _words(key, math.prod(shape)) is None):
+        return jax.random.randint(key, shape, minval, maxval)
+    span = maxval - minval if maxval > minval else 1  # jax.random: minval where maxval <= minval
+    half = (2**16) % span
+    multiplier = np.uint32((half * half) % 2**32 % span)  # 2**32 mod span, with jax.random's uint32 wrap
+    k1, k2 = split(key)
+    hi, lo = bits(k1, shape), bits(k2, shape)
+    span = np.uint32(span)
+    offset = (hi % span * multiplier + lo % span) % span
+    return np.int32(minval) + offset.astype(jnp.int32)
 
 
 @partial(jax.jit, static_argnums=(1,))

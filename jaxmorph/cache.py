@@ -249,8 +249,8 @@ def _program_key(name: str, static: Any, args: tuple) -> str | None:
         _PROGRAM_FORMAT, name, static, str(treedef), [str(aval(x)) for x in leaves], options,
         jax.__version__, jaxlib.__version__, device.platform, device.device_kind, _source_digest(),
     ))
-    if " at 0x" in text:  # an object without a faithful repr (a function, say) in the key
-        return None
+    if " at 0x" in text or "..." in text:  # an object without a faithful repr (a function, a
+        return None                          # summarised NumPy array) in the key
     return hashlib.sha256(text.encode()).hexdigest()
 
 

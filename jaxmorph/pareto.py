@@ -46,6 +46,29 @@ def _minimised(objectives, signs):
 _PAIRWISE = 1024
 
 
+def _pairwise_keep(h):
+    """The non-dominated mask of finite minimised rows ``h`` ``(..., k, m)``, every pair at once
+    (``(..., k, k, m)`` comparisons; of identical rows the first is kept)."""
+    le = lt = same = None  # le[j, i]: row j is nowhere worse than row i; lt: better somewhere; same: equal
+    for c in range(h.shape[-1]):  # one objective at a time: (..., k, k) comparisons
+        a, b = h[..., :, None, c], h[..., None, :, c]
+        le_c, lt_c, eq_c = a <= b, a < b, a == b
+        le, lt, same = (le_c, lt_c, eq_c) if le is None else (le & le_c, lt | lt_c, same & eq_c)
+    dominated = np.any(le & lt, -2)
+    repeated = np.any(np.triu(same, 1), -2)  # equal to an earlier row
+    return ~(dominated | repeated)
+
+
+def _nondominated_stack(objectives, signs) -> np.ndarray:
+    """:func:`nondominated` of each ``(k, m)`` slice of ``objectives`` ``(S, k, m)``: ``(S, k)``,
+    in one pass over all slices where every row is finite."""
+    f = np.asarray(objectives, np.float64)
+    g = _minimised(f.reshape(-1, f.shape[-1]), signs).reshape(f.shape)
+    if 0 < f.shape[1] <= _PAIRWISE and f.shape[0] * f.shape[1] ** 2 <= _PAIRWISE ** 2 and np.all(np.isfinite(g)):
+        return _pairwise_keep(g)
+    return np.stack([nondominated(x, signs) for x in f]).reshape(f.shape[:2])
+
+
 def nondominated(objectives, signs) -> np.ndarray:
     """A boolean mask ``(k,)`` of the non-dominated rows of ``objectives`` ``(k, m)`` (rows with a
     NaN are dominated; of identical rows the first is kept)."""
@@ -53,13 +76,7 @@ def nondominated(objectives, signs) -> np.ndarray:
     ok = np.all(np.isfinite(g), 1)
     keep = ok.copy()
     if 0 < ok.sum() <= _PAIRWISE:  # every pair at once: (k, k, m) comparisons
-        h = g[ok]
-        le = np.all(h[:, None] <= h[None], -1)  # le[j, i]: row j is nowhere worse than row i
-        lt = np.any(h[:, None] < h[None], -1)
-        same = np.all(h[:, None] == h[None], -1)
-        dominated = np.any(le & lt, 0)
-        repeated = np.any(np.triu(same, 1), 0)  # equal to an earlier row
-        keep[np.flatnonzero(ok)] = ~(dominated | repeated)
+        keep[np.flatnonzero(ok)] = _pairwise_keep(g[ok])
         return keep
     for i in np.flatnonzero(ok):
         if not keep[i]:
@@ -81,12 +98,10 @@ def _hv2(g, ref):
     if len(g) == 0:
         return 0.0
     g = g[np.lexsort((g[:, 1], g[:, 0]))]
-    area, best_y = 0.0, ref[1]
+    best_y = np.minimum.accumulate(np.minimum(g[:, 1], ref[1]))  # the staircase's height at each step
     xs = np.append(g[:, 0], ref[0])
-    for i in range(len(g)):
-        best_y = min(best_y, g[i, 1])
-        area += (xs[i + 1] - xs[i]) * (ref[1] - best_y)
-    return float(area)
+    # summed left to right (cumsum is sequential), as a loop over the steps would
+    return float(np.cumsum((xs[1:] - xs[:-1]) * (ref[1] - best_y))[-1])
 
 
 def hypervolume(objectives, signs, reference) -> float:

@@ -236,6 +236,7 @@ def test_the_store_keeps_what_it_can_key_and_replaces_a_damaged_file(jax_cache):
     # a class of the user's own, or a static value without a faithful repr: run by the caller
     assert cache.stored_call("test-store", lambda m: m.x + 1, None, (_Mine(a),)) is None
     assert cache.stored_call("test-store", lambda p, a: p(a), (lambda: 0,), (problem, a)) is None
+    assert cache.stored_call("test-store", lambda p, a: p(a), (np.arange(5000),), (problem, a)) is None  # "..."
     assert len(programs(jax_cache)) == 2
     # a damaged file, in a process that has not loaded it yet: traced afresh and rewritten
     path.write_bytes(b"not a program")

@@ -31,6 +31,9 @@ def _draws(key, mod):
         normal=mod.normal(k4, (32, 3), jnp.float32), scalar=mod.normal(k4, (), jnp.float32),
         coin=mod.bernoulli(k5, 0.3, (50,)), coins=mod.bernoulli(k5, jnp.array([0.1, 0.5, 0.9])),
         perm=mod.permutation(k5, 50), perm2=mod.permutation(k4, 2000),  # one and two rounds of sorting
+        # spans below and above 2**16 (where 2**32 mod span wraps in 32 bits), an offset range, one value
+        ints=mod.randint(k1, (2, 40, 2), 0, 40), wide=mod.randint(k2, (64,), 0, 100_003),
+        shifted=mod.randint(k3, (9,), -7, 5), single=mod.randint(k4, (3,), 2, 3),
     )
 
 

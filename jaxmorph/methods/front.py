@@ -179,7 +179,7 @@ def _nsga2(cfg: NSGA2Config, generations: int, problem, key):
     def generation(carry, k):
         pop, g, rank, crowd = carry  # the survivors' ranks and crowding, from their selection
         kt, kc, km = _random.split(k, 3)
-        pairs = jax.random.randint(kt, (2, p, 2), 0, p)  # two tournaments per child pair
+        pairs = _random.randint(kt, (2, p, 2), 0, p)  # two tournaments per child pair
 
         def winner(ij):
             i, j = ij[0], ij[1]
@@ -356,13 +356,13 @@ def optimize_front(method: str, problem: Problem, seeds=(0,), budget: int | None
     keys = core.keys_from_seeds(seeds)
     seen_a, _ = _run(method, cfg, steps, problem, keys)
     seen_a = np.asarray(seen_a, np.float64)
-    per_seed = []
-    with jax.enable_x64(True):
-        for a in seen_a:
-            f, d = _score(problem, jnp.asarray(a))
-            f, d = np.asarray(f, np.float64), np.asarray(d, np.float64)
-            keep = pareto.nondominated(f, problem.objective_signs)
-            per_seed.append((a[keep], d[keep], f[keep]))
+    n_seeds, n_rows = seen_a.shape[:2]
+    with jax.enable_x64(True):  # every seed's points in one call (each row is scored on its own)
+        f, d = _score(problem, jnp.asarray(seen_a.reshape((n_seeds * n_rows,) + seen_a.shape[2:])))
+        f = np.asarray(f, np.float64).reshape(n_seeds, n_rows, -1)
+        d = np.asarray(d, np.float64).reshape(n_seeds, n_rows, -1)
+    keep = pareto._nondominated_stack(f, problem.objective_signs)
+    per_seed = [(seen_a[i][keep[i]], d[i][keep[i]], f[i][keep[i]]) for i in range(n_seeds)]
     ref = _reference(problem, [f for _, _, f in per_seed]) if reference is None else np.asarray(reference, np.float64)
     if ref.shape != (len(problem.objectives),) or not np.all(np.isfinite(ref)):
         raise ValueError(f"reference must be {len(problem.objectives)} finite numbers, got {reference!r}")

@@ -244,7 +244,7 @@ def build(config: PPOConfig) -> Method:
             obs_raw = jnp.broadcast_to(ctx, (n,) + ctx.shape)
             episode_problem = problem
         else:
-            idx = jax.random.randint(k_task, (n,), 0, ctx.shape[0])
+            idx = _random.randint(k_task, (n,), 0, ctx.shape[0])
             obs_raw = ctx[idx]
             episode_problem = problem.replace(task=task_at(problem.task, idx))
         obs = _normalize(obs_raw, state.obs_shift, state.obs_scale)
