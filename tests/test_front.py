@@ -74,6 +74,18 @@ def test_nondominated_equals_a_brute_force_check(rng, k):
             assert keep[i] == (not dominated and first_copy)
 
 
+def test_the_seeds_fronts_filtered_at_once_are_each_seeds_own(rng):
+    """What optimize_front filters all seeds' points with: the masks of nondominated (brute-force
+    checked above) slice by slice, with ties, and with a NaN row (the slice-by-slice path)."""
+    signs = np.array([1.0, -1.0])
+    f = rng.integers(0, 6, (5, 30, 2)).astype(float)
+    want = np.stack([pareto.nondominated(x, signs) for x in f])
+    np.testing.assert_array_equal(pareto._nondominated_stack(f, signs), want)
+    f[2, 7] = np.nan
+    want = np.stack([pareto.nondominated(x, signs) for x in f])
+    np.testing.assert_array_equal(pareto._nondominated_stack(f, signs), want)
+
+
 def test_the_knee_of_a_convex_front_is_its_corner():
     # minimise both; the front (0, 1), (0.1, 0.1), (1, 0) has its knee at (0.1, 0.1)
     f = np.array([[0.0, 1.0], [0.5, 0.4], [0.1, 0.1], [1.0, 0.0]])
