@@ -160,6 +160,13 @@ def _terms_and_rewards(problem, actions):
     return terms, reward_from_terms(terms, problem.kind)  # what problem(actions) computes
 
 
+def _file_scores(problem, actions):
+    """A problem file's terms (as a dict: a program's output the store can keep), rewards and
+    designs at ``actions``, in one program."""
+    terms, rewards = _terms_and_rewards(problem, actions)
+    return terms._asdict(), rewards, problem.design(actions)
+
+
 def _timed_optimum(problem):
     """The float64 ground truth of ``problem`` and a note on where it came from."""
     from jaxmorph.ground_truth import optimum
@@ -355,7 +362,7 @@ def _run_file(method: str, path: str, seeds, budget, x64: bool, preset: str | No
     import jax.numpy as jnp
     import numpy as np
 
-    from jaxmorph.cell import ArmSpace
+    from jaxmorph.cell import ArmSpace, CellTerms
 
     problem = _load_file(path)
     space: ArmSpace = problem.space
@@ -376,12 +383,15 @@ def _run_file(method: str, path: str, seeds, budget, x64: bool, preset: str | No
         actions = np.concatenate([gt.action[None], actions])
     # one float64 program gives the terms and the rewards of the ground truth and every seed alike,
     # so their gaps are consistent (and the problem compiles once more, not twice)
+    from jaxmorph import cache
+
     with jax.enable_x64(True):
         a = jnp.asarray(actions)
-        terms, rewards = jax.jit(_terms_and_rewards)(problem, a)
-        terms = jax.tree_util.tree_map(np.asarray, terms)
+        out = cache.stored_call("file_scores", _file_scores, None, (problem, a))  # a later run skips the trace
+        terms, rewards, designs = jax.jit(_file_scores)(problem, a) if out is None else out
+        terms = CellTerms(**jax.tree_util.tree_map(np.asarray, terms))
         rewards = np.asarray(rewards, np.float64)
-        designs = np.asarray(problem.design(a), np.float64)
+        designs = np.asarray(designs, np.float64)
     cols = [f"{design_names[i]} [{units[i]}]" for i in space.free]
     width = max(10, *(len(c) for c in cols))
     extra = [c.name for c in problem.criteria]
