@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import sys
 import threading
 import time
@@ -651,10 +652,20 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     try:
         with _cache_scope(args):
-            return _command(args, argv)
+            rc = _command(args, argv)
+        if not _IN_PROCESS.on:
+            sys.stdout.flush()  # here, so that a reader gone away is met below rather than at exit
+        return rc
     except KeyboardInterrupt:
         print("jaxmorph: interrupted", file=sys.stderr)
         return _interrupted()
+    except BrokenPipeError:  # the reader went away (``jaxmorph optimize | head -3``): stop quietly
+        if _IN_PROCESS.on:
+            raise
+        # what Python's docs advise: point stdout at devnull so that the exit's flush does not fail too
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
 
 
 def _command(args, argv) -> int:

@@ -268,3 +268,21 @@ def test_optimize_compiles_each_program_once_and_a_second_run_compiles_nothing(c
     assert set(first) <= {"jit(_solve_seeds)", "jit(_score)", "jit(stage)"}
     assert compiled == first  # the second run: every program from jit's cache
     capsys.readouterr()
+
+
+@pytest.mark.parametrize("unbuffered", ["", "1"])
+def test_a_reader_that_goes_away_ends_the_command_quietly(unbuffered):
+    """``jaxmorph ... | head -1``: the pipe's reader is gone before the command writes (stdout
+    buffered, as usual, or not): exit 1, nothing on stderr, no traceback."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    env.update(PYTHONPATH=os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]))
+    if unbuffered:
+        env["PYTHONUNBUFFERED"] = unbuffered
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        p = subprocess.run([sys.executable, "-m", "jaxmorph.cli", "methods"], stdout=w, stderr=subprocess.PIPE,
+                           text=True, env=env, timeout=120)
+    finally:
+        os.close(w)
+    assert (p.returncode, p.stderr) == (1, "")
