@@ -7,9 +7,11 @@ later process that compiles the same program loads the XLA executable from disk 
 compiling it again. The results are those of a fresh compile (the executable is the same).
 
 It also keeps, in the directory's ``programs/`` folder, the traced and lowered program of each
-seeds' run of a built-in method (:func:`jaxmorph.methods.core.solve_seeds`) as a serialized
-:mod:`jax.export` module, so that a later process skips tracing and lowering too (about half a
-second for CMA-ES on a 2-core CPU, more for the RL agents) and hands XLA the same module. A stored
+seeds' run of a built-in method (:func:`jaxmorph.methods.core.solve_seeds`) and of the float64
+scoring of the designs a run returns (:func:`jaxmorph.ground_truth.score`, the command line's
+tables) as a serialized :mod:`jax.export` module, so that a later process skips tracing and
+lowering too (about half a second for CMA-ES on a 2-core CPU, more for the RL agents) and hands
+XLA the same module. A stored
 program is used only when everything that decides the trace is the same: the method and its
 config, the budget, the problem's classes and static fields, the shapes and dtypes of its arrays
 and of the keys, JAX's tracing options (float64 among them), the JAX version and the platform, and
@@ -145,7 +147,7 @@ def _programs(root: Path) -> list[Path]:
 
 
 def cache_info(path: str | os.PathLike | None = None) -> dict:
-    """What a cache directory holds: ``{"dir", "enabled", "entries", "bytes"}``.
+    """What a cache directory holds: ``{"dir", "enabled", "entries", "programs", "bytes"}``.
 
     Args:
       path: the directory. Default: the one JAX's cache uses in this process if it is on, else
