@@ -16,7 +16,9 @@ program is used only when everything that decides the trace is the same: the met
 config, the budget, the problem's classes and static fields, the shapes and dtypes of its arrays
 and of the keys, JAX's tracing options (float64 among them), the JAX version and the platform, and
 jaxmorph's own source (a digest of its files); anything else (a method or problem class of your
-own, a progress report, several devices) is traced as usual::
+own, a progress report, several devices) is traced as usual. The ground truths that
+:func:`jaxmorph.ground_truth.optimum` searches for are kept in ``optima/`` in the same way, keyed
+on the problem's values bit for bit::
 
     import jaxmorph as jm
     jm.enable_cache()  # $JAXMORPH_CACHE_DIR, else $XDG_CACHE_HOME/jaxmorph, else ~/.cache/jaxmorph
@@ -50,6 +52,10 @@ _PROGRAMS = "programs"
 _PROGRAM_SUFFIX = ".jaxexport"
 #: Bumped when what a stored program is keyed on changes.
 _PROGRAM_FORMAT = 1
+
+#: Stored optima: ``optima/KEY.json`` (:func:`jaxmorph.ground_truth.optimum`'s searches, exact floats).
+_OPTIMA = "optima"
+_OPTIMUM_SUFFIX = ".json"
 
 _store: Path | None = None  # the programs folder while the store is on (enable_cache), else None
 # key -> (the jitted call of its program, its serialized bytes), in this process: a key names
@@ -91,7 +97,8 @@ def enable_cache(path: str | os.PathLike | None = None, programs: bool = True) -
     Args:
       path: the cache directory. Default: :func:`default_dir`.
       programs: also keep the traced programs of the built-in methods' runs in ``path/programs``
-        (see the module's description), so that a later process skips their tracing.
+        and the ground truths searched for in ``path/optima`` (see the module's description), so
+        that a later process skips their tracing and searches.
 
     Returns:
       The cache directory.
@@ -139,15 +146,23 @@ def _entries(root: Path) -> list[Path]:
         raise ValueError(f"path={str(root)!r} is not a directory") from e
 
 
-def _programs(root: Path) -> list[Path]:
+def _stored_files(root: Path, folder: str, suffix: str) -> list[Path]:
     try:
-        return [p for p in (root / _PROGRAMS).iterdir() if p.is_file() and p.name.endswith(_PROGRAM_SUFFIX)]
+        return [p for p in (root / folder).iterdir() if p.is_file() and p.name.endswith(suffix)]
     except (FileNotFoundError, NotADirectoryError):
         return []
 
 
+def _programs(root: Path) -> list[Path]:
+    return _stored_files(root, _PROGRAMS, _PROGRAM_SUFFIX)
+
+
+def _optima(root: Path) -> list[Path]:
+    return _stored_files(root, _OPTIMA, _OPTIMUM_SUFFIX)
+
+
 def cache_info(path: str | os.PathLike | None = None) -> dict:
-    """What a cache directory holds: ``{"dir", "enabled", "entries", "programs", "bytes"}``.
+    """What a cache directory holds: ``{"dir", "enabled", "entries", "programs", "optima", "bytes"}``.
 
     Args:
       path: the directory. Default: the one JAX's cache uses in this process if it is on, else
@@ -155,26 +170,27 @@ def cache_info(path: str | os.PathLike | None = None) -> dict:
 
     Returns:
       ``dir`` (a str), ``enabled`` (whether this process's JAX cache writes there), ``entries``
-      (compiled executables stored), ``programs`` (traced programs stored) and ``bytes`` (their
-      files' total size, with the executables' access-time files). A directory that does not exist
-      has 0 entries.
+      (compiled executables stored), ``programs`` (traced programs stored), ``optima`` (ground
+      truths stored) and ``bytes`` (their files' total size, with the executables' access-time
+      files). A directory that does not exist has 0 entries.
     """
     root = _check_path(path)
     current = _current_dir()
     root = (current or default_dir()) if root is None else root
     files = _entries(root)
-    programs = _programs(root)
+    programs, optima = _programs(root), _optima(root)
     return {
         "dir": str(root),
         "enabled": current is not None and current.resolve() == root.resolve(),
         "entries": sum(p.name.endswith(_ENTRY_SUFFIX) for p in files),
         "programs": len(programs),
-        "bytes": sum(p.stat().st_size for p in files + programs),
+        "optima": len(optima),
+        "bytes": sum(p.stat().st_size for p in files + programs + optima),
     }
 
 
 def clear_cache(path: str | os.PathLike | None = None) -> dict:
-    """Remove the cache's entries and stored programs from ``path`` (default as
+    """Remove the cache's entries, stored programs and optima from ``path`` (default as
     :func:`cache_info`), and the directory itself if nothing else is in it. Files that are neither
     are left alone.
 
@@ -183,9 +199,9 @@ def clear_cache(path: str | os.PathLike | None = None) -> dict:
     """
     info = cache_info(path)
     root = Path(info["dir"])
-    for p in _entries(root) + _programs(root):
+    for p in _entries(root) + _programs(root) + _optima(root):
         p.unlink(missing_ok=True)
-    for d in (root / _PROGRAMS, root):
+    for d in (root / _PROGRAMS, root / _OPTIMA, root):
         try:
             d.rmdir()
         except (FileNotFoundError, OSError):  # absent, or other files are in it
@@ -236,6 +252,21 @@ def _trace_options() -> str | None:
     return repr(tuple(x for x in context if " at 0x" not in repr(x)))
 
 
+def _versions() -> tuple:
+    """What a stored program or result is also keyed on: the JAX and jaxlib versions, the device,
+    jaxmorph's source."""
+    import jaxlib
+
+    device = jax.devices()[0]
+    return jax.__version__, jaxlib.__version__, device.platform, device.device_kind, _source_digest()
+
+
+def _digest(text: str) -> str | None:
+    if " at 0x" in text or "..." in text:  # an object without a faithful repr (a function, a
+        return None                          # summarised NumPy array) in the key
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def _program_key(name: str, static: Any, args: tuple) -> str | None:
     """The store's key of program ``name`` at ``static`` (a plain value: its ``repr`` must decide
     the trace) and ``args`` (pytrees of arrays), or ``None`` where it cannot be keyed safely."""
@@ -243,17 +274,9 @@ def _program_key(name: str, static: Any, args: tuple) -> str | None:
     options = _trace_options()
     if options is None or not _own_tree(treedef) or any(isinstance(x, jax.core.Tracer) for x in leaves):
         return None
-    import jaxlib
-
-    device = jax.devices()[0]
     aval = getattr(jax, "typeof", None) or jax.core.get_aval  # jax.typeof is JAX >= 0.4.36's name
-    text = repr((
-        _PROGRAM_FORMAT, name, static, str(treedef), [str(aval(x)) for x in leaves], options,
-        jax.__version__, jaxlib.__version__, device.platform, device.device_kind, _source_digest(),
-    ))
-    if " at 0x" in text or "..." in text:  # an object without a faithful repr (a function, a
-        return None                          # summarised NumPy array) in the key
-    return hashlib.sha256(text.encode()).hexdigest()
+    return _digest(repr((_PROGRAM_FORMAT, name, static, str(treedef), [str(aval(x)) for x in leaves], options,
+                         _versions())))
 
 
 @functools.lru_cache(maxsize=None)
@@ -330,3 +353,48 @@ def _write(path: Path, blob: bytes) -> None:
         atomic_write(path, blob)
     except OSError:  # a read-only cache: the program still runs, it is just not kept
         pass
+
+
+
+# --------------------------------------------------------------------------------------------
+# Stored optima: a dense-grid search's result, keyed on the problem's structure and values.
+# --------------------------------------------------------------------------------------------
+
+def _optimum_path(problem, settings) -> Path | None:
+    """Where the optimum of ``problem`` at ``settings`` (a plain value) is stored, or ``None``:
+    the store is off, or the problem holds a class of the user's own (keyed on the problem's
+    classes, static fields and leaf values, bit for bit)."""
+    import numpy as np
+
+    if _store is None:
+        return None
+    leaves, treedef = jax.tree_util.tree_flatten(problem)
+    if not _own_tree(treedef) or any(isinstance(x, jax.core.Tracer) for x in leaves):
+        return None
+    values = [(np.shape(x), str(np.asarray(x).dtype), np.asarray(x).tobytes().hex()) for x in leaves]
+    key = _digest(repr((_PROGRAM_FORMAT, "optimum", str(treedef), values, settings, _versions())))
+    return None if key is None else _store.parent / _OPTIMA / (key + _OPTIMUM_SUFFIX)
+
+
+def load_optimum(problem, settings) -> dict | None:
+    """The stored optimum of ``problem`` at ``settings`` (what :func:`keep_optimum` wrote), or
+    ``None``: none stored, the store is off, or the file is damaged."""
+    import json
+
+    path = _optimum_path(problem, settings)
+    if path is None:
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def keep_optimum(problem, settings, value: dict) -> None:
+    """Store ``value`` (JSON) as the optimum of ``problem`` at ``settings``, atomically; nothing
+    when the store is off or the directory cannot be written."""
+    import json
+
+    path = _optimum_path(problem, settings)
+    if path is not None:
+        _write(path, json.dumps(value).encode())

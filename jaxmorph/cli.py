@@ -109,7 +109,8 @@ def _print_cache_line() -> None:
     if jax.config.jax_compilation_cache_dir:
         info = cache.cache_info(jax.config.jax_compilation_cache_dir)
         print(f"compilation cache {info['dir']}: {_count(info['entries'], 'entry', 'entries')}, "
-              f"{_count(info['programs'], 'program')}, {_size(info['bytes'])}")
+              f"{_count(info['programs'], 'program')}, {_count(info['optima'], 'optimum', 'optima')}, "
+              f"{_size(info['bytes'])}")
 
 
 def _cache_command(args) -> int:
@@ -122,12 +123,13 @@ def _cache_command(args) -> int:
     except (TypeError, ValueError) as exc:
         _die(f"--dir: {exc}")
     if args.action == "clear":
-        print(f"removed {_count(info['entries'], 'entry', 'entries')} and {_count(info['programs'], 'program')} "
-              f"({_size(info['bytes'])}) from {info['dir']}")
+        print(f"removed {_count(info['entries'], 'entry', 'entries')}, {_count(info['programs'], 'program')} and "
+              f"{_count(info['optima'], 'optimum', 'optima')} ({_size(info['bytes'])}) from {info['dir']}")
     else:
         print(f"location: {info['dir']}")
         print(f"entries:  {info['entries']}")
         print(f"programs: {info['programs']}")
+        print(f"optima:   {info['optima']}")
         print(f"size:     {_size(info['bytes'])}")
     return 0
 
@@ -174,7 +176,8 @@ def _timed_optimum(problem):
 
     t0 = time.perf_counter()
     gt = optimum(problem, x64=True)
-    how = {"stored": "stored with the package", "reused": "found earlier"}.get(gt.source,
+    how = {"stored": "stored with the package", "reused": "found earlier",
+           "cached": "found by an earlier run, kept in the cache"}.get(gt.source,
                                                                                 f"{time.perf_counter() - t0:.2f} s")
     return gt, how
 

@@ -40,8 +40,9 @@ class GroundTruth(NamedTuple):
     """The optimum of a problem: action ``(dim,)``, design (as the space's
     :meth:`~jaxmorph.spaces.Space.canonical` shows it: L1 >= L2 for the 2R spaces), reward, the
     evaluations its search took, and where it came from: ``"searched"`` (just now),
-    ``"stored"`` (a paper problem's optimum shipped with the package) or ``"reused"`` (found
-    earlier in this process)."""
+    ``"stored"`` (a paper problem's optimum shipped with the package), ``"reused"`` (found
+    earlier in this process) or ``"cached"`` (found by an earlier process and kept in the cache
+    directory of :func:`jaxmorph.enable_cache`, bit for bit)."""
 
     action: np.ndarray
     design: np.ndarray
@@ -157,8 +158,10 @@ def optimum(
       x64: evaluate in float64 (the default: a float32 reward rounds at about 1e-7, so a float32
         search is a reference only to that; ``False`` searches faster on CPU).
       chunk: designs per compiled evaluation (bounds memory).
-      reuse: return the stored optimum of a paper problem, or one found earlier in this process for
-        an equal problem with the same settings, instead of searching again (the same numbers).
+      reuse: return the stored optimum of a paper problem, or one found earlier for an equal
+        problem with the same settings, in this process or (with :func:`jaxmorph.enable_cache`,
+        as the command line has it) in an earlier one, instead of searching again (the same
+        numbers).
 
     Returns:
       :class:`GroundTruth`.
@@ -180,10 +183,23 @@ def optimum(
     if not isinstance(reuse, bool):
         raise TypeError(f"reuse must be True or False, got {reuse!r}")
     fp = _fingerprint(problem) if reuse else None
-    key = None if fp is None else (fp, (resolution, n_starts, zoom, window, float(tol), bool(x64), chunk))
+    settings = (resolution, n_starts, zoom, window, float(tol), bool(x64), chunk)
+    key = None if fp is None else (fp, settings)
     if key is not None and (gt := _known(key)) is not None:
         return gt
-    gt = _search(problem, dims, resolution, n_starts, zoom, window, tol, x64, chunk)
+    from jaxmorph import cache
+
+    kept = cache.load_optimum(problem, settings) if key is not None else None
+    if kept is not None:  # found by an earlier process, kept in the cache directory
+        gt = GroundTruth(np.array([float.fromhex(v) for v in kept["action"]]),
+                         np.array([float.fromhex(v) for v in kept["design"]]),
+                         float.fromhex(kept["reward"]), int(kept["n_evals"]), "cached")
+    else:
+        gt = _search(problem, dims, resolution, n_starts, zoom, window, tol, x64, chunk)
+        if key is not None:
+            cache.keep_optimum(problem, settings, {
+                "action": [float(v).hex() for v in gt.action], "design": [float(v).hex() for v in gt.design],
+                "reward": float(gt.reward).hex(), "n_evals": int(gt.n_evals)})
     if key is not None:
         if len(_KNOWN) >= _KNOWN_MAX:
             _KNOWN.pop(next(iter(_KNOWN)))

@@ -54,14 +54,14 @@ def listing(root):
     """``(entries, bytes, names)`` of a cache directory, from the file system alone (the bytes
     and names include the stored programs in ``programs/``)."""
     files = [p for p in root.iterdir() if p.is_file()] if root.is_dir() else []
-    files += programs(root)
+    files += programs(root) + programs(root, "optima")
     entries = [p for p in files if p.name.endswith("-cache")]
     return len(entries), sum(p.stat().st_size for p in files), sorted(p.name for p in files)
 
 
-def programs(root):
-    """The stored programs' files of a cache directory."""
-    d = root / "programs"
+def programs(root, folder="programs"):
+    """The stored programs' (or optima's) files of a cache directory."""
+    d = root / folder
     return sorted(p for p in d.iterdir() if p.is_file()) if d.is_dir() else []
 
 
@@ -85,13 +85,13 @@ def test_cache_info_reports_what_the_directory_holds(jax_cache):
     cache.stored_call("test-info", lambda p, a: p(a), None, (problem, jnp.zeros(3)))  # one stored program
     info = jm.cache_info()
     n, size, _ = listing(jax_cache)
-    assert info == {"dir": str(jax_cache), "enabled": True, "entries": n, "programs": 1, "bytes": size}
+    assert info == {"dir": str(jax_cache), "enabled": True, "entries": n, "programs": 1, "optima": 0, "bytes": size}
     assert n >= 1 and size > 0
     jm.disable_cache()
     other = jm.cache_info(jax_cache)  # a directory given by name, with the cache off
-    assert other == {"dir": str(jax_cache), "enabled": False, "entries": n, "programs": 1, "bytes": size}
+    assert other == {"dir": str(jax_cache), "enabled": False, "entries": n, "programs": 1, "optima": 0, "bytes": size}
     assert jm.cache_info(jax_cache / "absent") == {
-        "dir": str(jax_cache / "absent"), "enabled": False, "entries": 0, "programs": 0, "bytes": 0,
+        "dir": str(jax_cache / "absent"), "enabled": False, "entries": 0, "programs": 0, "optima": 0, "bytes": 0,
     }
 
 
@@ -256,3 +256,36 @@ def test_a_method_built_outside_the_registry_is_not_stored(jax_cache):
     mine = cmaes.build(cmaes.CMAESConfig(popsize=6))  # its name says cmaes; its program is its own
     core.solve_seeds(mine, problem, keys, budget=24)
     assert programs(jax_cache) == []
+
+
+def test_an_optimum_found_once_is_kept_bit_for_bit_and_only_for_the_same_problem(jax_cache, monkeypatch):
+    from jaxmorph import ground_truth as gtm
+
+    monkeypatch.setattr(gtm, "_KNOWN", {})  # this process's memory of optima, for this test alone
+    cheap = dict(resolution=41, n_starts=2, zoom=4, window=9, tol=1e-6)  # a quick search
+    problem = jm.problems.paper("ellipse").replace(kind="raw")  # not one of the optima shipped
+    first = gtm.optimum(problem, **cheap)
+    assert first.source == "searched" and len(programs(jax_cache, "optima")) == 1
+    gtm._KNOWN.clear()  # as a new process: only the cache directory remembers
+    kept = gtm.optimum(problem, **cheap)
+    assert kept.source == "cached"
+    for a, b in zip(kept[:4], first[:4]):
+        np.testing.assert_array_equal(a, b)  # every float, bit for bit
+    # another value of a leaf, or other settings: searched afresh, kept apart
+    gtm._KNOWN.clear()
+    other = problem.replace(task=jm.Ellipse(0.41, 0.25))
+    assert gtm.optimum(other, **cheap).source == "searched"
+    assert gtm.optimum(problem, **{**cheap, "tol": 1e-7}).source == "searched"
+    assert len(programs(jax_cache, "optima")) == 3
+    # a damaged file is searched again and rewritten
+    gtm._KNOWN.clear()
+    for path in programs(jax_cache, "optima"):
+        path.write_text("{not json")
+    assert gtm.optimum(problem, **cheap).source == "searched"
+    gtm._KNOWN.clear()
+    assert gtm.optimum(problem, **cheap).source == "cached"
+    # the cache off: nothing kept, nothing read
+    jm.disable_cache()
+    gtm._KNOWN.clear()
+    assert gtm.optimum(problem, **cheap).source == "searched"
+    assert jm.cache_info(jax_cache)["optima"] == 3

@@ -35,13 +35,13 @@ def listing(root: Path):
     """``(entries, bytes, names)`` of a cache directory, from the file system alone (the bytes
     and names include the stored programs in ``programs/``)."""
     files = [p for p in root.iterdir() if p.is_file()] if root.is_dir() else []
-    files += programs(root)
+    files += programs(root) + programs(root, "optima")
     return (sum(p.name.endswith("-cache") for p in files), sum(p.stat().st_size for p in files),
             sorted(p.name for p in files))
 
 
-def programs(root: Path) -> list[Path]:
-    d = root / "programs"
+def programs(root: Path, folder: str = "programs") -> list[Path]:
+    d = root / folder
     return sorted(p for p in d.iterdir() if p.is_file()) if d.is_dir() else []
 
 
@@ -130,7 +130,7 @@ def test_the_cache_is_on_by_default_and_a_second_process_loads_from_it(xdg):
     k = len(programs(root))
     assert n >= 1 and k == 2  # the run's and the float64 re-scoring's traced programs
     assert first.splitlines()[-1] == (f"compilation cache {root}: {cli._count(n, 'entry', 'entries')}, 2 programs, "
-                                      f"{size} bytes ({size / 2**20:.1f} MiB)")
+                                      f"0 optima, {size} bytes ({size / 2**20:.1f} MiB)")  # the paper's: shipped
     second = run_cli(*cmd, env_home=xdg)
     assert listing(root)[2] == names  # the same programs: loaded, nothing written
     assert len(seed_rows(first)) == 2 and seed_rows(second) == seed_rows(first)
@@ -154,7 +154,7 @@ def test_no_cache_turns_it_off_and_cache_dir_chooses_the_directory(xdg, tmp_path
 def test_cache_info_and_clear(xdg, capsys):
     root = xdg / "jaxmorph"
     assert cli.main(["cache", "info"]) == 0
-    assert capsys.readouterr().out.splitlines() == [f"location: {root}", "entries:  0", "programs: 0",
+    assert capsys.readouterr().out.splitlines() == [f"location: {root}", "entries:  0", "programs: 0", "optima:   0",
                                                     "size:     0 bytes (0.0 MiB)"]
     before = {k: getattr(jax.config, k) for k in cli._JAX_CACHE_OPTIONS}
     jm.enable_cache(root)  # fill it as a run would
@@ -171,10 +171,11 @@ def test_cache_info_and_clear(xdg, capsys):
     assert n >= 1 and len(programs(root)) == 1
     assert cli.main(["cache", "info"]) == 0
     assert capsys.readouterr().out.splitlines() == [
-        f"location: {root}", f"entries:  {n}", "programs: 1", f"size:     {size} bytes ({size / 2**20:.1f} MiB)"]
+        f"location: {root}", f"entries:  {n}", "programs: 1", "optima:   0",
+        f"size:     {size} bytes ({size / 2**20:.1f} MiB)"]
     assert cli.main(["cache", "clear"]) == 0
-    assert capsys.readouterr().out.strip() == (f"removed {cli._count(n, 'entry', 'entries')} and 1 program ({size} bytes "
-                                               f"({size / 2**20:.1f} MiB)) from {root}")
+    assert capsys.readouterr().out.strip() == (f"removed {cli._count(n, 'entry', 'entries')}, 1 program and 0 optima "
+                                               f"({size} bytes ({size / 2**20:.1f} MiB)) from {root}")
     assert listing(root)[2] == ["keep.txt"]
     (root / "keep.txt").unlink()
     assert cli.main(["cache", "clear", "--dir", str(root)]) == 0
