@@ -2,9 +2,9 @@
 
 A problem with ``objectives`` (:class:`~jaxmorph.problem.Problem`) has a vector of ``m`` named
 criteria, each to maximise or minimise. :func:`optimize_front` runs a front method for every seed
-in one compiled call and returns, per seed, the non-dominated designs among everything it
-evaluated, their objective vectors, the hypervolume against a stated reference point and the knee
-point (:mod:`jaxmorph.pareto`).
+in one compiled call and returns, per seed, the non-dominated designs of its result (NSGA-II's final
+population, the Chebyshev batch's solutions), their objective vectors, the hypervolume against a
+stated reference point and the knee point (:mod:`jaxmorph.pareto`).
 
 **NSGA-II** (``"nsga2"``; Deb et al. 2002) on the action box ``[-1, 1]^d``: a population of
 ``pop_size`` (default 40); each generation makes ``pop_size`` children by binary tournaments
@@ -320,8 +320,9 @@ def optimize_front(method: str, problem: Problem, seeds=(0,), budget: int | None
       **overrides: fields of :class:`NSGA2Config` or :class:`ChebyshevConfig`.
 
     Returns:
-      :class:`FrontResult`: per seed the non-dominated points among every design evaluated, their
-      objectives re-scored in float64, the hypervolume (exact, ``m`` = 2 or 3) and the knee.
+      :class:`FrontResult`: per seed the non-dominated points of the method's result (NSGA-II's
+      final population, the Chebyshev batch's solutions), their objectives re-scored in float64,
+      the hypervolume (exact, ``m`` = 2 or 3) and the knee.
     """
     if not isinstance(problem, Problem):
         raise TypeError(f"problem must be a jaxmorph.Problem, got {type(problem).__name__}")
