@@ -293,9 +293,10 @@ def stored_call(name: str, fun: Callable, static: Any, args: tuple):
 
     ``fun`` is a pure function of ``args`` (pytrees of arrays whose classes are jaxmorph's or
     builtin containers) and ``name`` its name in the store (one name per function); ``static`` is
-    a plain value whose ``repr`` names everything else that decides ``fun``'s trace. A stored program is loaded and called; otherwise ``fun`` is exported
-    (traced and lowered once), written atomically and called. Either way XLA compiles (or loads
-    from JAX's cache) the same module, so the results are those of ``jax.jit(fun)(*args)``.
+    a plain value whose ``repr`` names everything else that decides ``fun``'s trace. A stored
+    program is loaded and called; otherwise ``fun`` is exported (traced and lowered once), written
+    atomically and called. Either way XLA compiles (or loads from JAX's cache) the same module, so
+    the results are those of ``jax.jit(fun)(*args)``.
     """
     if _store is None or not _can_serialize():
         return None

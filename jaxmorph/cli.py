@@ -642,7 +642,8 @@ def main(argv=None) -> int:
 
     p_cache = sub.add_parser("cache", help="show (info) or remove (clear) JAX's compilation cache of jaxmorph")
     p_cache.add_argument("action", choices=("info", "clear"),
-                         help="info: location, entries, programs and size; clear: remove them (and the directory if empty)")
+                         help="info: location, entries, programs, optima and size; clear: remove them "
+                              "(and the directory if empty)")
     p_cache.add_argument("--dir", default=None, metavar="DIR",
                          help="the cache directory (default: $JAXMORPH_CACHE_DIR, else $XDG_CACHE_HOME/jaxmorph, "
                               "else ~/.cache/jaxmorph)")
