@@ -8,7 +8,7 @@ returns the same bits, those of a process without the store; what
 and nothing else; the JAX options are the ones that cache every compile, and ``disable_cache``
 stops writes. The store of traced programs: runs that differ in anything that decides
 the trace (the method's config, the problem's static fields, float64, the seed count, the budget)
-get programs of their own; what jaxmorph cannot key safely (a class of the user's own) is not
+get programs of their own (the key, in process); what jaxmorph cannot key safely (a class of the user's own) is not
 stored; a damaged file is traced afresh and replaced.
 """
 
@@ -145,12 +145,7 @@ def test_bad_arguments_name_the_argument(tmp_path):
 
 _CASES = [  # (method, problem, overrides, seeds, budget, x64, another kind of reward)
     ("random", "ellipse", {}, (1, 2), 64, False, None),
-    ("random", "ellipse", {"batch": 16}, (1, 2), 64, False, None),  # another config
-    ("random", "ellipse", {}, (1, 2), 64, False, "raw"),  # another static field of the problem
-    ("random", "ellipse", {}, (1, 2), 64, True, None),  # float64
-    ("random", "ellipse", {}, (1, 2, 3), 64, False, None),  # another seed count
-    ("random", "ellipse", {}, (1, 2), 96, False, None),  # another budget
-    ("cmaes", "rectangle", {}, (5,), 60, False, None),  # a LAPACK call (eigh) in the program
+    ("cmaes", "rectangle", {}, (5,), 60, True, None),  # a LAPACK call (eigh) in the program; float64
 ]
 
 _STORE_CHILD = textwrap.dedent(
@@ -201,7 +196,7 @@ def test_a_second_process_loads_every_program_untraced_and_gets_the_bits_of_plai
     n_cold, _, names_cold = listing(root)
     stored = programs(root)
     assert cold["traces"] == [c[0] for c in _CASES]  # each case traced once, by the store
-    assert len(stored) == len(_CASES)  # each case its own program: no two share a key
+    assert len(stored) == len(_CASES)  # each case its own program
     # every entry written by a compile of this process (a helper whose HLO is the same with and
     # without float64 compiles twice, the second time loaded: a hit)
     assert n_cold >= len(_CASES) and cold["events"]["writes"] == n_cold
@@ -216,6 +211,30 @@ def test_a_second_process_loads_every_program_untraced_and_gets_the_bits_of_plai
     plain = _store_child("-", [_CASES[i] for i in some])
     assert plain["traces"] == []
     assert plain["results"] == [cold["results"][i] for i in some]
+
+
+def test_runs_that_differ_in_what_decides_the_trace_get_programs_of_their_own():
+    """The store's key, as solve_seeds computes it, for runs that differ from a base run in one
+    thing each: all distinct; the same run, or another value of the problem's arrays, the same."""
+    from jaxmorph.methods import core, registry
+
+    def key(method="random", over=None, task=None, kind=None, seeds=(1, 2), budget=64, x64=False):
+        with jax.enable_x64(x64):
+            m = registry.get_method(method, **(over or {}))
+            p = jm.problems.paper("ellipse")
+            p = p if task is None else p.replace(task=task)
+            p = p if kind is None else p.replace(kind=kind)
+            n = core.n_steps_for_budget(m, budget, len(seeds))
+            return cache._program_key("solve_seeds", (core._builtin_config(m), n), (p, core.keys_from_seeds(seeds)))
+
+    base = key()
+    variants = [key(over={"batch": 16}), key(kind="raw"), key(x64=True), key(seeds=(1, 2, 3)), key(budget=96),
+                key(task=jm.Rectangle(np.asarray(0.5), np.asarray(0.3))), key(method="cmaes", budget=60)]
+    assert base is not None and None not in variants
+    assert len({base, *variants}) == 1 + len(variants)
+    assert key() == base  # the same run
+    assert key(seeds=(7, 8)) == base  # other seeds: the keys are inputs
+    assert key(task=jm.Ellipse(np.asarray(0.41), np.asarray(0.25))) == base  # another ellipse: its values are inputs
 
 
 class _Mine(NamedTuple):  # a pytree of the user's own: its static parts are not jaxmorph's to key
