@@ -7,7 +7,8 @@ later process that compiles the same program loads the XLA executable from disk 
 compiling it again. The results are those of a fresh compile (the executable is the same).
 
 It also keeps, in the directory's ``programs/`` folder, the traced and lowered program of each
-seeds' run of a built-in method (:func:`jaxmorph.methods.core.solve_seeds`) and of the float64
+seeds' run of a built-in method (:func:`jaxmorph.methods.core.solve_seeds`) or front method
+(:func:`jaxmorph.methods.front.optimize_front`) and of the float64
 scoring of the designs a run returns (:func:`jaxmorph.ground_truth.score`, the command line's
 tables) as a serialized :mod:`jax.export` module, so that a later process skips tracing and
 lowering too (about half a second for CMA-ES on a 2-core CPU, more for the RL agents) and hands
