@@ -289,21 +289,19 @@ def _can_serialize() -> bool:
 
 
 def stored_call(name: str, fun: Callable, static: Any, args: tuple):
-    """``fun(*args)`` through the program store, or ``None`` (nothing run) when the store is off
-    or the program cannot be stored; the caller then runs its own jitted function.
+    """``fun(*args)``, through the program store when it is on and the program can be keyed.
 
-    ``fun`` is a pure function of ``args`` (pytrees of arrays whose classes are jaxmorph's or
-    builtin containers) and ``name`` its name in the store (one name per function); ``static`` is
-    a plain value whose ``repr`` names everything else that decides ``fun``'s trace. A stored
+    ``fun`` is a jitted, pure function of ``args`` (pytrees of arrays whose classes are jaxmorph's
+    or builtin containers) and ``name`` its name in the store (one name per function); ``static``
+    is a plain value whose ``repr`` names everything else that decides ``fun``'s trace. A stored
     program is loaded and called; otherwise ``fun`` is exported (traced and lowered once), written
-    atomically and called. Either way XLA compiles (or loads from JAX's cache) the same module, so
-    the results are those of ``jax.jit(fun)(*args)``.
+    atomically and called. Either way XLA compiles (or loads from JAX's cache) the same
+    computation, so the results are those of ``fun(*args)``, which is what runs when the store is
+    off or cannot keep the program.
     """
-    if _store is None or not _can_serialize():
-        return None
-    key = _program_key(name, static, args)
+    key = None if _store is None or not _can_serialize() else _program_key(name, static, args)
     if key is None or key in _unstorable:
-        return None
+        return fun(*args)
     leaves, treedef = jax.tree_util.tree_flatten(args)
     path = _store / (key + _PROGRAM_SUFFIX)
     entry = _loaded.get(key)
@@ -315,7 +313,7 @@ def stored_call(name: str, fun: Callable, static: Any, args: tuple):
         entry = _load_or_export(path, flat, leaves)
         if entry is None:
             _unstorable.add(key)
-            return None
+            return fun(*args)
         _loaded[key] = entry
     elif not path.is_file():  # known to this process, not yet to this directory
         _write(path, entry[1])

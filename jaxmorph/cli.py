@@ -391,8 +391,7 @@ def _run_file(method: str, path: str, seeds, budget, x64: bool, preset: str | No
 
     with jax.enable_x64(True):
         a = jnp.asarray(actions)
-        out = cache.stored_call("file_scores", _file_scores, None, (problem, a))  # a later run skips the trace
-        terms, rewards, designs = jax.jit(_file_scores)(problem, a) if out is None else out
+        terms, rewards, designs = cache.stored_call("file_scores", jax.jit(_file_scores), None, (problem, a))
         terms = CellTerms(**jax.tree_util.tree_map(np.asarray, terms))
         rewards = np.asarray(rewards, np.float64)
         designs = np.asarray(designs, np.float64)

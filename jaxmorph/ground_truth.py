@@ -82,8 +82,7 @@ def score(problem: Problem, actions) -> np.ndarray:
             raise ValueError(f"actions must have shape (..., {problem.dim}), got {tuple(a.shape)}")
         from jaxmorph import cache
 
-        out = cache.stored_call("score", lambda p, x: p(x), None, (problem, a))  # a later process skips the trace
-        return np.asarray(_score(problem, a) if out is None else out, np.float64)
+        return np.asarray(cache.stored_call("score", _score, None, (problem, a)), np.float64)
 
 
 def _fingerprint(problem: Problem):

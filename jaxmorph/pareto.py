@@ -48,7 +48,7 @@ _PAIRWISE = 1024
 
 def _pairwise_keep(h):
     """The non-dominated mask of finite minimised rows ``h`` ``(..., k, m)``, every pair at once
-    (``(..., k, k, m)`` comparisons; of identical rows the first is kept)."""
+    (``(..., k, k)`` comparisons per objective; of identical rows the first is kept)."""
     le = lt = same = None  # le[j, i]: row j is nowhere worse than row i; lt: better somewhere; same: equal
     for c in range(h.shape[-1]):  # one objective at a time: (..., k, k) comparisons
         a, b = h[..., :, None, c], h[..., None, :, c]

@@ -82,7 +82,7 @@ def test_enable_cache_sets_jaxs_options_so_that_every_compile_is_written(jax_cac
 def test_cache_info_reports_what_the_directory_holds(jax_cache):
     jax.jit(lambda x: jnp.sin(x) + 7)(jnp.ones(3)).block_until_ready()
     problem = jm.problems.paper("ellipse")
-    cache.stored_call("test-info", lambda p, a: p(a), None, (problem, jnp.zeros(3)))  # one stored program
+    cache.stored_call("test-info", jax.jit(lambda p, a: p(a)), None, (problem, jnp.zeros(3)))  # one stored program
     info = jm.cache_info()
     n, size, _ = listing(jax_cache)
     assert info == {"dir": str(jax_cache), "enabled": True, "entries": n, "programs": 1, "optima": 0, "bytes": size}
@@ -161,12 +161,12 @@ _STORE_CHILD = textwrap.dedent(
         elif name == "/jax/compilation_cache/cache_misses":  # JAX records this as it writes an entry
             events["writes"] += 1
     jax.monitoring.register_event_listener(listen)
-    traces = []
-    _solve = core._solve_seeds
-    def counted(*a, **k):  # what the store traces (the plain jit path holds the original function)
-        traces.append(a[0].name)
-        return _solve(*a, **k)
-    core._solve_seeds = counted
+    traces = []  # each trace of a seeds' run (_run runs only while a program is traced)
+    _run = core._run
+    def counted(method, *a, **k):
+        traces.append(method.name)
+        return _run(method, *a, **k)
+    core._run = counted
     store = sys.argv[1] != "-"
     if store:
         jm.enable_cache(sys.argv[1])
@@ -195,7 +195,7 @@ def test_a_second_process_loads_every_program_untraced_and_gets_the_bits_of_plai
     cold = _store_child(root)
     n_cold, _, names_cold = listing(root)
     stored = programs(root)
-    assert cold["traces"] == [c[0] for c in _CASES]  # each case traced once, by the store
+    assert cold["traces"] == [c[0] for c in _CASES]  # each case traced once
     assert len(stored) == len(_CASES)  # each case its own program
     # every entry written by a compile of this process (a helper whose HLO is the same with and
     # without float64 compiles twice, the second time loaded: a hit)
@@ -209,7 +209,7 @@ def test_a_second_process_loads_every_program_untraced_and_gets_the_bits_of_plai
     # the bits of a process without the store (jax.jit as usual), for one case of each method
     some = [0, len(_CASES) - 1]
     plain = _store_child("-", [_CASES[i] for i in some])
-    assert plain["traces"] == []
+    assert plain["traces"] == [_CASES[i][0] for i in some]  # traced there, as without the store always
     assert plain["results"] == [cold["results"][i] for i in some]
 
 
@@ -244,27 +244,29 @@ class _Mine(NamedTuple):  # a pytree of the user's own: its static parts are not
 def test_the_store_keeps_what_it_can_key_and_replaces_a_damaged_file(jax_cache):
     problem = jm.problems.paper("ellipse")
     a = jnp.array([0.3, 0.1, 1.5])
-    expected = float(jax.jit(lambda p, a: p(a))(problem, a))
-    got = cache.stored_call("test-store", lambda p, a: p(a), None, (problem, a))
-    assert float(got) == expected
+    score = jax.jit(lambda p, a: p(a))
+    expected = float(score(problem, a))
+    assert float(cache.stored_call("test-store", score, None, (problem, a))) == expected
     (path,) = programs(jax_cache)
     # the same call again: the same program; another static value: another one
-    assert float(cache.stored_call("test-store", lambda p, a: p(a), None, (problem, a))) == expected
-    cache.stored_call("test-store", lambda p, a: p(a) * 2, "twice", (problem, a))
+    assert float(cache.stored_call("test-store", score, None, (problem, a))) == expected
+    cache.stored_call("test-store", jax.jit(lambda p, a: p(a) * 2), "twice", (problem, a))
     assert len(programs(jax_cache)) == 2
-    # a class of the user's own, or a static value without a faithful repr: run by the caller
-    assert cache.stored_call("test-store", lambda m: m.x + 1, None, (_Mine(a),)) is None
-    assert cache.stored_call("test-store", lambda p, a: p(a), (lambda: 0,), (problem, a)) is None
-    assert cache.stored_call("test-store", lambda p, a: p(a), (np.arange(5000),), (problem, a)) is None  # "..."
+    # a class of the user's own, or a static value without a faithful repr: run as it is, not kept
+    assert float(cache.stored_call("test-store", jax.jit(lambda m: m.x[0] + 1), None, (_Mine(a),))) == np.float32(1.3)
+    assert float(cache.stored_call("test-store", score, (lambda: 0,), (problem, a))) == expected
+    assert float(cache.stored_call("test-store", score, (np.arange(5000),), (problem, a))) == expected  # "..."
     assert len(programs(jax_cache)) == 2
     # a damaged file, in a process that has not loaded it yet: traced afresh and rewritten
     path.write_bytes(b"not a program")
     cache._loaded.clear()
-    assert float(cache.stored_call("test-store", lambda p, a: p(a), None, (problem, a))) == expected
+    assert float(cache.stored_call("test-store", score, None, (problem, a))) == expected
     assert jax.export.deserialize(bytearray(path.read_bytes())).in_avals[-1].shape == (3,)
-    # off: nothing stored, nothing run
+    # off: run as it is, nothing stored
     jm.disable_cache()
-    assert cache.stored_call("test-store", lambda p, a: p(a), None, (problem, a)) is None
+    path.unlink()
+    assert float(cache.stored_call("test-store", score, None, (problem, a))) == expected
+    assert not path.exists()
 
 
 def test_a_method_built_outside_the_registry_is_not_stored(jax_cache):

@@ -160,7 +160,8 @@ def test_cache_info_and_clear(xdg, capsys):
     jm.enable_cache(root)  # fill it as a run would
     try:
         jax.jit(lambda x: x * 11 + 2)(jax.numpy.ones(4)).block_until_ready()
-        cache.stored_call("test-cli", lambda p, a: p(a), None, (jm.problems.paper("ellipse"), jax.numpy.zeros(3)))
+        cache.stored_call("test-cli", jax.jit(lambda p, a: p(a)), None,
+                          (jm.problems.paper("ellipse"), jax.numpy.zeros(3)))
     finally:
         jm.disable_cache()
         for k, v in before.items():

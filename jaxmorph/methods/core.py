@@ -445,18 +445,15 @@ def _builtin_config(method: Method):
 
 
 def _solve_seeds_call(method, n_steps, problem, keys, progress: bool):
-    """``_solve_seeds_jit``, or the same program from the store of :mod:`jaxmorph.cache` (when it
-    is on, for a built-in method without progress reports), which skips tracing it again in a
-    later process."""
+    """``_solve_seeds_jit``, through the program store of :mod:`jaxmorph.cache` (when it is on,
+    for a built-in method without progress reports), so that a later process skips its trace."""
+    run = functools.partial(_solve_seeds_jit, method, n_steps, progress=progress)
     built = None if progress else _builtin_config(method)
-    if built is not None:
-        from jaxmorph import cache
+    if built is None:
+        return run(problem, keys)
+    from jaxmorph import cache
 
-        out = cache.stored_call("solve_seeds", lambda p, k: _solve_seeds(method, n_steps, p, k),
-                                (built, n_steps), (problem, keys))
-        if out is not None:
-            return out
-    return _solve_seeds_jit(method, n_steps, problem, keys, progress=progress)
+    return cache.stored_call("solve_seeds", run, (built, n_steps), (problem, keys))
 
 
 @jax.jit

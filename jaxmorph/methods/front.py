@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmorph import _checks, _random, pareto
+from jaxmorph import _checks, _random, cache, pareto
 from jaxmorph.methods import core, registry
 from jaxmorph.problem import Problem
 
@@ -290,15 +290,6 @@ def _run(method: str, cfg, steps: int, problem, keys):
     return jax.vmap(lambda k: _chebyshev(cfg, registry.get_method(inner), inner_steps, problem, k))(keys)
 
 
-def _stored(fun, name: str, static: tuple, problem, x):
-    """``fun(*static, problem, x)`` (a jitted function), through the program store of
-    :mod:`jaxmorph.cache` when it is on (a later process then skips the trace)."""
-    from jaxmorph import cache
-
-    out = cache.stored_call(name, lambda p, y: fun(*static, p, y), static, (problem, x))
-    return fun(*static, problem, x) if out is None else out
-
-
 @jax.jit
 def _score(problem, actions):
     return problem.objective_values(actions), problem.design(actions)
@@ -364,12 +355,14 @@ def optimize_front(method: str, problem: Problem, seeds=(0,), budget: int | None
         steps = (cfg.inner, inner_steps)
         n_evals = cfg.probe + k * (inner.init_evals + inner_steps * inner.evals_per_step)
     keys = core.keys_from_seeds(seeds)
-    seen_a, _ = _stored(_run, "front_run", (method, cfg, steps), problem, keys)
+    # through the program store of jaxmorph.cache, when it is on: a later process skips the traces
+    seen_a, _ = cache.stored_call("front_run", functools.partial(_run, method, cfg, steps), (method, cfg, steps),
+                                  (problem, keys))
     seen_a = np.asarray(seen_a, np.float64)
     n_seeds, n_rows = seen_a.shape[:2]
     with jax.enable_x64(True):  # every seed's points in one call (each row is scored on its own)
-        f, d = _stored(_score, "front_score", (), problem,
-                       jnp.asarray(seen_a.reshape((n_seeds * n_rows,) + seen_a.shape[2:])))
+        f, d = cache.stored_call("front_score", _score, None,
+                                 (problem, jnp.asarray(seen_a.reshape((n_seeds * n_rows,) + seen_a.shape[2:]))))
         f = np.asarray(f, np.float64).reshape(n_seeds, n_rows, -1)
         d = np.asarray(d, np.float64).reshape(n_seeds, n_rows, -1)
     keep = pareto._nondominated_stack(f, problem.objective_signs)
