@@ -15,7 +15,8 @@ lowering too (about half a second for CMA-ES on a 2-core CPU, more for the RL ag
 XLA the same module. A stored
 program is used only when everything that decides the trace is the same: the method and its
 config, the budget, the problem's classes and static fields, the shapes and dtypes of its arrays
-and of the keys, JAX's tracing options (float64 among them), the JAX version and the platform, and
+and of the keys, JAX's options (``jax.config.values``, float64 among them; not those of caching and
+logging), the JAX version and the platform, and
 jaxmorph's own source (a digest of its files); anything else (a method or problem class of your
 own, a progress report, several devices) is traced as usual. The ground truths that
 :func:`jaxmorph.ground_truth.optimum` searches for are kept in ``optima/`` in the same way, keyed
@@ -240,17 +241,24 @@ def _own_tree(treedef) -> bool:
     return all(_own_tree(c) for c in treedef.children())
 
 
-def _trace_options() -> str | None:
-    """JAX's options that decide a trace (those its own jit caches on), as text; ``None`` if this
-    JAX does not say."""
-    try:
-        from jax._src import config as _config
+# JAX options that only say where compiled programs are kept or what is logged; every other option
+# (float64, matmul precision, promotion rules, the PRNG, the default device, ...) is part of the key.
+_NOT_TRACE = ("jax_compilation_cache_", "jax_persistent_cache_", "jax_enable_compilation_cache",
+              "jax_raise_persistent_cache_errors", "jax_explain_cache_misses", "jax_log_compiles",
+              "jax_logging_level", "jax_debug_log_modules", "jax_dump_ir_", "jax_compiler_detailed_logging",
+              "jax_include_debug_info_in_dumps")
 
-        context = _config.trace_context()
-    except (ImportError, AttributeError):
+
+def _trace_options() -> str | None:
+    """JAX's options as they stand here (``jax.config.values`` reads the ones a ``with`` block has
+    set), as text, less those that only concern caching and logging; ``None`` if this JAX does not
+    list them, or inside a mesh (a mesh decides how a program is traced)."""
+    values = getattr(jax.config, "values", None)
+    if not isinstance(values, dict):
         return None
-    # the axis environment is an object (empty outside a trace); every other item is a plain value
-    return repr(tuple(x for x in context if " at 0x" not in repr(x)))
+    if not jax.sharding.get_abstract_mesh().empty or not jax.sharding.get_mesh().empty:
+        return None
+    return repr(sorted((k, repr(v)) for k, v in values.items() if not k.startswith(_NOT_TRACE)))
 
 
 def _versions() -> tuple:
