@@ -68,28 +68,35 @@ def pytest_unconfigure(config):
 _OWN_CACHE = pytest.StashKey[str]()
 
 
-# Under pytest-xdist (the README's `-n 2`), tests that share expensive per-process state run on
-# one worker, so that the state is computed once rather than once per worker: the quick
-# `jaxmorph reproduce` run (read by test_reproduce.py and test_notebooks.py), the float64 dense-grid
-# optima (test_cmaes.py, test_pso.py), and every module whose module-scoped fixture trains or runs
-# a subprocess (a group of its own). `--dist loadgroup` (pyproject) honours these groups and hands
-# every other test to whichever worker is free.
+# Under pytest-xdist (the README's `-n 2`), each module's tests run on one worker (`--dist
+# loadgroup`, pyproject), so that what a module compiles or computes once (its module-level jitted
+# functions, its fixtures, the float64 ground truths) is compiled or computed once, not once per
+# worker. Modules that share such state form one group: the quick `jaxmorph reproduce` run (read by
+# test_reproduce.py and test_notebooks.py) and the float64 dense-grid optima (test_cmaes.py,
+# test_pso.py). test_docs.py's files carry groups of their own (one per docs worker process).
+# The groups that take longest are handed out first, so that the two workers finish together.
 _XDIST_GROUPS = {
     "test_reproduce.py": "reproduce", "test_notebooks.py": "reproduce",
     "test_cmaes.py": "paper_truth", "test_pso.py": "paper_truth",
 }
-_MODULE_GROUPS = {
-    "test_rl_common.py", "test_sharding.py", "test_runtime.py", "test_contextual.py", "test_envs.py",
-    "test_ppo.py", "test_gradient.py", "test_grid.py", "test_front.py",
-}
+_LONGEST_FIRST = ("docs:README.md", "docs:docs/problem-files.md", "test_rl_common", "reproduce", "test_criteria",
+                  "test_sharding", "test_methods_core", "test_arms", "test_ppo", "test_envs", "test_cell",
+                  "test_reward", "paper_truth", "test_random", "test_cli", "test_runtime", "test_dynamics",
+                  "test_regions")
 
 
 def pytest_collection_modifyitems(config, items):
-    for item in items:
+    def group(item):
+        mark = item.get_closest_marker("xdist_group")
+        if mark is not None:
+            return mark.args[0] if mark.args else mark.kwargs["name"]
         name = item.path.name
-        group = _XDIST_GROUPS.get(name, name[:-3] if name in _MODULE_GROUPS else None)
-        if group is not None:
-            item.add_marker(pytest.mark.xdist_group(group))
+        item.add_marker(pytest.mark.xdist_group(_XDIST_GROUPS.get(name, name[:-3])))
+        return _XDIST_GROUPS.get(name, name[:-3])
+
+    rank = {g: i for i, g in enumerate(_LONGEST_FIRST)}
+    order = {id(item): (rank.get(group(item), len(rank)), i) for i, item in enumerate(items)}
+    items.sort(key=lambda item: order[id(item)])
 
 
 # ----------------------------------------------------------------------------------------------
