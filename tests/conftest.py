@@ -198,7 +198,7 @@ def paper_truth():
 
 #: The methods of the session's quick reproduction: one RL agent, the grid and two searches cover
 #: every kind of run, table and figure; each method is tested on its own in its test module.
-QUICK_METHODS = ("sac", "grid", "cmaes", "gradient")
+QUICK_METHODS = ("ppo", "grid", "cmaes", "gradient")
 
 
 @pytest.fixture(scope="session")

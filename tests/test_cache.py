@@ -235,6 +235,19 @@ def test_runs_that_differ_in_what_decides_the_trace_get_programs_of_their_own():
     assert key() == base  # the same run
     assert key(seeds=(7, 8)) == base  # other seeds: the keys are inputs
     assert key(task=jm.Ellipse(np.asarray(0.41), np.asarray(0.25))) == base  # another ellipse: its values are inputs
+    # JAX's options are read as they stand, in a `with` block too: another matmul precision is
+    # another program; where compiled programs are kept is not part of it
+    with jax.default_matmul_precision("highest"):
+        assert key() not in {base, *variants}
+    old = jax.config.jax_persistent_cache_min_compile_time_secs
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", old + 7.0)
+    try:
+        assert key() == base
+    finally:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", old)
+    # inside a mesh (it decides how a program is traced): not stored
+    with jax.set_mesh(jax.make_mesh((1,), ("seeds",))):
+        assert key() is None
 
 
 class _Mine(NamedTuple):  # a pytree of the user's own: its static parts are not jaxmorph's to key

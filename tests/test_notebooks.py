@@ -40,7 +40,7 @@ def test_reproduce_paper_notebook_shows_the_tables_and_figures(quick_reproduce, 
     for name in ("circle_summary_methods.csv", "combined_ellipse_hybrid_algos_L1L2R.csv",
                  "combined_rectangle_hybrid_algos_L1L2R.csv", "ground_truth.csv"):
         assert name in tables
-    assert "| SAC |" in tables and "| Gradient |" in tables
+    assert "| PPO |" in tables and "| Gradient |" in tables
     assert "wall time of the run" in text
 
 
