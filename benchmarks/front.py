@@ -5,13 +5,15 @@ Run:  python benchmarks/front.py [--seeds 10] [--budget 2000] [--quick] [--figur
 
 ``--circle-accuracy`` prints instead how far each front method's points fall short of the centred
 circle's closed-form front ``(R/2) sqrt(S^2 - R^2)`` (R = 0.3, N = 16; seeds 0 and 1; relative to
-the front's largest manipulability) for NSGA-II at several budgets and populations, for the
+the front's largest manipulability) for NSGA-II (with its polish, the default, and without it at
+several budgets and populations), for the
 Chebyshev batches, and for pymoo's NSGA-II at two budgets.
 
 Two objectives of the paper's ellipse (N = 720) over its 2R box: dexterity ``w_bar - D_unr``
 (mean manipulability, less the paper's penalty for unreachable samples), to maximise, and the total
 length ``L1 + L2``, to minimise. Both NSGA-IIs use 40 individuals and the same budget of
-evaluations per seed and the same operators (SBX eta 20, polynomial mutation eta 20); pymoo's
+evaluations per seed and the same operators (SBX eta 20, polynomial mutation eta 20); ours without
+its final polish (``polish=0``) for the comparison, and with it (the default) beside; pymoo's
 evaluates our jitted objectives (float32, batched per generation), so the comparison is of the
 optimisers' loops, not of the reward. Our fronts are re-scored in float64, pymoo's kept as our
 float32 objective scored them (a difference of float32 rounding); each front's exact hypervolume is
@@ -48,13 +50,13 @@ def problem():
                                                     ("length", "min", {"r_max": 1.0})])
 
 
-def timed_front(prob, seeds: int, budget: int, repeats: int = 5):
+def timed_front(prob, seeds: int, budget: int, repeats: int = 5, **kw):
     """Our compiled call's result and its fastest wall time over ``repeats`` calls (a call of
     tens of milliseconds varies by as much from one call to the next)."""
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        res = fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=budget, reference=REFERENCE)
+        res = fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=budget, reference=REFERENCE, **kw)
         times.append(time.perf_counter() - t0)
     return res, min(times)
 
@@ -92,8 +94,10 @@ def circle_accuracy() -> None:
                       objectives=[("w_bar", "max"), ("r_max", "min")], name="circle")
     print("shortfall below (R/2) sqrt(S^2 - R^2) at each point's total length S > R, relative to the front's "
           "largest manipulability; seeds 0 and 1: max / median of each seed")
-    runs = [("nsga2", 2000, {}), ("nsga2", 20000, {}), ("nsga2", 100000, {}), ("nsga2", 20000, dict(pop_size=100)),
-            ("nsga2", 40000, dict(pop_size=200)), ("chebyshev", 2000, dict(n_weights=8)),
+    plain = dict(polish=0)
+    runs = [("nsga2", 2000, {}), ("nsga2", 2000, plain), ("nsga2", 20000, plain), ("nsga2", 100000, plain),
+            ("nsga2", 20000, dict(pop_size=100, polish=0)), ("nsga2", 40000, dict(pop_size=200, polish=0)),
+            ("chebyshev", 2000, dict(n_weights=8)),
             ("chebyshev", 2000, dict(inner="gradient"))]
     for method, budget, kw in runs:
         res = fr.optimize_front(method, prob, seeds=(0, 1), budget=budget, **kw)
@@ -132,11 +136,17 @@ def main(argv=None) -> None:
     prob = problem()
     signs = np.asarray(prob.objective_signs)
     print(f"pymoo {pymoo.__version__}; {seeds} seeds x {budget} evaluations; reference point {REFERENCE}")
+    # like for like with pymoo: plain NSGA-II (polish=0); then the default, NSGA-II and its polish
     t0 = time.perf_counter()
-    res = fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=budget, reference=REFERENCE)
+    fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=budget, reference=REFERENCE, polish=0)
     t_first = time.perf_counter() - t0
-    res, t_ours = timed_front(prob, seeds, budget)
+    res, t_ours = timed_front(prob, seeds, budget, polish=0)
     ours_hv = res.hypervolumes
+    t0 = time.perf_counter()
+    fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=budget, reference=REFERENCE)
+    t_first_pol = time.perf_counter() - t0
+    res_pol, t_pol = timed_front(prob, seeds, budget)
+    pol_hv = res_pol.hypervolumes
 
     Ellipse = pymoo_problem(prob)
     Ellipse()._evaluate(np.zeros((40, 3)), {})  # compile our objective before timing pymoo
@@ -166,8 +176,10 @@ def main(argv=None) -> None:
         peer_hv.append(pareto.hypervolume(f[keep], signs, REFERENCE))
     peer_hv = np.asarray(peer_hv)
     print(f"\n{'':<28} {'median HV':>10} {'min HV':>10} {'max HV':>10} {'wall [s]':>10}")
-    print(f"{'jaxmorph nsga2 (one call)':<28} {np.median(ours_hv):10.6f} {ours_hv.min():10.6f} {ours_hv.max():10.6f} "
-          f"{t_ours:10.3f}   (first call incl. compile {t_first:.2f} s)")
+    print(f"{'jaxmorph nsga2, polish=0':<28} {np.median(ours_hv):10.6f} {ours_hv.min():10.6f} {ours_hv.max():10.6f} "
+          f"{t_ours:10.3f}   (one call; the first incl. compile {t_first:.2f} s)")
+    print(f"{'jaxmorph nsga2 (default)':<28} {np.median(pol_hv):10.6f} {pol_hv.min():10.6f} {pol_hv.max():10.6f} "
+          f"{t_pol:10.3f}   (one call; the first incl. compile {t_first_pol:.2f} s; polish={fr.NSGA2Config().polish})")
     print(f"{'pymoo NSGA2 (seed by seed)':<28} {np.median(peer_hv):10.6f} {peer_hv.min():10.6f} {peer_hv.max():10.6f} "
           f"{sum(peer_t):10.3f}")
     print(f"pymoo's wall time / ours (same budget, {seeds} seeds): {sum(peer_t) / t_ours:.1f}x")
@@ -187,8 +199,8 @@ def main(argv=None) -> None:
     for b in [budget * i // 10 for i in range(1, 11)]:
         if b < 80:
             continue
-        fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=b, reference=REFERENCE)  # compile
-        r, t_b = timed_front(prob, seeds, b)
+        fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=b, reference=REFERENCE, polish=0)  # compile
+        r, t_b = timed_front(prob, seeds, b, polish=0)
         if np.median(r.hypervolumes) >= level:
             ours_reach = (b, t_b)
             break
@@ -199,7 +211,7 @@ def main(argv=None) -> None:
               f"pymoo {peer_reach:.3f} s, ours {ours_reach[1]:.4f} s (budget {ours_reach[0]}): "
               f"{peer_reach / ours_reach[1]:.1f}x")
     if args.figure:
-        pareto.plot_front(res.fronts[0], prob, path=args.figure)
+        pareto.plot_front(res_pol.fronts[0], prob, path=args.figure)
         print(f"wrote {args.figure}")
 
 

@@ -145,11 +145,15 @@ def _relative_errors(front):
 @pytest.mark.parametrize("method, kw, max_rel, median_rel", [
     ("chebyshev", dict(inner="gradient"), 1e-6, 1e-6),
     ("chebyshev", dict(n_weights=8), 3e-4, 5e-5),  # measured here: 4.5e-5 / 7.7e-6 at most
-    ("nsga2", dict(), 5e-2, 1e-2),
+    # NSGA-II's population alone lies ~2e-3 (median) below the front, at its spacing; its polish
+    # (the default) puts every point on it: measured here 5.7e-8 / 1e-12 at most over seeds 0-9
+    ("nsga2", dict(), 1e-5, 1e-7),
 ], ids=["chebyshev-lbfgs", "chebyshev-cmaes", "nsga2"])
 def test_front_methods_find_the_circle_front(circle_problem, method, kw, max_rel, median_rel):
     res = fr.optimize_front(method, circle_problem, seeds=(0, 1), budget=2000, **kw)
     assert res.n_evals <= 2000 and res.names == ("w_bar", "r_max") and res.senses == ("max", "min")
+    if method == "nsga2":  # 28 generations of 40, then 40 polishes of 1 + 20 evaluations
+        assert res.n_evals == 40 * (28 + 1) + 40 * 21
     for front in res.fronts:
         rel = _relative_errors(front)
         assert len(rel) >= 6
@@ -198,6 +202,10 @@ def test_objectives_of_a_problem_and_their_errors(circle_problem):
         fr.optimize_front("nsga2", jm.problems.paper("ellipse"))
     with pytest.raises(ValueError, match="too small"):
         fr.optimize_front("nsga2", circle_problem, budget=50)
+    with pytest.raises(ValueError, match="polish=20: it needs at least 920"):
+        fr.optimize_front("nsga2", circle_problem, budget=900)
+    with pytest.raises(ValueError, match="polish"):
+        fr.optimize_front("nsga2", circle_problem, budget=2000, polish=-1)
     with pytest.raises(TypeError, match="unknown override"):
         fr.optimize_front("nsga2", circle_problem, budget=400, popsize=10)
 
