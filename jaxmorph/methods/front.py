@@ -14,9 +14,10 @@ each variable with probability 0.5, distribution index ``eta_c = 20``) and polyn
 children are ranked by fast non-dominated sorting and the best ``pop_size`` by (rank, crowding
 distance) survive. These are the usual defaults (pymoo's too). Then each survivor is polished by
 ``polish`` (default 20) L-BFGS steps on the differentiable objectives, maximising the soft minimum
-of its objectives' gains (``_polish``): NSGA-II's population lies near the front, at a distance set
-by its spacing (about 2e-3 of the range on the circle's front at 2,000 evaluations); the polish
-puts it on the front (within 1e-7), each point near where it was. ``polish=0`` is plain NSGA-II.
+of its objectives' gains (``_polish``; a polished point dominates the one it came from): NSGA-II's
+population lies near the front, at a distance set by its spacing (a median 2e-3 of the range on
+the circle's front at 2,000 evaluations, however large the budget); the polish brings most points
+onto it (median 1e-9), each near where it was. ``polish=0`` is plain NSGA-II.
 The budget is ``pop_size * (generations + 1)`` evaluations, plus ``pop_size * (polish + 1)``
 value-and-gradient evaluations for the polish.
 
@@ -215,20 +216,23 @@ def _nsga2(cfg: NSGA2Config, generations: int, problem, key):
 
 
 #: The polish's softness, in units of each objective's range over the population: the soft minimum
-#: of the gains is within ``tau log m`` of their minimum. 0.1 brings every point of the circle's
-#: front (tests/test_front.py, 10 seeds) to within 1e-7 of the closed form in 20 steps; 0.05 leaves a few at 1e-5.
-_TAU = 0.1
+#: of the gains is within ``tau log m`` of their minimum, and its maximum slides along a front whose
+#: slope is far from the diagonal by about ``tau`` times the log of that slope. A large ``tau``
+#: (0.1) converges faster but slides points together (on the paper's ellipse, where the front is
+#: flat past its knee, the hypervolume fell by a tenth); 0.001 keeps each point where it was.
+_TAU = 0.001
 
 
 def _polish(problem, pop, g, steps: int):
     """Each survivor ``x``, refined by ``steps`` steps of L-BFGS (the line search of
     :mod:`~jaxmorph.methods.gradient`: one value-and-gradient evaluation per step, after one at the
     start) on the soft minimum of its objectives' gains over its own (:class:`_Smoothed`), in units
-    of each objective's range over the population: the point climbs to the front, every objective
-    gaining alike, so the population's spread is kept. The search is in the action box itself
-    (``clip(x + delta, -1, 1)``; a tanh map would flatten the gradient near the box's edges, where
-    the ends of a front often lie). Each point keeps the best of its iterates by that soft minimum,
-    its start if none is better."""
+    of each objective's range over the population: the point climbs towards the front, every
+    objective gaining alike. The search is in the action box itself (``clip(x + delta, -1, 1)``; a
+    tanh map would flatten the gradient near the box's edges, where the ends of a front often lie).
+    Each point ends at the best of its iterates, by that soft minimum, among those that dominate
+    its start (weakly): its start if none does. So every polished point dominates the point it
+    came from, and the population's hypervolume never falls."""
     from jaxmorph.methods import gradient
 
     finite = jnp.all(jnp.isfinite(g), -1, keepdims=True)
@@ -255,7 +259,9 @@ def _polish(problem, pop, g, steps: int):
             s, best_a, best_r = carry
             zt = s.z + s.alpha * s.direction
             p = evaluate(zt)
-            better = p.reward > best_r
+            # kept only if it dominates the start (weakly) and beats the best kept so far
+            dominates = jnp.all(_signed(scalar, p.action) >= f0)
+            better = dominates & (p.reward > best_r)
             return (tell(s, zt, p), jnp.where(better, p.action, best_a), jnp.where(better, p.reward, best_r)), None
 
         (_, a, _), _ = jax.lax.scan(step, (start(p0, z0), x, p0.reward), None, length=steps)
