@@ -65,8 +65,10 @@ def test_every_draw_is_jax_randoms_under_jit_and_vmap(typed):
                 np.testing.assert_array_equal(got[name][i], want[name], err_msg=name)
 
 
-def test_the_hash_is_the_threefry_primitive():
-    words = np.asarray(jax.random.bits(jax.random.PRNGKey(4), (4, 64), jnp.uint32))
+def test_the_hash_is_the_threefry_primitive(rng):
+    # random key and counter words, drawn by NumPy (an eager jax.random.bits would compile a program
+    # of its own, threefry included, only to make the inputs)
+    words = rng.integers(0, 2**32, (4, 64), dtype=np.uint32)
     # jitted, as the library calls it (eagerly, each of its ~100 operations would dispatch on its own)
     for x, y in zip(jax.jit(_random.threefry2x32)(words[0, 0], words[1, 0], words[2], words[3]),
                     threefry2x32_p.bind(words[0, 0], words[1, 0], words[2], words[3])):
