@@ -36,7 +36,7 @@ def shares_match_terms(prob, actions):
     statuses = []
     for a in actions:
         with jax.enable_x64(True):
-            t, design = terms_and_design(prob, jax.numpy.asarray(a))
+            t, design = terms_and_design(prob, a)  # (NumPy in: no program compiled to stage it)
             design = np.asarray(design)
         s = sample_status(prob, design)
         statuses.append(s["status"])
@@ -123,7 +123,7 @@ def test_sample_status_refuses_what_it_cannot_read():
 
 def test_draw_returns_a_figure_and_writes_a_png(tmp_path):
     with jax.enable_x64(True):  # (the program of the first test above)
-        design = np.asarray(terms_and_design(PROBLEM, jax.numpy.asarray([0.2, -0.1, 0.3, 0.0]))[1])
+        design = np.asarray(terms_and_design(PROBLEM, np.array([0.2, -0.1, 0.3, 0.0]))[1])
     path = tmp_path / "cell.png"
     fig = show.draw(PROBLEM, design, path=path, n_poses=5)
     assert isinstance(fig, matplotlib.figure.Figure)
