@@ -33,7 +33,8 @@ from jaxmorph.reward import reward_from_terms
 # Compilation is most of this module's time, so it compiles few programs: the measure-level
 # computations are one program (the kit below; each call fills in the inputs it needs, the others
 # are zeros and their outputs ignored), the problems' terms one program per problem, of one action
-# and only the terms a test reads.
+# and only the terms a test reads. Inputs go in as NumPy arrays: jnp.asarray compiles a small program
+# for each new shape (the jitted functions take NumPy as they are).
 terms_of = jax.jit(lambda prob, a: prob.terms(a))
 rewards_and_terms_of = jax.jit(lambda prob, a: (prob(a), prob.terms(a)))
 # of one action (a program of one action compiles faster than one of a batch):
@@ -57,7 +58,7 @@ criteria_and_coverage_of = _reading("coverage")
 
 def read_each(reader, prob, actions):
     """``reader(prob, action)`` for each action (one compiled program of a single action; NumPy out)."""
-    return [jax.tree_util.tree_map(np.asarray, reader(prob, jnp.asarray(a))) for a in actions]
+    return [jax.tree_util.tree_map(np.asarray, reader(prob, a)) for a in actions]
 
 NAMES = ("yoshikawa", "inverse_condition", "min_singular", "velocity_along", "force_along")
 
@@ -284,7 +285,7 @@ def test_measures_equal_numpy_svd_on_random_jacobians(rng, x64):
 
 def test_scale_rotation_multiplies_the_third_row_only(rng, x64):
     j = rng.normal(size=(5, 3, 4))
-    out = np.asarray(scaled(jnp.asarray(j), 0.37))
+    out = np.asarray(scaled(j, 0.37))
     np.testing.assert_array_equal(out[:, :2], j[:, :2])
     np.testing.assert_array_equal(out[:, 2], j[:, 2] * 0.37)
     # the singular values of the scaled Jacobian are NumPy's of the scaled matrix (yoshikawa: column 0)
@@ -296,8 +297,8 @@ def test_scale_rotation_multiplies_the_third_row_only(rng, x64):
 
 
 def _ones(shape):
-    """A JAX array of ones (made on the host: no op is compiled for it)."""
-    return jnp.asarray(np.ones(shape))
+    """A JAX array of ones (put on the device: no op is compiled for it, as jnp.asarray would)."""
+    return jax.device_put(np.ones(shape))
 
 
 def test_shape_errors_name_j_and_u():
@@ -336,7 +337,7 @@ def test_jacobian_and_measures_equal_the_robotics_toolbox(rng, x64):
     for n in (2, 3, 4, 5):
         lengths = rng.uniform(0.1, 0.6, (3, n))
         qs = rng.uniform(-np.pi, np.pi, (3, n))
-        ours = np.asarray(jacobian(jnp.asarray(lengths), jnp.asarray(qs)))
+        ours = np.asarray(jacobian(lengths, qs))
         for lens, q, j in zip(lengths, qs, ours):
             ets = rtb.ETS([e for length in lens for e in (rtb.ET.Rz(), rtb.ET.tx(float(length)))])
             robot = rtb.Robot(ets)
@@ -350,7 +351,7 @@ def test_jacobian_and_measures_equal_the_robotics_toolbox(rng, x64):
             j3 = np.vstack([j, np.ones((1, n))])
             if n >= 3:
                 ours3_m = measures_of_j(j3[None], np.ones(3))[0]
-                ours_s_m = measures_of_j(np.asarray(scaled(jnp.asarray(j3), 0.3))[None], np.ones(3))[0]
+                ours_s_m = measures_of_j(np.asarray(scaled(j3, 0.3))[None], np.ones(3))[0]
             for k, method in enumerate(("yoshikawa", "invcondition", "minsingular")):
                 ref = robot.manipulability(q, method=method, axes=xy)
                 assert float(ours_m[k]) == pytest.approx(float(ref), rel=1e-9, abs=1e-12), (n, method)
@@ -420,24 +421,24 @@ def _finite(tree):
 
 
 def test_gradients_are_finite_at_singularities_and_repeated_singular_values(rng, x64):
-    u2 = jnp.asarray([0.6, -0.8])
-    l_iso = jnp.asarray([0.4, 0.4 / np.sqrt(2)])
+    u2 = np.asarray([0.6, -0.8])
+    l_iso = np.asarray([0.4, 0.4 / np.sqrt(2)])
     cases = [
-        (jnp.asarray([0.3, 0.2]), jnp.asarray([0.5, 0.0])),  # stretched
-        (jnp.asarray([0.3, 0.2]), jnp.asarray([0.5, np.pi])),  # folded
-        (jnp.asarray([0.25, 0.25]), jnp.asarray([0.1, np.pi])),  # folded onto the base: J = 0 at L1 = L2
-        (l_iso, jnp.asarray([0.2, 3 * np.pi / 4])),  # isotropic: repeated singular values
-        (l_iso, jnp.asarray([0.2, -3 * np.pi / 4])),
-        (jnp.asarray([0.3, 0.2, 0.1]), jnp.zeros(3)),  # a 3-link arm fully stretched
-        (jnp.asarray([0.3, 0.2, 0.1]), jnp.asarray([0.0, np.pi, 0.0])),
+        (np.asarray([0.3, 0.2]), np.asarray([0.5, 0.0])),  # stretched
+        (np.asarray([0.3, 0.2]), np.asarray([0.5, np.pi])),  # folded
+        (np.asarray([0.25, 0.25]), np.asarray([0.1, np.pi])),  # folded onto the base: J = 0 at L1 = L2
+        (l_iso, np.asarray([0.2, 3 * np.pi / 4])),  # isotropic: repeated singular values
+        (l_iso, np.asarray([0.2, -3 * np.pi / 4])),
+        (np.asarray([0.3, 0.2, 0.1]), np.zeros(3)),  # a 3-link arm fully stretched
+        (np.asarray([0.3, 0.2, 0.1]), np.asarray([0.0, np.pi, 0.0])),
     ]
     for lengths, angles in cases:
         g = grad_in_arm(lengths, angles, u2)
         assert _finite(g), (lengths, angles)
         # the direction radial to a stretched arm: force_along is inf there, its gradient still finite
-        g = grad_in_arm(lengths, angles, jnp.asarray([np.cos(0.5), np.sin(0.5)]))
+        g = grad_in_arm(lengths, angles, np.asarray([np.cos(0.5), np.sin(0.5)]))
         assert _finite(g), (lengths, angles)
-    u3 = jnp.asarray([0.3, -0.5, 0.81])
+    u3 = np.asarray([0.3, -0.5, 0.81])
     for n in (3, 4):
         q, _ = np.linalg.qr(rng.normal(size=(n, 3)))
         iso = 0.7 * q.T  # orthogonal rows of equal norm: J J^T = 0.49 I (a triple eigenvalue)
@@ -448,7 +449,7 @@ def test_gradients_are_finite_at_singularities_and_repeated_singular_values(rng,
         stretched = np.vstack([np_jacobian(np.full(n, 0.2), np.zeros(n)), np.ones(n)])
         for j in (iso, double, rank1, rank2, stretched, np.zeros((3, n))):
             # forward mode, and for n = 3 reverse mode too
-            assert _finite(grads_in_j(jnp.asarray(j), u3) if n == 3 else grad_in_j(jnp.asarray(j), u3)), j
+            assert _finite(grads_in_j(j, u3) if n == 3 else grad_in_j(j, u3)), j
         # the values there are NumPy's
         got = measures_of_j(iso[None], u3)[0]
         np.testing.assert_allclose(got, [0.7**3, 1.0, 0.7, 0.7, 1 / 0.7, 0.7], rtol=1e-12)
@@ -475,7 +476,7 @@ def test_gradients_equal_central_differences_at_generic_postures(rng, x64):
         lengths = rng.uniform(0.1, 0.5, n)
         angles = rng.uniform(-2.5, 2.5, n)
         u = rng.normal(size=2)
-        gl, ga = (np.asarray(x) for x in grad_in_arm(jnp.asarray(lengths), jnp.asarray(angles), jnp.asarray(u)))
+        gl, ga = (np.asarray(x) for x in grad_in_arm(lengths, angles, u))
 
         # every perturbation in one batched call
         def f_l(ls):
@@ -489,14 +490,14 @@ def test_gradients_equal_central_differences_at_generic_postures(rng, x64):
             vals = f(steps)
             fd = ((vals[:n] - vals[n:]) / (2 * h)).T  # (6, n)
             np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-8 * np.max(np.abs(fd)))
-    u3 = jnp.asarray(rng.normal(size=3))
+    u3 = rng.normal(size=3)
     for n in (3, 4):
         j = rng.normal(size=(3, n))
         if n == 3:  # reverse mode: the same gradient
-            g, rev = (np.asarray(x) for x in grads_in_j(jnp.asarray(j), u3))  # (6, 3, n), (3, n)
+            g, rev = (np.asarray(x) for x in grads_in_j(j, u3))  # (6, 3, n), (3, n)
             np.testing.assert_allclose(rev, g[:4].sum(0), rtol=1e-12, atol=1e-14)
         else:
-            g = np.asarray(grad_in_j(jnp.asarray(j), u3))
+            g = np.asarray(grad_in_j(j, u3))
         steps = np.concatenate([j + h * np.eye(3 * n).reshape(-1, 3, n), j - h * np.eye(3 * n).reshape(-1, 3, n)])
         vals = measures_of_j(steps, np.asarray(u3))
         fd = ((vals[: 3 * n] - vals[3 * n:]) / (2 * h)).T.reshape(6, 3, n)
@@ -614,7 +615,7 @@ def test_cvar_ignores_infinite_values_outside_the_worst_share(x64):
 
 
 def test_bad_aggregation_arguments_raise_naming_them():
-    x, w = jnp.asarray(np.arange(4.0)), _ones(4)
+    x, w = jax.device_put(np.arange(4.0)), _ones(4)
     with pytest.raises(ValueError, match="aggregate"):
         C.aggregate(x, w, "median")
     with pytest.raises(ValueError, match="temperature"):
@@ -637,7 +638,7 @@ def test_bad_aggregation_arguments_raise_naming_them():
 
 def test_aggregate_refuses_an_alpha_or_temperature_outside_its_domain():
     # aggregate's documented domain: alpha in (0, 1], temperature > 0 (as Criterion enforces).
-    x, w = jnp.asarray(np.arange(1.0, 5.0)), _ones(4)
+    x, w = jax.device_put(np.arange(1.0, 5.0)), _ones(4)
     for alpha in (0.0, -0.1, 1.5):
         with pytest.raises(ValueError, match="alpha"):
             C.aggregate(x, w, "cvar", alpha=alpha)
@@ -651,7 +652,7 @@ def test_aggregate_refuses_an_alpha_or_temperature_outside_its_domain():
 
 def test_paper_kinds_are_their_formulas_bit_for_bit_in_float32(rng):
     prob = jm.problems.paper("ellipse")
-    actions = jnp.asarray(rng.uniform(-1, 1, (256, 3)), jnp.float32)
+    actions = rng.uniform(-1, 1, (256, 3)).astype(np.float32)
     t = terms_of(prob, actions)
     assert t.wn_bar.dtype == jnp.float32
     w, wn, b, unr, ln = (np.asarray(x) for x in
@@ -687,7 +688,7 @@ def test_paper_kinds_are_their_formulas_bit_for_bit_in_float32(rng):
 
 def test_composed_kinds(rng, x64):
     prob = jm.problems.paper("ellipse", kind={"wn_bar": 2.0, "length_penalty": -1.0}, n_points=60)
-    actions = jnp.asarray(rng.uniform(-1, 1, (16, 3)))
+    actions = rng.uniform(-1, 1, (16, 3))
     rewards, t = rewards_and_terms_of(prob, actions)
     np.testing.assert_array_equal(np.asarray(rewards), 2.0 * np.asarray(t.wn_bar) - np.asarray(t.length_penalty))
     base = jm.problems.paper("ellipse")
@@ -793,7 +794,7 @@ def test_nlink_criteria_equal_the_two_link_values_and_numpy_for_three_links(x64)
     cs, sn = np.cos(-phi), np.sin(-phi)
     u_local = np.stack([cs * u[:, 0] - sn * u[:, 1], sn * u[:, 0] + cs * u[:, 1]], -1)  # turned as the sample onto +x
     for i, (ls, (fields, criteria, _)) in enumerate(zip(lengths3, terms)):
-        sol = ik(jnp.asarray(ls), jnp.asarray(targets))
+        sol = ik(ls, targets)
         q, feas = np.asarray(sol.angles), np.asarray(sol.reachable)
         assert feas.sum() == (90 if i == 0 else (r <= 0.35 - 1e-6).sum()) and 10 < feas.sum()
         assert float(fields["coverage"]) == pytest.approx(feas.mean(), abs=1e-12)
