@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import jaxmorph as jm
+from jaxmorph.reward import reward_from_terms
 from jaxmorph.scene import Disc, Scene
 
 # Compilation is most of this module's time, and each program costs some on top of its size: the
@@ -318,8 +319,13 @@ def test_weights_equal_repeated_points():
 def _cell_facts(design, task, problems, actions, free_base, free_actions):
     """In one program: the coverage of the reward terms of ``design`` on ``task`` (50 samples); the
     rewards, the coverage and the designs of ``actions`` for each problem (only what the test
-    reads: XLA drops the rest); the rewards of ``free_base`` at ``free_actions``."""
-    cells = [(prob(actions), prob.terms(actions).coverage, prob.space.to_design(actions)) for prob in problems]
+    reads: XLA drops the rest); the rewards of ``free_base`` at ``free_actions``. Each problem's
+    terms are traced once, its rewards combined from them as ``prob(actions)`` does (the same bits;
+    tracing them twice cost a second of compilation)."""
+    cells = []
+    for prob in problems:
+        terms = prob.terms(actions)
+        cells.append((reward_from_terms(terms, prob.kind), terms.coverage, prob.space.to_design(actions)))
     return jm.reward_terms(design, task, n_points=50).coverage, cells, free_base(free_actions)
 
 
@@ -421,8 +427,8 @@ def test_pytree_and_batches():
     assert poly.batch_shape == (2,)
     moved = poly.replace(center=jnp.array([0.1, 0.2]))
     *both, msr = jax.jit(lambda a, b: (a.sample(12), b.sample(12), a.mean_sq_radius()))(poly, moved)
+    both, msr = [np.asarray(x) for x in both], np.asarray(msr)  # indexed in NumPy (no eager ops)
     np.testing.assert_allclose(msr[1], 0.25 * msr[0], rtol=1e-6)
-    both = [np.asarray(x) for x in both]
     assert both[0].shape == (2, 12, 2)
     np.testing.assert_allclose(both[1], both[0] + np.array([0.1, 0.2]), atol=1e-6)
     np.testing.assert_allclose(both[0][1], 0.5 * both[0][0], atol=1e-6)  # the strip grid scales with the polygon
