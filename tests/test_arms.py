@@ -32,6 +32,7 @@ ik_2r = jax.jit(k2.inverse_kinematics)  # the closed form
 closed_form_2r = jax.jit(lambda l, q: (k2.forward_kinematics(l, q), k2.jacobian(l, q),
                                        k2.manipulability_closed_form(l[..., 0], l[..., 1], q[..., 1])))
 sample = jax.jit(lambda task, n: task.sample(n), static_argnums=1)
+default_posture = jax.jit(arms.default_posture, static_argnums=(0, 1))  # one program, not five eager ops
 
 
 def _terms_and_reward(prob, a):
@@ -142,7 +143,7 @@ def test_max_manipulability_is_l1_l2_for_two_links_and_bounds_every_posture(rng)
     for lengths in ([1.0, 1.0, 1.0], [0.129, 0.058, 0.289]):
         lengths = np.asarray(lengths, np.float32)
         q = rng.uniform(-np.pi, np.pi, (100_000, len(lengths))).astype(np.float32)
-        sampled = float(np.max(manip(lengths, q)))
+        sampled = float(np.max(np.asarray(manip(lengths, q))))  # NumPy's max (no eager jnp op)
         w_max = float(max_manipulability(lengths))
         assert sampled * 0.999 <= w_max <= sampled * 1.05  # the maximum, not the pair sum
     assert float(max_manipulability(np.ones(3, np.float32))) < 2.7  # sum_{i<j} L_i L_j would be 3
@@ -188,7 +189,7 @@ def test_points_outside_the_annulus_and_failed_solves_are_unreachable():
     pts[:, 0] = r[-1]
     pts[: len(r), 0] = r
     # the default start posture, zero offsets: the same solve as ik(lengths, pts), in the shared program
-    res = ik(lengths, pts, np.asarray(arms.default_posture(4, jnp.float32)), np.zeros(4, np.float32))
+    res = ik(lengths, pts, np.asarray(default_posture(4, jnp.float32)), np.zeros(4, np.float32))
     np.testing.assert_array_equal(np.asarray(res.reachable)[: len(r)], [False, False, True, True, True, False, False])
     # Inside the annulus but with one iteration the solve cannot converge: counted as unreachable.
     starved = arms.IKConfig(iters=1, first_iters=1, polish=0, segment=1, max_step=1e-3)
@@ -237,6 +238,7 @@ def test_nlink_space_problem_and_invalid_designs():
     # the box's corner, and a round trip, in one small program
     designs, back = jax.jit(lambda s, a: (s.to_design(a), s.from_design(s.to_design(a))))(
         space, np.array([[-1.0] * 5, [0.3] * 5], np.float32))
+    designs, back = np.asarray(designs), np.asarray(back)  # indexed in NumPy (no eager ops)
     np.testing.assert_allclose(designs[0], [0.05] * 3 + [-np.pi] * 2, atol=1e-6)
     np.testing.assert_allclose(back[1], 0.3, atol=1e-6)
     prob = jm.Problem(jm.Ellipse(0.4, 0.25), space, n_points=32)
@@ -271,8 +273,10 @@ def test_batched_tasks_broadcast_against_designs():
 
 
 def test_methods_run_unchanged_on_a_3_link_problem():
+    # results are read as NumPy arrays (eager jnp ops would each compile a program)
     res = jm.optimize("cmaes", P3, seeds=(0, 1), budget=48)
+    best, first = np.asarray(res.best_reward), np.asarray(res.rewards)[:, 0]
     assert res.best_design.shape == (2, 3) and res.n_evals == 48
-    assert np.all(np.isfinite(res.best_reward)) and np.all(res.best_reward >= res.rewards[:, 0])
+    assert np.all(np.isfinite(best)) and np.all(best >= first)
     res = jm.optimize("ppo", P3, seeds=(0,), budget=256, rollout=128, minibatch_size=128, epochs=1)
-    assert res.best_design.shape == (1, 3) and res.n_evals == 256 and np.isfinite(float(res.best_reward[0]))
+    assert res.best_design.shape == (1, 3) and res.n_evals == 256 and np.isfinite(np.asarray(res.best_reward)[0])
