@@ -25,11 +25,36 @@ from jaxmorph.scene import Disc, HalfPlane, Polygon, Scene, segment_distance
 # One compiled program per problem structure (the problem is traced data: its values, the scene's
 # included, change nothing in the program).
 rewards = jax.jit(lambda prob, a: prob(a))
+# the rewards of several problems in one program (cheaper to compile than one program each)
+rewards_of_each = jax.jit(lambda probs, actions: [prob(a) for prob, a in zip(probs, actions)])
 terms_of = jax.jit(lambda prob, a: prob.terms(a))
-terms_and_designs = jax.jit(lambda prob, a: (prob.terms(a), prob.design(a)))
-terms_at_design = jax.jit(lambda prob, d: prob.terms(prob.space.from_design(d)))
+
+
+def _read_terms(prob, a):
+    """The five terms the NumPy reference gives, ``(k, 5)``, and the designs ``(k, 7)``."""
+    t = prob.terms(a)
+    return jnp.stack([t.coverage, t.wn_bar, t.lost_unreachable, t.lost_joint_limit, t.lost_collision], -1), prob.design(a)
+
+
+# the elbow-up and the elbow-down problem of one scene in one program, only the terms read (XLA
+# drops the rest): about 25% less to compile than two programs of every term
+terms_of_both_branches = jax.jit(lambda up, down, a_up, a_down: (_read_terms(up, a_up), _read_terms(down, a_down)))
+
+
+def _fields_at_design(probs, design, fields):
+    """``[{field: term}]``: the named terms of the design vector ``design`` under each problem."""
+    out = []
+    for prob in probs:
+        terms = prob.terms(prob.space.from_design(design))
+        out.append({f: getattr(terms, f) for f in fields})
+    return out
+
+
+# only the terms a test reads (XLA drops the others: about half the compile time of every term),
+# of one or more problems in one program
+fields_at_design = jax.jit(_fields_at_design, static_argnums=2)
 rewards_and_designs = jax.jit(lambda prob, a: (prob(a), prob.design(a)))
-task_band = jax.jit(lambda task: task.band())
+band_and_sample = jax.jit(lambda task, n: (task.band(), task.sample(n)), static_argnums=1)  # one program, not two
 sample = jax.jit(lambda task, n: task.sample(n), static_argnums=1)
 posture = jax.jit(postures, static_argnums=2)
 distance = jax.jit(segment_distance)
@@ -232,16 +257,15 @@ def test_the_reward_terms_equal_a_numpy_implementation_on_random_cells(rng, x64)
         radius, clearance = rng.uniform(0, 0.02), rng.uniform(0, 0.02)
         scene = Scene(tuple(Disc(c, r) for c, r in discs) + tuple(Polygon(v) for v in polys)
                       + tuple(HalfPlane(p, n) for p, n in planes), clearance=clearance)
+        probs, actions = [], []
         for down in (False, True):
             space = ArmSpace(lengths=((0.1, 0.5), (0.05, 0.4)), base=((-0.1, 0.1), (-0.1, 0.1)),
                              base_angle=(-1.0, 1.0), offsets=((-0.5, 0.5), (-0.5, 0.5)), limits=limits,
                              radius=radius, scene=scene, branch="down" if down else "up")
-            prob = jm.Problem(task, space, n_points=180)
-            actions = rng.uniform(-1, 1, (6, space.dim))
-            terms, designs = terms_and_designs(prob, actions)
-            designs = np.asarray(designs)
-            got_all = np.stack([np.asarray(x) for x in (terms.coverage, terms.wn_bar, terms.lost_unreachable,
-                                                        terms.lost_joint_limit, terms.lost_collision)], -1)
+            probs.append(jm.Problem(task, space, n_points=180))
+            actions.append(rng.uniform(-1, 1, (6, space.dim)))
+        for down, (got_all, designs) in zip((False, True), terms_of_both_branches(*probs, *actions)):
+            got_all, designs = np.asarray(got_all), np.asarray(designs)
             for i, d in enumerate(designs):
                 ref = np_terms(d, pts, limits, radius, discs, polys, planes, clearance, down)
                 got = got_all[i]
@@ -263,9 +287,10 @@ def test_a_joint_1_limit_on_a_circle_leaves_the_quarter_counted_by_hand(x64):
     assert by_hand == 0.25  # delta is not a multiple of the 0.5-degree spacing
     space = ArmSpace(lengths=(l1, (0.1, 0.3)), limits=[(0.0, np.pi / 2), None])
     prob = jm.Problem(jm.Circle(R), space, kind="hybrid", n_points=N)
-    terms = terms_at_design(prob, jnp.array([l1, l2, 0, 0, 0, 0, 0.0]))
-    assert float(terms.coverage) == by_hand
-    assert float(terms.lost_joint_limit) == 0.75 and float(terms.lost_unreachable) == 0.0
+    (terms,) = fields_at_design((prob,), np.array([l1, l2, 0, 0, 0, 0, 0.0]),
+                                ("coverage", "lost_joint_limit", "lost_unreachable"))
+    assert float(terms["coverage"]) == by_hand
+    assert float(terms["lost_joint_limit"]) == 0.75 and float(terms["lost_unreachable"]) == 0.0
 
 
 def test_a_joint_2_limit_on_the_ellipse_matches_the_threshold_radius(x64):
@@ -277,13 +302,15 @@ def test_a_joint_2_limit_on_the_ellipse_matches_the_threshold_radius(x64):
     inside = (r2 >= (l1 - l2) ** 2) & (r2 <= (l1 + l2) ** 2)
     expected = np.mean(inside & (r2 >= r_star2))
     assert 0.1 < expected < np.mean(inside)  # the limit binds on part of the path
+    probs = {}
     for invariant in (True, False):  # the fast path, and every point solved (an obstacle far away)
         scene = Scene() if invariant else Scene((Disc((9.0, 9.0), 0.1),))
         space = ArmSpace(lengths=((0.05, 0.6), (0.05, 0.6)), limits=[None, (qmin, 0.5)], scene=scene)
         assert space.fast_path is invariant
-        prob = jm.problems.paper("ellipse", space=space)
-        terms = terms_at_design(prob, jnp.array([l1, l2, 0, 0, 0, 0, 0.0]))
-        assert float(terms.coverage) == pytest.approx(expected, abs=1e-12)
+        probs[invariant] = jm.problems.paper("ellipse", space=space)
+    terms = fields_at_design(tuple(probs.values()), np.array([l1, l2, 0, 0, 0, 0, 0.0]), ("coverage",))
+    for invariant, t in zip(probs, terms):
+        assert float(t["coverage"]) == pytest.approx(expected, abs=1e-12), f"fast path: {invariant}"
 
 
 def test_the_general_pipeline_equals_the_fast_path_and_the_paper_reward():
@@ -295,19 +322,18 @@ def test_the_general_pipeline_equals_the_fast_path_and_the_paper_reward():
         paper = jm.problems.paper(name)
         fast = paper.replace(space=ArmSpace())
         general = paper.replace(space=ArmSpace(scene=Scene((Disc((50.0, 50.0), 1.0),))))
-        ref = np.asarray(rewards(paper, a3))
-        np.testing.assert_allclose(np.asarray(rewards(fast, actions)), ref, atol=2e-6)
-        np.testing.assert_allclose(np.asarray(rewards(general, actions)), ref, atol=2e-6)
+        ref, r_fast, r_general = (np.asarray(r) for r in rewards_of_each((paper, fast, general), (a3, actions, actions)))
+        np.testing.assert_allclose(r_fast, ref, atol=2e-6)
+        np.testing.assert_allclose(r_general, ref, atol=2e-6)
 
 
 def test_best_branch_keeps_the_better_of_up_and_down(rng):
     limits = [None, (0.2, 2.8)]  # only elbow-down postures are within the joint-2 limit
     actions = rng.uniform(-1, 1, (32, 2)).astype(np.float32)
-    r = {}
-    for b in ("up", "down", "best"):
-        prob = jm.problems.paper("ellipse", space=ArmSpace(limits=limits, branch=b))
-        r[b] = np.asarray(rewards(prob, actions))
-    np.testing.assert_allclose(r["best"], np.maximum(r["up"], r["down"]), rtol=1e-6)  # another program: rounding
+    branches = ("up", "down", "best")
+    probs = tuple(jm.problems.paper("ellipse", space=ArmSpace(limits=limits, branch=b)) for b in branches)
+    r = dict(zip(branches, (np.asarray(x) for x in rewards_of_each(probs, (actions,) * 3))))  # one program
+    np.testing.assert_allclose(r["best"], np.maximum(r["up"], r["down"]), rtol=1e-6)  # another branch's ops: rounding
     assert np.all(r["down"] >= r["up"]) and np.any(r["down"] > r["up"])
 
 
@@ -349,9 +375,10 @@ def test_the_constrained_optimum_equals_a_numpy_dense_grid(x64):
     prob = jm.Problem(task, space, kind="hybrid", n_points=240)
     # blocks of 17 x 17 designs (a refinement window): the search compiles two block shapes, not three
     gt = ground_truth.optimum(prob, x64=True, resolution=81, chunk=17 * 17)
-    pts = np.asarray(sample(task, 240))
+    band, pts = band_and_sample(task, 240)
+    pts = np.asarray(pts)
     w = jm.Weights()
-    b, a = (float(x) for x in task_band(task))
+    b, a = (float(x) for x in band)
 
     def np_reward(d):
         cov, wn, *_ = np_terms(d, pts, limits, 0.01, discs)
