@@ -61,7 +61,7 @@ def test_yield_of_a_circle_under_length_errors_is_the_normal_cdf_of_the_outer_ma
     assert abs(out["yield"] - expected) < 4 * out["yield_se"]
     assert out["yield_se"] == pytest.approx(math.sqrt(out["yield"] * (1 - out["yield"]) / 4096))
     # the robust reward is the same number, in the problem's float32
-    assert float(rewards(rp, jnp.asarray(action_of(prob, design), jnp.float32))) == pytest.approx(out["yield"], abs=2e-3)
+    assert float(rewards(rp, action_of(prob, design).astype(np.float32))) == pytest.approx(out["yield"], abs=2e-3)
 
 
 def test_yield_under_a_base_error_is_rayleigh_also_for_a_fixed_base_on_the_fast_path():
@@ -115,9 +115,9 @@ def test_quadrature_integrates_polynomials_of_the_parameters_exactly_to_its_degr
     mu, s = np.array([0.3, 0.15]), np.array([0.02, 0.01])
     rp = RobustProblem(ellipse(), Tolerances(lengths=s), method="quadrature", nodes=3)  # degree 5 per parameter
     with jax.enable_x64(True):
-        arms, w = built(rp, np.array([mu[0], mu[1], 1.0]))
-    x, y, w = np.asarray(arms[:, 0]), np.asarray(arms[:, 1]), np.asarray(w)
-    assert np.all(np.asarray(arms[:, 2]) == 1.0)  # theta2 untouched
+        arms, w = (np.asarray(v) for v in built(rp, np.array([mu[0], mu[1], 1.0])))  # sliced in NumPy, not op by op
+    x, y = arms[:, 0], arms[:, 1]
+    assert np.all(arms[:, 2] == 1.0)  # theta2 untouched
 
     def m(k, mu, s):  # Gaussian raw moments
         return {0: 1, 1: mu, 2: mu**2 + s**2, 3: mu**3 + 3 * mu * s**2, 4: mu**4 + 6 * mu**2 * s**2 + 3 * s**4,
@@ -167,8 +167,12 @@ def test_cvar_and_worst_agree_with_numpy_on_independently_perturbed_designs():
 
 
 def test_an_invalid_built_arm_is_the_worst_outcome():
-    prob = ellipse(30)
-    rp = RobustProblem(prob, Tolerances(lengths=0.2), n_samples=64, seed=0)  # lengths go negative
+    # the CVaR test's nominal, sample size, seed and tolerance shape, so the report's program is
+    # that test's (the draws are constants of the program, the tolerances data), loaded from the
+    # run's compilation cache. With sigma = 0.2 at L = 0.06 a built length is negative with
+    # probability Phi(-0.3) = 0.38: about 0.62 of the 200 built arms are invalid (none: P < 1e-80).
+    prob = ellipse(60)
+    rp = RobustProblem(prob, Tolerances(lengths=(0.2, 0.2)), n_samples=200, seed=7)  # lengths go negative
     out = robust_terms(np.array([0.06, 0.06, 1.0]), rp, of="design")
     assert np.isnan(out["mean"]) and np.isnan(out["cvar"]) and np.isnan(out["worst"])
     assert out["yield"] < 1.0
