@@ -121,7 +121,7 @@ def test_defaults_are_a_solid_aluminium_rod(x64):
     np.testing.assert_allclose(m, m_ref, rtol=1e-14)
     np.testing.assert_allclose(c, lengths / 2, rtol=1e-14)
     np.testing.assert_allclose(izz, i_ref, rtol=1e-14)
-    assert float(gravity_torques(lengths, np.zeros(2))[0]) == 0.0  # no gravity by default
+    assert float(np.asarray(gravity_torques(lengths, np.zeros(2)))[0]) == 0.0  # no gravity by default (indexed in NumPy, not op by op)
 
 
 # --------------------------------------------------------------------------------------------
@@ -145,12 +145,13 @@ def test_gravity_torques_of_a_stretched_arm_by_hand(x64):
     l1, l2, ro, rho, g, motor2, payload = 0.6, 0.4, 0.025, 2700.0, 9.81, 1.3, 0.8
     m1, m2 = rho * np.pi * ro**2 * l1, rho * np.pi * ro**2 * l2
     model = dyn.MassModel(density=rho, outer_radius=ro, motor_mass=[5.0, motor2], payload=payload, gravity=g)
-    tau = np.asarray(gravity_torques(np.array([l1, l2]), np.zeros(2), model))
+    # the base angle passed (0.0, the default) in every call: one program for the three
+    tau = np.asarray(gravity_torques(np.array([l1, l2]), np.zeros(2), model, 0.0))
     tau1 = g * (m1 * l1 / 2 + m2 * (l1 + l2 / 2) + payload * (l1 + l2) + motor2 * l1)
     tau2 = g * (m2 * l2 / 2 + payload * l2)
     np.testing.assert_allclose(tau, [tau1, tau2], rtol=1e-13)
     # Pointing straight up it takes no torque; turned by the base to point down, the torques flip.
-    np.testing.assert_allclose(gravity_torques(np.array([l1, l2]), np.array([np.pi / 2, 0.0]), model), 0, atol=1e-12)
+    np.testing.assert_allclose(gravity_torques(np.array([l1, l2]), np.array([np.pi / 2, 0.0]), model, 0.0), 0, atol=1e-12)
     np.testing.assert_allclose(gravity_torques(np.array([l1, l2]), np.zeros(2), model, np.pi), [-tau1, -tau2], rtol=1e-12)
 
 
@@ -204,7 +205,7 @@ def test_timing_of_a_circle_centred_at_the_base_is_exact(x64):
     # The same from the period: the perimeter from the samples is the circle's.
     tr2 = timing(q, tip, period=period)
     np.testing.assert_allclose(tr2.qd, tr.qd, atol=1e-9)
-    np.testing.assert_allclose(np.sum(tr2.dt), period, rtol=1e-12)
+    np.testing.assert_allclose(np.sum(np.asarray(tr2.dt)), period, rtol=1e-12)
 
 
 L2R = (0.4, 0.3)
@@ -280,7 +281,7 @@ def test_timing_off_centre_matches_exact_derivatives_at_4th_order(x64, axes):
     steps = (speed.reshape(720, 8) @ w) * h / 2 / v
     t_ref = np.concatenate([[0.0], np.cumsum(steps)[:-1]])
     np.testing.assert_allclose(tr.t, t_ref, atol=1e-10 * t_ref[-1])
-    np.testing.assert_allclose(np.sum(tr.dt), np.sum(steps), rtol=1e-9)  # the period
+    np.testing.assert_allclose(np.sum(np.asarray(tr.dt)), np.sum(steps), rtol=1e-9)  # the period
 
 
 def test_timing_in_float32_loses_accelerations_as_n_squared():
@@ -350,7 +351,7 @@ def test_vmap_over_models_and_float32(rng):
     lengths, q, qd, qdd = rng.uniform(0.1, 0.6, 3), *rng.normal(size=(3, 3))
     models = dyn.MassModel(density=np.array([1000.0, 2700.0, 7800.0]), gravity=9.81, motor_mass=np.tile([0.0, 0.5, 0.2], (3, 1)))
     axes = dyn.MassModel(density=0, outer_radius=None, inner_radius=None, motor_mass=0, payload=None, gravity=None)
-    batched = jax.vmap(lambda m: rnea(lengths, q, qd, qdd, m, 0.0), in_axes=(axes,))(models)
+    batched = jax.jit(jax.vmap(lambda m: rnea(lengths, q, qd, qdd, m, 0.0), in_axes=(axes,)))(models)  # one program
     assert batched.dtype == jnp.float32 and batched.shape == (3, 3)
     # broadcasting of batched fields without vmap gives the same
     np.testing.assert_allclose(rnea(lengths, q, qd, qdd, models, 0.0), batched, rtol=1e-6)
@@ -366,7 +367,7 @@ def test_torque_stats_by_hand():
     tau = np.array([[1.0, -2.0], [-3.0, 0.5], [2.0, 1.0]], np.float32)
     qd = np.array([[0.5, 1.0], [1.0, -4.0], [-2.0, 0.0]], np.float32)
     dt = np.array([0.1, 0.2, 0.3], np.float32)
-    st = stats(tau, qd, dt)
+    st = jax.tree_util.tree_map(np.asarray, stats(tau, qd, dt))  # NumPy from here: no op-by-op programs
     np.testing.assert_allclose(st.peak_torque, [3.0, 2.0])
     np.testing.assert_allclose(st.rms_torque, np.sqrt([(0.1 + 1.8 + 1.2) / 0.6, (0.4 + 0.05 + 0.3) / 0.6]), rtol=1e-6)
     np.testing.assert_allclose(st.peak_speed, [2.0, 4.0])
@@ -378,7 +379,9 @@ def test_torque_stats_by_hand():
 
 
 def test_net_work_over_a_cycle_is_zero_and_energy_is_not(x64):
-    q, tip = on_samples(sampled_ellipse, np.arange(180) / 180, np.array([0.18, 0.09]))
+    # 720 samples timed by period: the program of the centred circle's timing by period (measured
+    # |net| / energy: 5.9e-9 here, 1.5e-6 at 180 samples)
+    q, tip = on_samples(sampled_ellipse, np.arange(720) / 720, np.array([0.18, 0.09]))
     tr = jax.tree_util.tree_map(np.asarray, timing(q, tip, period=1.5))
     model = dyn.MassModel(motor_mass=1.0, payload=0.5, gravity=9.81)
     tau = rows(rnea, np.asarray(L2R), q, tr.qd, tr.qdd, model=model, base=0.0)  # the circular-motion test's program
@@ -407,9 +410,10 @@ def test_gradient_of_torque_criteria_matches_finite_differences(x64):
         return jnp.stack([st.peak_torque[0], st.rms_torque[1], st.energy])
 
     @jax.jit
-    def value_and_jacobian(lengths):  # reverse mode: one pullback per criterion (jax.jacrev's)
-        value, pullback = jax.vjp(criteria, lengths)
-        return value, jax.vmap(pullback)(jnp.eye(3))[0]
+    def value_and_jacobian(lengths):
+        """The criteria and their Jacobian (3, 2) by forward mode: one tangent per length, vmapped
+        (two tangents for three criteria; about half reverse mode's compile time)."""
+        return jax.vmap(lambda t: jax.jvp(criteria, (lengths,), (t,)), out_axes=(None, -1))(jnp.eye(2))
 
     lengths = np.asarray(L2R)
     jac = np.asarray(value_and_jacobian(lengths)[1])
@@ -527,7 +531,7 @@ def test_nlink_dynamics_terms_equal_pinocchio_on_the_ik_postures(x64):
     cfg = IKConfig(segment=n)
     targets = np.stack([r, np.zeros(n)], -1)
     ik_path = jax.jit(_ik_path, static_argnums=3)  # one program for both cycles (eager: op by op)
-    q1 = ik_path(lengths, targets, np.asarray(default_posture(3)), cfg)
+    q1 = ik_path(lengths, targets, np.asarray(jax.jit(default_posture, static_argnums=0)(3)), cfg)
     q = np.array(ik_path(lengths, targets, np.asarray(q1)[-1], cfg))
     q[:, 0] += np.arctan2(pts[:, 1], pts[:, 0])  # the postures turned back onto the points
     q = np.unwrap(q, axis=0)
