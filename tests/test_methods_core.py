@@ -19,6 +19,15 @@ def ellipse():
     return jm.problems.paper("ellipse")
 
 
+@pytest.fixture(scope="module")
+def pso_x64(ellipse):
+    """A float64 PSO run (seed 5, 12 particles, inertia 0.9, c2 2.0): the single run that the sweep
+    test compares a row of its sweep with, and the run whose GREEDY the greedy test reads (one
+    program for both, seconds to compile)."""
+    with jax.enable_x64(True):
+        return _host(jm.optimize("pso", ellipse, seeds=(5,), budget=120, inertia=0.9, c2=2.0, n_particles=12))
+
+
 def _host(tree):
     """A result's arrays as NumPy: indexing a device array compiles a small program per shape."""
     return jax.device_get(tree)
@@ -106,24 +115,28 @@ def test_loop_compiles_once(ellipse):
     assert core._solve_seeds_jit._cache_size() == before
 
 
-def test_greedy_is_scored_by_one_program_for_every_method_or_left_to_the_caller(ellipse):
+def test_greedy_is_scored_by_one_program_for_every_method_or_left_to_the_caller(ellipse, pso_x64):
+    # The runs reuse programs of other tests (each costs seconds to compile): CMA-ES on 2 seeds x
+    # 120 (the seeds test's and the progress test's), the hand-built method of
+    # test_a_method_without_recommend_recommends_best and the float64 PSO run of the sweep test.
     keys = core.keys_from_seeds((11, 12))
-    cmaes = core.solve_seeds(registry.get_method("cmaes"), ellipse, keys, budget=60)
+    cmaes = core.solve_seeds(registry.get_method("cmaes"), ellipse, keys, budget=120)
     size = core._score_greedy._cache_size()
-    # another method (CMA-ES with another population: a program of its own) reuses that program
-    other = core.solve_seeds(registry.get_method("cmaes", popsize=6), ellipse, keys, budget=60)
+    # another method (a hand-built one with a recommendation of its own: a program of its own)
+    # reuses that program
+    other = core.solve_seeds(_ZERO_RECOMMEND, ellipse, keys, budget=40)
     assert core._score_greedy._cache_size() == size
     for res in (cmaes, other):
         np.testing.assert_allclose(res.greedy_reward, reward(ellipse, res.greedy_action), rtol=0, atol=1e-6)
     # PSO's GREEDY is its global best, BEST: its reward is BEST's, with no evaluation
-    pso = core.solve_seeds(registry.get_method("pso"), ellipse, keys, budget=60)
+    pso = pso_x64
     np.testing.assert_array_equal(pso.greedy_action, pso.best_action)
     np.testing.assert_array_equal(pso.greedy_reward, pso.best_reward)
-    bare = core.solve_seeds(registry.get_method("cmaes"), ellipse, keys, budget=60, score_greedy=False)
+    bare = core.solve_seeds(registry.get_method("cmaes"), ellipse, keys, budget=120, score_greedy=False)
     assert np.isnan(np.asarray(bare.greedy_reward)).all() and np.shape(bare.greedy_reward) == (2,)
     chex.assert_trees_all_equal(bare.replace(greedy_reward=cmaes.greedy_reward), cmaes)
     with pytest.raises(TypeError, match="score_greedy"):
-        core.solve_seeds(registry.get_method("cmaes"), ellipse, keys, budget=60, score_greedy=1)
+        core.solve_seeds(registry.get_method("cmaes"), ellipse, keys, budget=120, score_greedy=1)
 
 
 def test_budget_never_exceeded(ellipse):
@@ -239,6 +252,10 @@ def _uniform_method(recommend):
     return core.Method("uniform", init, step, recommend, evals_per_step=4)
 
 
+# One instance (its program, 2 seeds x 40 evaluations, compiles once for the two tests that run it)
+_ZERO_RECOMMEND = _uniform_method(lambda s, p: jnp.zeros(p.dim))
+
+
 def test_a_method_without_recommend_recommends_best(ellipse):
     # Random search is such a method (its Method's recommend is None); its run of the tests above
     # (one compiled program) stands for every method without a recommendation of its own.
@@ -249,7 +266,7 @@ def test_a_method_without_recommend_recommends_best(ellipse):
     # GREEDY is evaluated once more, alone (float32 may round one ulp away from the batch of 32)
     np.testing.assert_allclose(res.greedy_reward, res.best_reward, atol=1e-6, rtol=0)
     # a Method built by hand, with a recommendation of its own: GREEDY is it, evaluated
-    zero = _host(jm.optimize(_uniform_method(lambda s, p: jnp.zeros(p.dim)), ellipse, seeds=(1, 2), budget=40))
+    zero = _host(jm.optimize(_ZERO_RECOMMEND, ellipse, seeds=(1, 2), budget=40))
     np.testing.assert_array_equal(zero.greedy_action, np.zeros((2, 3)))
     np.testing.assert_allclose(zero.greedy_reward, float(reward(ellipse, np.zeros(3))), atol=1e-6)
     # BEST is still the best evaluation
@@ -323,7 +340,7 @@ def _row(res, h):
     return jax.tree_util.tree_map(lambda x: x[h], res)
 
 
-def test_sweep_rows_are_the_single_runs(ellipse, x64):
+def test_sweep_rows_are_the_single_runs(ellipse, x64, pso_x64):
     # In float64: the vmapped program may round float32 reductions differently from the single
     # run, and CMA-ES and PSO amplify a one-ulp difference over their generations. (Results are
     # compared on the host: indexing device arrays would compile a program per leaf.)
@@ -341,8 +358,7 @@ def test_sweep_rows_are_the_single_runs(ellipse, x64):
     sw = _host(jm.methods.sweep("pso", ellipse, seeds=(5,), budget=120, overrides={"n_particles": 12},
                                 inertia=[0.5, 0.9], c2=[1.0, 2.0]))
     chex.assert_shape(sw.rewards, (2, 1, 120))
-    one = _host(jm.optimize("pso", ellipse, seeds=(5,), budget=120, inertia=0.9, c2=2.0, n_particles=12))
-    chex.assert_trees_all_close(_row(sw, 1), one, atol=1e-9, rtol=0)
+    chex.assert_trees_all_close(_row(sw, 1), pso_x64, atol=1e-9, rtol=0)
 
 
 def test_sweep_refuses_what_it_cannot_vmap(ellipse):
