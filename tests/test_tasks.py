@@ -123,15 +123,28 @@ NS = (1, 3, 4, 8, 10, 37, 64, 101, 720)
 NR = (720, 12, 4, 10, 2, 7, 1)  # radii_sq: the three symmetry cases of the compression
 
 
-@jax.jit
+def _describer(ns):
+    @jax.jit
+    def describe(t):
+        """Everything a task computes, in one compiled call per task structure and dtype."""
+        return {
+            "sample": {n: t.sample(n) for n in ns},
+            "radii_sq": {n: t.radii_sq(n) for n in NR},
+            "band": t.band(),
+            "msr": t.mean_sq_radius(),
+        }
+
+    return describe
+
+
+# The tests read off-centre paths at 64 and 720 samples only: their program leaves out the other
+# sample counts (each sample count adds to the compile time of every task structure).
+NS_OFF = (64, 720)
+_describe_centred, _describe_off = _describer(NS), _describer(NS_OFF)
+
+
 def describe(t):
-    """Everything a task computes, in one compiled call per task structure and dtype."""
-    return {
-        "sample": {n: t.sample(n) for n in NS},
-        "radii_sq": {n: t.radii_sq(n) for n in NR},
-        "band": t.band(),
-        "msr": t.mean_sq_radius(),
-    }
+    return (_describe_centred if t.center is None else _describe_off)(t)
 
 
 # The float32 checks need only the paper's N = 720 (a smaller program to compile).
@@ -380,17 +393,24 @@ def _all_methods(t, n):
 j_all = jax.jit(_all_methods, static_argnums=1)
 
 
+def _describe_all(t, n):
+    """``_all_methods(t, n)`` read from ``describe``'s program (compiled already for the single
+    tasks' structures by the tests above: no program of their own)."""
+    d = describe(t)
+    return d["sample"][n], d["radii_sq"][n], d["band"], d["msr"]
+
+
 @pytest.mark.parametrize("case", range(5))
 def test_batched_task_equals_loop(case, x64):
     batched, singles = _batched_cases()[case]
     if singles is None:  # Points
         singles = [jm.Points(batched.xy[i]) for i in range(batched.xy.shape[0])]
-        n = None
+        n, single = None, j_all
     else:
-        n = 24
+        n, single = 720, _describe_all  # 720: one of the sample counts describe computes
     assert batched.batch_shape == (len(singles),)
     got = j_all(batched, n)
-    loop = [j_all(t, n) for t in singles]
+    loop = [single(t, n) for t in singles]
     stacked = jax.tree_util.tree_map(lambda *xs: np.stack(xs), *loop)
     sample, (r2, w), band, msr = got
     chex.assert_trees_all_close(
@@ -518,10 +538,10 @@ def test_a_closed_spline_is_timed_like_the_circle_it_traces():
     dyn = jm.Dynamics(jm.MassModel(payload=1.0, gravity=9.81), speed=0.5)
     space = jm.ArmSpace(lengths=((0.1, 0.4), (0.1, 0.4)))
     names = ("peak_torque_1", "peak_torque_2", "rms_torque_1", "rms_torque_2", "peak_speed_1", "energy")
-    got = []
-    for task in (spline, jm.Circle(R)):
-        terms = jax.jit(jm.Problem(task, space, n_points=64, dynamics=dyn).terms)(jnp.array([[0.3, -0.2]]))
-        got.append([float(terms.criteria[k][0]) for k in names])
+    problems = [jm.Problem(task, space, n_points=64, dynamics=dyn) for task in (spline, jm.Circle(R))]
+    # both problems' terms in one compiled program (cheaper to compile than two)
+    both = jax.jit(lambda x: [p.terms(x) for p in problems])(jnp.array([[0.3, -0.2]]))
+    got = [[float(terms.criteria[k][0]) for k in names] for terms in both]
     np.testing.assert_allclose(got[0], got[1], rtol=1e-4)
     with pytest.raises(ValueError, match="closed Polyline or Spline"):
         jm.Problem(jm.Spline(spline.control_points[:8]), space, dynamics=dyn)
