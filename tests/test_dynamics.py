@@ -410,10 +410,9 @@ def test_gradient_of_torque_criteria_matches_finite_differences(x64):
         return jnp.stack([st.peak_torque[0], st.rms_torque[1], st.energy])
 
     @jax.jit
-    def value_and_jacobian(lengths):
-        """The criteria and their Jacobian (3, 2) by forward mode: one tangent per length, vmapped
-        (two tangents for three criteria; about half reverse mode's compile time)."""
-        return jax.vmap(lambda t: jax.jvp(criteria, (lengths,), (t,)), out_axes=(None, -1))(jnp.eye(2))
+    def value_and_jacobian(lengths):  # reverse mode (what jax.grad and the gradient method use): one pullback per criterion
+        value, pullback = jax.vjp(criteria, lengths)
+        return value, jax.vmap(pullback)(jnp.eye(3))[0]
 
     lengths = np.asarray(L2R)
     jac = np.asarray(value_and_jacobian(lengths)[1])
