@@ -7,6 +7,8 @@ the step counts are tiny: a full-size run is ``benchmarks/amortize.py``.
 
 from __future__ import annotations
 
+import functools
+
 import chex
 import jax
 import jax.numpy as jnp
@@ -21,6 +23,11 @@ from jaxmorph.ground_truth import optimum, score
 FAMILY = am.EllipseFamily(a=(0.36, 0.44), b=(0.20, 0.28))
 BASE = jm.problems.paper("ellipse")  # the paper's box and r_hyb: where every design is re-scored
 
+#: ``jax.jit`` for the checks' own programs that are compared with nothing bit for bit: LLVM's
+#: optimisations off (they run for microseconds, and LLVM is about a third of their compile time;
+#: IEEE arithmetic is the same, at most the rounding of a fused or reordered op differs).
+quick_jit = functools.partial(jax.jit, compiler_options={"xla_backend_optimization_level": 0})
+
 
 @jax.jit
 def box_action(designer, task):
@@ -29,14 +36,25 @@ def box_action(designer, task):
     return designer.box_action(task)
 
 
+@jax.jit
+def design(designer, task):
+    """``designer(task)``, compiled in the same way."""
+    return designer(task)
+
+
 @pytest.fixture(scope="module")
 def trained():
     return am.amortize(FAMILY, steps=300, batch=32, widths=(16, 16), lr=1e-2, finetune_steps=0, seed=0)
 
 
+#: ``family.sample(key, n)`` as one compiled program per family and pool size (the family is static;
+#: eagerly, the draw and each of its ops would compile on their own).
+sample = jax.jit(lambda family, key, n: family.sample(key, n), static_argnums=(0, 2))
+
+
 @pytest.fixture(scope="module")
 def unseen():
-    return FAMILY.sample(jax.random.PRNGKey(7), 5)
+    return sample(FAMILY, jax.random.PRNGKey(7), 5)
 
 
 @pytest.fixture(scope="module")
@@ -121,7 +139,7 @@ def test_designer_is_a_pure_function_of_the_task(trained, unseen):
     eager = designer(unseen)
     chex.assert_shape(eager, (5, 3))
 
-    @jax.jit  # the designer passed through jit as data; vmapped and single-task calls traced in it
+    @quick_jit  # the designer passed through jit as data; vmapped and single-task calls traced in it
     def traced(d, t):
         one_by_one = jax.vmap(lambda a, b: d(jm.Ellipse(a, b)))(t.a, t.b)
         return d(t), one_by_one, d(cx.task_at(t, 2))
@@ -165,7 +183,7 @@ def loss_and_grads(trained):
     # tasks inside the family, and tasks far outside it (outputs beyond the bounds: clipped)
     tasks = jm.Ellipse(jnp.array([0.40, 0.36, 2.0, 0.01]), jnp.array([0.25, 0.27, 1.5, 0.005]))
 
-    @jax.jit
+    @quick_jit
     def value_and_grads(designers, problem, tasks):
         return [jax.value_and_grad(lambda p, d=d: am.loss(d.replace(params=p), problem, tasks))(d.params)
                 for d in designers]
@@ -187,8 +205,8 @@ def test_clip_output_reaches_a_bound_exactly():
     # program (its learning rates are traced data).
     family = am.CircleFamily(radius=(0.35, 0.45))
     out = am.amortize(family, steps=200, batch=16, widths=(8,), lr=1e-2, finetune_steps=200, finetune_batch=16)
-    tasks = family.sample(jax.random.PRNGKey(1), 3)
-    d = np.asarray(out.designer(tasks))
+    tasks = sample(family, jax.random.PRNGKey(1), 3)
+    d = np.asarray(design(out.designer, tasks))
     truths = [optimum(BASE.replace(task=cx.task_at(tasks, i)), resolution=101, x64=True) for i in range(3)]
     assert all(g.design[1] == pytest.approx(0.05, abs=1e-9) for g in truths)  # the truth is on the bound
     np.testing.assert_allclose(d[:, 1], 0.05, atol=1e-7)
