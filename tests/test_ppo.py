@@ -75,6 +75,9 @@ def row(res, i):
 # would compile on its own); the config is static (its activation picks the network).
 policy_action = jax.jit(ppo.policy_action, static_argnums=2)
 value = jax.jit(ppo.value, static_argnums=2)
+#: The contexts of some tasks, stacked: one program per task structure (eagerly, the context's
+#: one-hot, concatenations and the stack would each compile on their own); read on the host.
+contexts = jax.jit(lambda *tasks: jnp.stack([task.context() for task in tasks]))
 
 
 def assert_same_run(a, b):
@@ -132,7 +135,7 @@ def test_value_net_learns_the_mean_reward_of_a_constant_reward(circle_runs):
     _, probe, res = circle_runs
     r = np.asarray(res.rewards)
     np.testing.assert_allclose(r, 1.0, rtol=0, atol=1e-6)  # the probe really is constant
-    ctx = probe.task.context()
+    ctx = np.asarray(contexts(probe.task))[0]
     for i in range(res.n_seeds):
         v = float(value(row(res.extras, i), ctx, None))  # widths read off the parameters
         assert v == pytest.approx(1.0, abs=0.02)  # from V = 0 at initialisation
@@ -185,11 +188,11 @@ def test_extras_give_the_greedy_policy_for_any_context(five, ellipse):
     cfg = ppo.PPOConfig(**CFG)
     greedy = np.asarray(five.greedy_action)
     with jax.enable_x64(True):
+        batch = np.asarray(contexts(ellipse.task, jm.Ellipse(0.3, 0.2)))  # the ellipse's context, another's
         for i in range(five.n_seeds):
-            a = policy_action(row(five.extras, i), ellipse.task.context(), cfg)
+            a = policy_action(row(five.extras, i), batch[0], cfg)
             np.testing.assert_allclose(a, greedy[i], atol=1e-12)
         # with the seed axis, and without the config (widths are read off the parameters)
-        batch = jnp.stack([ellipse.task.context(), jm.Ellipse(0.3, 0.2).context()])
         both = policy_action(five.extras, batch, None)
         chex.assert_shape(both, (5, 2, 3))
         np.testing.assert_allclose(np.asarray(both)[:, 0], greedy, atol=1e-12)
