@@ -129,10 +129,14 @@ def numpy_tree(tree):
     return jax.tree_util.tree_map(np.asarray, tree)
 
 
+def true_phi(space, actions):
+    """The circle's angle phi (radians) of ``actions``, in closed form: pi/4 + (pi/4 - eps) a_0."""
+    return np.pi / 4 + (np.pi / 4 - float(space.eps)) * np.asarray(actions)[..., 0]
+
+
 def true_circle_reward(space, actions):
     """The circle's reward in closed form: w_bar / (R^2 / 2) = sin(2 phi) (paper, Section 5.1)."""
-    phi = np.pi / 4 + (np.pi / 4 - float(space.eps)) * np.asarray(actions)[..., 0]
-    return np.sin(2 * phi)
+    return np.sin(2 * true_phi(space, actions))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -142,7 +146,7 @@ def true_circle_reward(space, actions):
 @pytest.mark.parametrize("agent", AGENTS)
 def test_circle_greedy_within_1_degree_of_45(agent):
     res = circle(agent)
-    phi = np.degrees(np.asarray(problem("circle").space.phi(res.greedy_action)))
+    phi = np.degrees(true_phi(problem("circle").space, res.greedy_action))
     print(f"{agent} circle GREEDY phi (deg): {np.round(phi, 3)}")
     np.testing.assert_array_less(np.abs(phi - 45.0), 1.0)
     # the reward recorded for GREEDY is the closed form at its action
@@ -175,14 +179,16 @@ def test_critic_matches_the_true_reward_at_the_sampled_actions(agent):
     res = circle(agent)
     cfg = CONFIGS[agent](**dict(CIRCLE_KW[agent]))
     act = bandit.ACTIVATIONS[cfg.activation]
-    obs = problem("circle").task.context()
-    space = problem("circle").space
+    task, space = problem("circle").task, problem("circle").space
     eps = np.random.default_rng(100).standard_normal((res.n_seeds, 1024, 1)).astype(np.float32)
     uniform = np.linspace(-1, 1, 1024, dtype=np.float32)[:, None]
 
-    @quick_jit  # every seed's sampled actions and its critic there and on the uniform grid (one compile)
-    @jax.vmap
-    def critic_at(params, eps_i):
+    # every seed's sampled actions and its critic there and on the uniform grid (one compile; the
+    # task's context is computed in it too)
+    @quick_jit
+    @functools.partial(jax.vmap, in_axes=(0, 0, None))
+    def critic_at(params, eps_i, task):
+        obs = task.context()
         if agent == "sac":  # the final stochastic policy's actions: tanh(mean + std * noise)
             mean, log_std = jm.methods.nets.GaussianActor(cfg.widths, 1, act).apply(params["actor"], obs)
             a = jnp.tanh(mean + jnp.exp(log_std) * eps_i)
@@ -194,7 +200,7 @@ def test_critic_matches_the_true_reward_at_the_sampled_actions(agent):
                 params["critic"], jnp.broadcast_to(obs, (1024, 7)), a)
         return a, q(a), q(uniform)
 
-    actions, q_actions, q_uniforms = (np.asarray(x) for x in critic_at(res.extras, eps))
+    actions, q_actions, q_uniforms = (np.asarray(x) for x in critic_at(res.extras, eps, task))
     for i, (a, q_a, q_uniform) in enumerate(zip(actions, q_actions, q_uniforms)):
         # where the agent acts, the critic is the reward to < 1% (the reward spans [0, 1])
         err = np.abs(q_a - true_circle_reward(space, a))
@@ -214,18 +220,20 @@ def test_greedy_is_the_policys_deterministic_action(agent):
     """SAC: tanh of the Gaussian's mean; DDPG: the actor's output (no noise); and policy_action
     gives the same from the exported parameters."""
     res = ellipse(agent)
-    ctx = problem("ellipse").task.context()
 
-    @quick_jit  # the actor's output and policy_action, each on one seed's slice (vmap), in one compile
-    @jax.vmap
-    def outputs(params):
+    # the actor's output and policy_action, each on one seed's slice (vmap), in one compile (the
+    # task's context computed in it too)
+    @quick_jit
+    @functools.partial(jax.vmap, in_axes=(0, None))
+    def outputs(params, task):
+        ctx = task.context()
         if agent == "sac":
             out = nets.GaussianActor((32, 32), 3).apply(params, ctx)[0]  # the Gaussian's mean
         else:
             out = nets.DeterministicActor((32, 32), 3).apply(params, ctx)
         return out, MODULES[agent].policy_action(params, ctx)
 
-    out, policy = (np.asarray(x) for x in outputs(res.extras["actor"]))
+    out, policy = (np.asarray(x) for x in outputs(res.extras["actor"], problem("ellipse").task))
     expected = np.tanh(out) if agent == "sac" else out
     greedy = np.asarray(res.greedy_action)
     for i in range(res.n_seeds):
@@ -428,7 +436,7 @@ def test_presets(agent):
 
 def test_init_has_the_distributions_of_the_modules_own_initialisers():
     """One-draw init (compile time) vs Flax's per-parameter init: same structure, same laws."""
-    obs, act = jnp.zeros((1, 7)), jnp.zeros((1, 3))
+    obs, act = np.zeros((1, 7), np.float32), np.zeros((1, 3), np.float32)  # host arrays: no program
     net = jm.methods.nets.Critic((16,))  # a hidden (LeCun-normal) and a final (uniform) layer
     pair = jm.methods.nets.DoubleCritic((16,))
     keys = np.random.default_rng(0).integers(0, 2**32, (256, 2), dtype=np.uint32)  # 256 threefry keys
@@ -502,7 +510,7 @@ def test_dedupe_obs_is_the_every_row_update(agent):
 
 def test_policy_rows():
     """One row on a single task; every row (the same array) on a pool or with ``dedupe=False``."""
-    obs = jnp.arange(12.0).reshape(4, 3)
+    obs = jnp.asarray(np.arange(12.0, dtype=np.float32).reshape(4, 3))  # made on the host: no program
     assert offpolicy.policy_rows(problem("ellipse"), obs).shape == (1, 3)
     assert offpolicy.policy_rows(problem("ellipse"), obs, dedupe=False) is obs
     assert offpolicy.policy_rows(problem("pool"), obs) is obs
@@ -535,7 +543,8 @@ def test_double_critic_is_each_critic_on_the_shared_inputs():
         scale = 1 / np.sqrt(x.shape[-2]) if "kernel" in jax.tree_util.keystr(path) else 0.1
         return (scale * rng.standard_normal(x.shape)).astype(np.float32)
 
-    params = jax.tree_util.tree_map_with_path(draw, jax.eval_shape(pair.init, jax.random.PRNGKey(2), obs, act))
+    key = jax.ShapeDtypeStruct((2,), jnp.uint32)  # a threefry key's shape (eval_shape runs nothing)
+    params = jax.tree_util.tree_map_with_path(draw, jax.eval_shape(pair.init, key, obs, act))
 
     @quick_jit  # every value and gradient below in one compile
     def both(params, act):
@@ -612,7 +621,7 @@ def test_parts_dense_is_dense_on_the_concatenation():
             g_full=jax.grad(loss_full, argnums=(0, 1, 2))(params, obs, act),
         )
 
-    out = both(jax.random.PRNGKey(2), obs, act)
+    out = both(np.array([0, 2], np.uint32), obs, act)  # jax.random.PRNGKey(2)
     params, ref_params = out["params"], out["ref_params"]
     out = numpy_tree(out)
     for x, y in zip(jax.tree_util.tree_leaves(out["params"]), jax.tree_util.tree_leaves(out["ref_params"])):
@@ -623,5 +632,6 @@ def test_parts_dense_is_dense_on_the_concatenation():
     for x, y in zip(jax.tree_util.tree_leaves(out["g_parts"]), jax.tree_util.tree_leaves(out["g_full"])):
         np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
     # a critic's MLP keeps the parameter tree of a plain stack of Dense layers (shapes only: no compile)
-    tree = jax.eval_shape(jm.methods.nets.Critic((8, 4)).init, jax.random.PRNGKey(3), obs, act)["params"]["MLP_0"]
+    key = jax.ShapeDtypeStruct((2,), jnp.uint32)  # a threefry key's shape
+    tree = jax.eval_shape(jm.methods.nets.Critic((8, 4)).init, key, obs, act)["params"]["MLP_0"]
     assert sorted(tree) == ["Dense_0", "Dense_1", "Dense_2"] and tree["Dense_0"]["kernel"].shape == (10, 8)
