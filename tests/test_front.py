@@ -146,7 +146,7 @@ def _relative_errors(front):
     ("chebyshev", dict(inner="gradient"), 1e-6, 1e-6),
     ("chebyshev", dict(n_weights=8), 3e-4, 5e-5),  # measured here: 4.5e-5 / 7.7e-6 at most
     # NSGA-II's population alone lies ~2e-3 (median) below the front, at its spacing; its polish
-    # (the default) brings most points onto it: measured here 6.6e-3 / 1.8e-9 (plain: 2.2e-2 / 2.3e-3)
+    # (the default) brings most points onto it: measured here 6.6e-3 / 1.2e-9 (plain: 2.2e-2 / 2.3e-3)
     ("nsga2", dict(), 1e-2, 1e-7),
 ], ids=["chebyshev-lbfgs", "chebyshev-cmaes", "nsga2"])
 def test_front_methods_find_the_circle_front(circle_problem, method, kw, max_rel, median_rel):

@@ -226,13 +226,15 @@ _TAU = 0.001
 def _polish(problem, pop, g, steps: int):
     """Each survivor ``x``, refined by ``steps`` steps of L-BFGS (the line search of
     :mod:`~jaxmorph.methods.gradient`: one value-and-gradient evaluation per step, after one at the
-    start) on the soft minimum of its objectives' gains over its own (:class:`_Smoothed`), in units
-    of each objective's range over the population: the point climbs towards the front, every
-    objective gaining alike. The search is in the action box itself (``clip(x + delta, -1, 1)``; a
-    tanh map would flatten the gradient near the box's edges, where the ends of a front often lie).
-    Each point ends at the best of its iterates, by that soft minimum, among those that dominate
-    its start (weakly): its start if none does. So every polished point dominates the point it
-    came from, and the population's hypervolume never falls."""
+    start) on the soft minimum ``-tau log sum_i exp(-u_i / tau)`` of its objectives' gains
+    ``u = (f - f(x)) / s`` over its own (``f`` turned to maximisation), in units ``s`` of each
+    objective's range over the population: the point climbs towards the front, every objective
+    gaining alike. The soft minimum is strictly increasing in every objective, so a point where it
+    converges is Pareto-stationary. The search is in the action box itself (``clip(x + delta, -1,
+    1)``; a tanh map would flatten the gradient near the box's edges, where the ends of a front
+    often lie). Each point ends at the best of its iterates, by that soft minimum, among those that
+    dominate its start (weakly): its start if none does. So every polished point dominates the
+    point it came from, and the population's hypervolume never falls."""
     from jaxmorph.methods import gradient
 
     finite = jnp.all(jnp.isfinite(g), -1, keepdims=True)
@@ -240,28 +242,25 @@ def _polish(problem, pop, g, steps: int):
     worst = jnp.min(jnp.where(finite, g, jnp.inf), 0)
     scale = jnp.maximum(best - worst, 1e-12)
     tau = jnp.asarray(_TAU, pop.dtype)
-    config = gradient.GradientConfig()
-    start, tell = gradient._lbfgs_fns(config)
-    fields = {f.name: getattr(problem, f.name) for f in dataclasses.fields(Problem)}
+    start, tell = gradient._lbfgs_fns(gradient.GradientConfig())
 
     def one(x, f0):
-        scalar = _Smoothed(**fields, smoothed=(f0, scale, tau))
+        def soft_min(delta):  # and the objectives (one evaluation gives both)
+            f = _signed(problem, jnp.clip(x + delta, -1.0, 1.0))
+            return -tau * jax.nn.logsumexp(-(f - f0) / (scale * tau), -1), f
 
         def evaluate(delta):  # in the action box itself: a step from x, kept inside the box
-            action = jnp.clip(x + delta, -1.0, 1.0)
-            value, grad = jax.value_and_grad(lambda d: scalar(jnp.clip(x + d, -1.0, 1.0)))(delta)
-            return gradient._Point(action, value, -value, -grad)
+            (value, f), grad = jax.value_and_grad(soft_min, has_aux=True)(delta)
+            return gradient._Point(jnp.clip(x + delta, -1.0, 1.0), value, -value, -grad), f
 
         z0 = jnp.zeros_like(x)
-        p0 = evaluate(z0)
+        p0, _ = evaluate(z0)
 
         def step(carry, _):
             s, best_a, best_r = carry
             zt = s.z + s.alpha * s.direction
-            p = evaluate(zt)
-            # kept only if it dominates the start (weakly) and beats the best kept so far
-            dominates = jnp.all(_signed(scalar, p.action) >= f0)
-            better = dominates & (p.reward > best_r)
+            p, f = evaluate(zt)
+            better = jnp.all(f >= f0) & (p.reward > best_r)  # it dominates the start, and beats the best
             return (tell(s, zt, p), jnp.where(better, p.action, best_a), jnp.where(better, p.reward, best_r)), None
 
         (_, a, _), _ = jax.lax.scan(step, (start(p0, z0), x, p0.reward), None, length=steps)
@@ -280,22 +279,6 @@ class _Scalarised(Problem):
         f = _signed(self, action)
         t = w * (z - f) / s
         return -(jnp.max(t, -1) + rho * jnp.sum(t, -1))
-
-
-class _Smoothed(Problem):
-    """A smooth, strictly increasing scalarisation of the objectives, to maximise: the soft minimum
-    ``-tau log sum_i exp(-u_i / tau)`` of the improvements ``u = (f - f0) / s`` over a start ``f0``
-    in units ``s`` (``f`` turned to maximisation). Every local maximum is Pareto-stationary (the
-    softmax weights combine the objectives' gradients to zero), so a point that converges lies on
-    the front, not merely near it; the soft minimum moves it so that no objective gains much more
-    than the others (in units of ``s``)."""
-
-    smoothed: Any = None  # (start f0 (m,), scale (m,), tau)
-
-    def __call__(self, action):
-        f0, s, tau = self.smoothed
-        u = (_signed(self, action) - f0) / s
-        return -tau * jax.nn.logsumexp(-u / tau, -1)
 
 
 def _lattice(m: int, n: int) -> np.ndarray:
