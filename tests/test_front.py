@@ -169,9 +169,10 @@ def test_a_polished_point_dominates_the_one_it_came_from(circle_problem):
     # most points strictly better, in the problem's own objectives (scored apart from the polish)
     pop = jnp.asarray(np.random.default_rng(3).uniform(-1, 1, (40, circle_problem.dim)), jnp.float32)
     g = fr._signed(circle_problem, pop)
-    polished = jax.jit(lambda p, x, g: fr._polish(p, x, g, 20))(circle_problem, pop, g)
+    polished, g_polished = jax.jit(lambda p, x, g: fr._polish(p, x, g, 20))(circle_problem, pop, g)
     before = np.asarray(circle_problem.objective_values(pop)) * np.asarray(circle_problem.objective_signs)
     after = np.asarray(circle_problem.objective_values(polished)) * np.asarray(circle_problem.objective_signs)
+    np.testing.assert_allclose(np.asarray(g_polished), after, rtol=1e-6, atol=1e-7)  # what it says they score
     assert np.all(after >= before)
     assert np.mean(np.any(after > before, -1)) > 0.9
 

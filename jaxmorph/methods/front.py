@@ -210,16 +210,17 @@ def _nsga2(cfg: NSGA2Config, generations: int, problem, key):
     init = (pop, g, rank, crowding(g, rank))
     (pop, g, _, _), _ = jax.lax.scan(generation, init, _random.split(key, generations))
     if cfg.polish:
-        pop = _polish(problem, pop, g, cfg.polish)
-        g = _signed(problem, pop)
+        pop, g = _polish(problem, pop, g, cfg.polish)
     return pop, g
 
 
 #: The polish's softness, in units of each objective's range over the population: the soft minimum
 #: of the gains is within ``tau log m`` of their minimum, and its maximum slides along a front whose
 #: slope is far from the diagonal by about ``tau`` times the log of that slope. A large ``tau``
-#: (0.1) converges faster but slides points together (on the paper's ellipse, where the front is
-#: flat past its knee, the hypervolume fell by a tenth); 0.001 keeps each point where it was.
+#: (0.1) converges faster but slides points along the front: without the rule that a point must
+#: dominate its start, they bunched past the paper's ellipse's knee (where the front is flat) and
+#: the hypervolume fell by a tenth; with the rule, fewer of their iterates count. 0.001 keeps
+#: each point where it was.
 _TAU = 0.001
 
 
@@ -234,7 +235,8 @@ def _polish(problem, pop, g, steps: int):
     1)``; a tanh map would flatten the gradient near the box's edges, where the ends of a front
     often lie). Each point ends at the best of its iterates, by that soft minimum, among those that
     dominate its start (weakly): its start if none does. So every polished point dominates the
-    point it came from, and the population's hypervolume never falls."""
+    point it came from, and the population's hypervolume never falls. Returns the points and their
+    objectives (from the same evaluations)."""
     from jaxmorph.methods import gradient
 
     finite = jnp.all(jnp.isfinite(g), -1, keepdims=True)
@@ -257,14 +259,15 @@ def _polish(problem, pop, g, steps: int):
         p0, _ = evaluate(z0)
 
         def step(carry, _):
-            s, best_a, best_r = carry
+            s, best_a, best_f, best_r = carry
             zt = s.z + s.alpha * s.direction
             p, f = evaluate(zt)
             better = jnp.all(f >= f0) & (p.reward > best_r)  # it dominates the start, and beats the best
-            return (tell(s, zt, p), jnp.where(better, p.action, best_a), jnp.where(better, p.reward, best_r)), None
+            keep = lambda new, old: jnp.where(better, new, old)  # noqa: E731
+            return (tell(s, zt, p), keep(p.action, best_a), keep(f, best_f), keep(p.reward, best_r)), None
 
-        (_, a, _), _ = jax.lax.scan(step, (start(p0, z0), x, p0.reward), None, length=steps)
-        return a
+        (_, a, f, _), _ = jax.lax.scan(step, (start(p0, z0), x, f0, p0.reward), None, length=steps)
+        return a, f
 
     return jax.vmap(one)(pop, g)
 
