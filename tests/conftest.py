@@ -90,9 +90,9 @@ def pytest_collection_modifyitems(config, items):
         mark = item.get_closest_marker("xdist_group")
         if mark is not None:
             return mark.args[0] if mark.args else mark.kwargs["name"]
-        name = item.path.name
-        item.add_marker(pytest.mark.xdist_group(_XDIST_GROUPS.get(name, name[:-3])))
-        return _XDIST_GROUPS.get(name, name[:-3])
+        name = _XDIST_GROUPS.get(item.path.name, item.path.stem)  # its shared group, else its module's
+        item.add_marker(pytest.mark.xdist_group(name))
+        return name
 
     rank = {g: i for i, g in enumerate(_LONGEST_FIRST)}
     order = {id(item): (rank.get(group(item), len(rank)), i) for i, item in enumerate(items)}
