@@ -214,6 +214,15 @@ def _nsga2(cfg: NSGA2Config, generations: int, problem, key):
     return pop, g
 
 
+def _best_and_range(g):
+    """Each objective's best value over the rows of ``g`` whose objectives are all finite, and its
+    range over them (at least 1e-12)."""
+    finite = jnp.all(jnp.isfinite(g), -1, keepdims=True)
+    best = jnp.max(jnp.where(finite, g, -jnp.inf), 0)
+    worst = jnp.min(jnp.where(finite, g, jnp.inf), 0)
+    return best, jnp.maximum(best - worst, 1e-12)
+
+
 #: The polish's softness, in units of each objective's range over the population: the soft minimum
 #: of the gains is within ``tau log m`` of their minimum, and its maximum slides along a front whose
 #: slope is far from the diagonal by about ``tau`` times the log of that slope. A large ``tau``
@@ -239,21 +248,19 @@ def _polish(problem, pop, g, steps: int):
     objectives (from the same evaluations)."""
     from jaxmorph.methods import gradient
 
-    finite = jnp.all(jnp.isfinite(g), -1, keepdims=True)
-    best = jnp.max(jnp.where(finite, g, -jnp.inf), 0)
-    worst = jnp.min(jnp.where(finite, g, jnp.inf), 0)
-    scale = jnp.maximum(best - worst, 1e-12)
+    _, scale = _best_and_range(g)
     tau = jnp.asarray(_TAU, pop.dtype)
     start, tell = gradient._lbfgs_fns(gradient.GradientConfig())
 
     def one(x, f0):
-        def soft_min(delta):  # and the objectives (one evaluation gives both)
-            f = _signed(problem, jnp.clip(x + delta, -1.0, 1.0))
-            return -tau * jax.nn.logsumexp(-(f - f0) / (scale * tau), -1), f
+        def soft_min(delta):  # in the action box itself: a step from x, kept inside the box
+            action = jnp.clip(x + delta, -1.0, 1.0)
+            f = _signed(problem, action)
+            return -tau * jax.nn.logsumexp(-(f - f0) / (scale * tau), -1), (action, f)
 
-        def evaluate(delta):  # in the action box itself: a step from x, kept inside the box
-            (value, f), grad = jax.value_and_grad(soft_min, has_aux=True)(delta)
-            return gradient._Point(jnp.clip(x + delta, -1.0, 1.0), value, -value, -grad), f
+        def evaluate(delta):  # the soft minimum, its gradient, the action and its objectives
+            (value, (action, f)), grad = jax.value_and_grad(soft_min, has_aux=True)(delta)
+            return gradient._Point(action, value, -value, -grad), f
 
         z0 = jnp.zeros_like(x)
         p0, _ = evaluate(z0)
@@ -300,10 +307,7 @@ def _chebyshev(cfg: ChebyshevConfig, inner, inner_steps: int, problem, key):
     dtype = jnp.result_type(float)
     probe = _random.uniform(kp, (cfg.probe, d), dtype, -1.0, 1.0)
     gp = _signed(problem, probe)
-    finite = jnp.all(jnp.isfinite(gp), -1, keepdims=True)
-    best = jnp.max(jnp.where(finite, gp, -jnp.inf), 0)
-    worst = jnp.min(jnp.where(finite, gp, jnp.inf), 0)
-    scale = jnp.maximum(best - worst, 1e-12)
+    best, scale = _best_and_range(gp)
     ideal = best + 0.01 * scale
     weights = jnp.asarray(_lattice(m, cfg.n_weights), dtype)
     weights = jnp.maximum(weights, 1e-6)  # a zero weight would leave its objective free
