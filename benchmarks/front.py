@@ -21,7 +21,9 @@ taken against one reference point. Printed: the median hypervolume over the seed
 and the wall times (ours: one compiled call for all seeds, the fastest of 5, compile shown apart;
 pymoo: its seeds one after another), how long pymoo takes to reach our median hypervolume, if it
 does, and the time each side takes to reach pymoo's median hypervolume at the budget (ours: the
-smallest budget, in tenths of the full one, whose call reaches it, compiled before it is timed).
+smallest budget whose call reaches it, compiled before it is timed: found in tenths of the full
+budget, then one generation of 40 evaluations at a time below it, as pymoo's side is timed to the
+generation).
 """
 
 from __future__ import annotations
@@ -195,15 +197,21 @@ def main(argv=None) -> None:
     # budget of a ladder whose median hypervolume over the seeds reaches it.
     level = float(np.median(peer_hv))
     peer_reach = sum(next((t for t, hv in h if hv >= level), t_run) for h, t_run in zip(peer_hist, peer_t))
+    def reaches(b):  # our call at budget b (compiled first): its wall time, if it reaches the level
+        fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=b, reference=REFERENCE, polish=0)
+        r, t_b = timed_front(prob, seeds, b, polish=0)
+        return t_b if np.median(r.hypervolumes) >= level else None
+
     ours_reach = None
     for b in [budget * i // 10 for i in range(1, 11)]:
-        if b < 80:
-            continue
-        fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=b, reference=REFERENCE, polish=0)  # compile
-        r, t_b = timed_front(prob, seeds, b, polish=0)
-        if np.median(r.hypervolumes) >= level:
+        if b >= 80 and (t_b := reaches(b)) is not None:
             ours_reach = (b, t_b)
             break
+    # then down one generation (40 evaluations) at a time while it still reaches it: pymoo's side
+    # is timed to the generation, ours likewise (a run of fewer generations is the start of a
+    # longer one: the generations' keys are split from the seed's key independently of their count)
+    while ours_reach is not None and ours_reach[0] - 40 >= 80 and (t_b := reaches(ours_reach[0] - 40)) is not None:
+        ours_reach = (ours_reach[0] - 40, t_b)
     if ours_reach is None:
         print(f"time to pymoo's median hypervolume {level:.6f}: ours does not reach it within the budget")
     else:

@@ -114,8 +114,14 @@ def hypervolume(objectives, signs, reference) -> float:
     ref = -np.asarray(signs, np.float64) * np.asarray(reference, np.float64)
     if ref.shape != (m,) or not np.all(np.isfinite(ref)):
         raise ValueError(f"reference must be {m} finite numbers, got {reference!r}")
+    return _hypervolume_min(g, ref)
+
+
+def _hypervolume_min(g, ref) -> float:
+    """:func:`hypervolume` of minimised rows ``g`` ``(k, 2 or 3)`` below the minimised finite
+    reference ``ref`` (checked by the caller)."""
     g = g[np.all(np.isfinite(g), 1) & np.all(g < ref, 1)]
-    if m == 2:
+    if g.shape[1] == 2:
         return _hv2(g, ref)
     if len(g) == 0:
         return 0.0
@@ -132,13 +138,25 @@ def knee(objectives, signs) -> int:
     g = _minimised(objectives, signs)
     if len(g) == 0:
         raise ValueError("knee: the front is empty")
+    return _knee_min(g)
+
+
+def _knee_min(g) -> int:
+    """:func:`knee` of a non-empty front of minimised rows ``g`` ``(k, m)``."""
     lo, hi = g.min(0), g.max(0)
     u = (g - lo) / np.where(hi > lo, hi - lo, 1.0)
     m = u.shape[1]
     extremes = u[np.argmin(u, 0)]  # row i: the best point of objective i
-    # the hyperplane n . x = 1 through the extremes, when they span one
-    if np.linalg.matrix_rank(extremes - extremes[0]) == m - 1 and np.linalg.matrix_rank(extremes) == m:
-        normal = np.linalg.solve(extremes, np.ones(m))
+    # the hyperplane n . x = 1 through the extremes, when they span one: the ranks of
+    # ``extremes - extremes[0]`` (m - 1) and of ``extremes`` (m), both from one batched SVD with
+    # numpy.linalg.matrix_rank's tolerance
+    if m == 2 and np.array_equal(extremes, [[0.0, 1.0], [1.0, 0.0]]):  # a front of 2 objectives
+        normal = np.ones(2)  # the line u0 + u1 = 1, what the general case below solves for exactly
+    else:
+        sv = np.linalg.svd(np.stack([extremes - extremes[0], extremes]), compute_uv=False)
+        rank = np.sum(sv > sv.max(-1, keepdims=True) * m * np.finfo(np.float64).eps, -1)
+        normal = np.linalg.solve(extremes, np.ones(m)) if rank[0] == m - 1 and rank[1] == m else None
+    if normal is not None:
         dist = (1.0 - u @ normal) / np.linalg.norm(normal)  # > 0: on the ideal point's side
         return int(np.argmax(dist))
     return int(np.argmin(np.linalg.norm(u, axis=1)))

@@ -116,6 +116,19 @@ def test_jax_ranks_and_domination_equal_numpy(rng):
         np.testing.assert_array_equal(part, np.where(rank <= depth, rank, len(g)))
 
 
+
+def test_the_survivors_are_numpys_lexsort_order(rng):
+    # NSGA-II keeps the first p rows by rank, then crowding (descending), then index: NumPy's
+    # stable lexsort of (-crowding, rank) gives that order independently; ties and infinite
+    # crowding (a front's ends) included
+    survivors = jax.jit(fr._survivors, static_argnums=2)
+    for trial in range(20):
+        rank = rng.integers(0, 1 + trial % 5, 80).astype(np.int32)
+        crowd = rng.choice([0.0, 0.25, 1.0, np.inf], 80) if trial % 2 else rng.random(80)
+        crowd = crowd.astype(np.float32)
+        order = np.lexsort((-crowd, rank), axis=0)
+        np.testing.assert_array_equal(np.asarray(survivors(jnp.asarray(rank), jnp.asarray(crowd), 40)), order[:40])
+
 # --------------------------------------------------------------------------------------------
 # The front methods on the centred circle: best mean w at total length S is (R/2) sqrt(S^2 - R^2)
 # --------------------------------------------------------------------------------------------

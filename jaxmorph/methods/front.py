@@ -204,7 +204,7 @@ def _nsga2(cfg: NSGA2Config, generations: int, problem, key):
         both, gb = jnp.concatenate([pop, kids]), jnp.concatenate([g, gk])
         rb = ranks(gb, enough=p)  # the survivors' fronts; the rows of later ones are never kept
         cb = crowding(gb, rb)
-        keep = jnp.lexsort((-cb, rb))[:p]
+        keep = _survivors(rb, cb, p)
         return (both[keep], gb[keep], rb[keep], cb[keep]), None
 
     init = (pop, g, rank, crowding(g, rank))
@@ -212,6 +212,20 @@ def _nsga2(cfg: NSGA2Config, generations: int, problem, key):
     if cfg.polish:
         pop, g = _polish(problem, pop, g, cfg.polish)
     return pop, g
+
+
+def _survivors(rank, crowd, p: int):
+    """The indices of the first ``p`` rows ordered by rank (ascending), then crowding distance
+    (descending), then index: ``jnp.lexsort((-crowd, rank))[:p]``, found by counting for each row
+    the rows that come before it (``(k, k)`` comparisons, no sort: a sort of a few dozen rows is
+    the slowest op of a generation on a CPU)."""
+    k = rank.shape[0]
+    idx = jnp.arange(k)
+    ri, rj = rank[:, None], rank[None, :]
+    ci, cj = crowd[:, None], crowd[None, :]
+    before = (rj < ri) | ((rj == ri) & ((cj > ci) | ((cj == ci) & (idx[None, :] < idx[:, None]))))
+    place = jnp.sum(before, 1)  # a permutation of 0..k-1 (ties broken by index)
+    return jnp.zeros((p,), idx.dtype).at[place].set(idx, mode="drop")
 
 
 def _best_and_range(g):
@@ -436,7 +450,7 @@ def optimize_front(method: str, problem: Problem, seeds=(0,), budget: int | None
     n_seeds, n_rows = seen_a.shape[:2]
     with jax.enable_x64(True):  # every seed's points in one call (each row is scored on its own)
         f, d = cache.stored_call("front_score", _score, None,
-                                 (problem, jnp.asarray(seen_a.reshape((n_seeds * n_rows,) + seen_a.shape[2:]))))
+                                 (problem, seen_a.reshape((n_seeds * n_rows,) + seen_a.shape[2:])))
         f = np.asarray(f, np.float64).reshape(n_seeds, n_rows, -1)
         d = np.asarray(d, np.float64).reshape(n_seeds, n_rows, -1)
     keep = pareto._nondominated_stack(f, problem.objective_signs)
@@ -444,9 +458,12 @@ def optimize_front(method: str, problem: Problem, seeds=(0,), budget: int | None
     ref = _reference(problem, [f for _, _, f in per_seed]) if reference is None else np.asarray(reference, np.float64)
     if ref.shape != (len(problem.objectives),) or not np.all(np.isfinite(ref)):
         raise ValueError(f"reference must be {len(problem.objectives)} finite numbers, got {reference!r}")
+    # each seed's hypervolume and knee, on its objectives turned to minimisation once (checked above)
+    signs = np.asarray(problem.objective_signs, np.float64)
     fronts = []
     for a, d, f in per_seed:
-        hv = pareto.hypervolume(f, problem.objective_signs, ref) if f.shape[1] in (2, 3) else float("nan")
-        fronts.append(Front(a, d, f, hv, pareto.knee(f, problem.objective_signs) if len(f) else -1))
+        g = -signs * f
+        hv = pareto._hypervolume_min(g, -signs * ref) if f.shape[1] in (2, 3) else float("nan")
+        fronts.append(Front(a, d, f, hv, pareto._knee_min(g) if len(f) else -1))
     return FrontResult(method, tuple(n for n, _, _ in problem.objectives), tuple(s for _, s, _ in problem.objectives),
                        ref, tuple(fronts), n_evals)
