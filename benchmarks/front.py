@@ -82,11 +82,19 @@ def pymoo_problem(prob):
 
 def shortfall(objectives, r: float) -> str:
     """Max / median shortfall of front points ``(w_bar, S)`` below ``(r/2) sqrt(S^2 - r^2)`` at
-    ``S > r``, relative to the front's largest manipulability."""
+    ``S > r``, relative to the front's largest manipulability, and the largest distance of a point
+    to that curve (manipulability in units of the curve's largest, length in units of its span,
+    ``S`` in ``[r, 1.2]``; on a grid of 1e-6 m)."""
     s, w = objectives[:, 1], objectives[:, 0]
     true = (r / 2) * np.sqrt(np.maximum(s**2 - r**2, 0))
     rel = np.abs(w - true)[s > r] / true.max()
-    return f"{rel.max():.1e} / {np.median(rel):.1e} ({rel.size} points)"
+    top, span = (r / 2) * np.sqrt(1.2**2 - r**2), 1.2 - r
+    dist = []
+    for si, wi in zip(s[s > r], w[s > r]):
+        grid = np.linspace(max(r, si - 0.02), si + 0.02, 40001)
+        curve = (r / 2) * np.sqrt(np.maximum(grid**2 - r**2, 0))
+        dist.append(np.hypot((wi - curve) / top, (si - grid) / span).min())
+    return f"{rel.max():.1e} / {np.median(rel):.1e}, distance {max(dist):.1e} ({rel.size} points)"
 
 
 def circle_accuracy() -> None:
@@ -95,7 +103,8 @@ def circle_accuracy() -> None:
     prob = jm.Problem(jm.Circle(r), jm.ArmSpace(), kind="raw", n_points=16,
                       objectives=[("w_bar", "max"), ("r_max", "min")], name="circle")
     print("shortfall below (R/2) sqrt(S^2 - R^2) at each point's total length S > R, relative to the front's "
-          "largest manipulability; seeds 0 and 1: max / median of each seed")
+          "largest manipulability, max / median of each seed (seeds 0 and 1), and each seed's largest distance "
+          "to the curve (in units of its largest manipulability and of its span of lengths)")
     plain = dict(polish=0)
     runs = [("nsga2", 2000, {}), ("nsga2", 2000, plain), ("nsga2", 20000, plain), ("nsga2", 100000, plain),
             ("nsga2", 20000, dict(pop_size=100, polish=0)), ("nsga2", 40000, dict(pop_size=200, polish=0)),
@@ -105,6 +114,11 @@ def circle_accuracy() -> None:
         res = fr.optimize_front(method, prob, seeds=(0, 1), budget=budget, **kw)
         label = f"{method} {budget} {kw or ''}"
         print(f"  {label:<44} " + "   ".join(shortfall(f.objectives, r) for f in res.fronts), flush=True)
+    res = fr.optimize_front("nsga2", prob, seeds=tuple(range(10)), budget=2000)
+    worst = max(res.fronts, key=lambda f: float(shortfall(f.objectives, r).split(" / ")[0]))
+    dists = [float(shortfall(f.objectives, r).split("distance ")[1].split(" ")[0]) for f in res.fronts]
+    print(f"  {'nsga2 2000 (default), seeds 0-9':<44} worst seed {shortfall(worst.objectives, r)}; "
+          f"largest distance over the seeds {max(dists):.1e}", flush=True)
     # pymoo's NSGA-II (pop 40) on the same jitted objectives, for two of the budgets
     from pymoo.algorithms.moo.nsga2 import NSGA2
     from pymoo.optimize import minimize

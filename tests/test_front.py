@@ -155,14 +155,32 @@ def _relative_errors(front):
     return np.abs(w - true)[s > R] / true.max()
 
 
-@pytest.mark.parametrize("method, kw, max_rel, median_rel", [
-    ("chebyshev", dict(inner="gradient"), 1e-6, 1e-6),
-    ("chebyshev", dict(n_weights=8), 3e-4, 5e-5),  # measured here: 4.5e-5 / 7.7e-6 at most
+def _distances(front):
+    """Each point's distance to the closed-form curve ``(S, (R/2) sqrt(S^2 - R^2))``, ``S`` in
+    ``[R, 1.2]``, with manipulability in units of the curve's largest and length in units of its
+    span: the least over a dense grid of the curve near the point (steps of 1e-6 m)."""
+    f = front.objectives
+    w_top, s_span = (R / 2) * np.sqrt(1.2**2 - R**2), 1.2 - R
+    out = []
+    for s, w in zip(f[:, 1], f[:, 0]):
+        if s <= R:
+            continue
+        grid = np.linspace(max(R, s - 0.02), s + 0.02, 40001)
+        curve = (R / 2) * np.sqrt(np.maximum(grid**2 - R**2, 0))
+        out.append(np.hypot((w - curve) / w_top, (s - grid) / s_span).min())
+    return np.asarray(out)
+
+
+@pytest.mark.parametrize("method, kw, max_dist, max_rel, median_rel", [
+    ("chebyshev", dict(inner="gradient"), 1e-6, 1e-6, 1e-6),
+    ("chebyshev", dict(n_weights=8), 1e-4, 3e-4, 5e-5),  # measured here: 4.5e-5 / 7.7e-6 at most
     # NSGA-II's population alone lies ~2e-3 (median) below the front, at its spacing; its polish
-    # (the default) brings most points onto it: measured here 6.6e-3 / 1.2e-9 (plain: 2.2e-2 / 2.3e-3)
-    ("nsga2", dict(), 1e-2, 1e-7),
+    # (the default) moves every point onto it: measured here, distance 1.6e-5 at most, shortfall
+    # 1.8e-4 / 1.5e-8 (plain NSGA-II: 2.2e-2 / 2.3e-3). The shortfall at a point's own length is
+    # the larger measure where the curve is steep (S near R: dw/dS grows without bound)
+    ("nsga2", dict(), 1e-4, 1e-3, 1e-7),
 ], ids=["chebyshev-lbfgs", "chebyshev-cmaes", "nsga2"])
-def test_front_methods_find_the_circle_front(circle_problem, method, kw, max_rel, median_rel):
+def test_front_methods_find_the_circle_front(circle_problem, method, kw, max_dist, max_rel, median_rel):
     res = fr.optimize_front(method, circle_problem, seeds=(0, 1), budget=2000, **kw)
     assert res.n_evals <= 2000 and res.names == ("w_bar", "r_max") and res.senses == ("max", "min")
     if method == "nsga2":  # 28 generations of 40, then 40 polishes of 1 + 20 evaluations
@@ -171,6 +189,7 @@ def test_front_methods_find_the_circle_front(circle_problem, method, kw, max_rel
         rel = _relative_errors(front)
         assert len(rel) >= 6
         assert rel.max() <= max_rel and np.median(rel) <= median_rel
+        assert _distances(front).max() <= max_dist
         # every point is non-dominated, and the hypervolume is that of the points (exact)
         assert np.all(pareto.nondominated(front.objectives, (1, -1)))
         assert front.hypervolume == pytest.approx(pareto.hypervolume(front.objectives, (1, -1), res.reference))

@@ -13,13 +13,15 @@ each variable with probability 0.5, distribution index ``eta_c = 20``) and polyn
 (probability ``1/d`` per variable, ``eta_m = 20``), both in their bounded forms; parents and
 children are ranked by fast non-dominated sorting and the best ``pop_size`` by (rank, crowding
 distance) survive. These are the usual defaults (pymoo's too). Then each survivor is polished by
-``polish`` (default 20) L-BFGS steps on the differentiable objectives, maximising the soft minimum
-of its objectives' gains (``_polish``; a polished point dominates the one it came from): NSGA-II's
-population lies near the front, at a distance set by its spacing (a median 2e-3 of the range on
-the circle's front at 2,000 evaluations, however large the budget); the polish brings most points
-onto it (median 1e-9), each near where it was. ``polish=0`` is plain NSGA-II.
-The budget is ``pop_size * (generations + 1)`` evaluations, plus ``pop_size * (polish + 1)``
-value-and-gradient evaluations for the polish.
+``polish`` (default 20) steps of a sequential quadratic programme on the differentiable objectives,
+within the set of points that dominate it (``_polish``; a polished point dominates the one it
+came from): NSGA-II's population lies near the front,
+at a distance set by its spacing (a median 2e-3 of the range on the circle's front at 2,000
+evaluations, however large the budget); the polish moves the points onto it (on the circle, a
+median 2e-8 of the range; a few at its steep end stay up to 2e-4 away), each near where it was. ``polish=0`` is plain
+NSGA-II. The budget is ``pop_size * (generations + 1)`` evaluations, plus ``pop_size * (polish +
+1)`` evaluations of the objectives with their Jacobian for the polish (``m`` reverse passes each;
+at most :data:`MAX_POLISH_OBJECTIVES` objectives).
 
 **Chebyshev batch** (``"chebyshev"``): ``n_weights`` weight vectors ``w`` (a simplex lattice, the
 ends included), each a scalar problem, maximise
@@ -62,7 +64,7 @@ class NSGA2Config:
     eta_c: float = 20.0
     mutation_prob: float | None = None  # None: 1 / dim
     eta_m: float = 20.0
-    polish: int = 20  # L-BFGS steps per survivor after the last generation (0: plain NSGA-II)
+    polish: int = 20  # polishing steps per survivor after the last generation (0: plain NSGA-II)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -237,57 +239,97 @@ def _best_and_range(g):
     return best, jnp.maximum(best - worst, 1e-12)
 
 
-#: The polish's softness, in units of each objective's range over the population: the soft minimum
-#: of the gains is within ``tau log m`` of their minimum, and its maximum slides along a front whose
-#: slope is far from the diagonal by about ``tau`` times the log of that slope. A large ``tau``
-#: (0.1) converges faster but slides points along the front: without the rule that a point must
-#: dominate its start, they bunched past the paper's ellipse's knee (where the front is flat) and
-#: the hypervolume fell by a tenth; with the rule, fewer of their iterates count. 0.001 keeps
-#: each point where it was.
-_TAU = 0.001
+#: The polish: a step's length in the action box at the start (its first trial), the factors by
+#: which the step grows after a success and shrinks after a failure, and the least gain (in units of
+#: each objective's range over the population) that a polished point makes in every objective.
+_FIRST_STEP, _GROW, _SHRINK, _MARGIN = 0.01, 2.0, 0.5, 1e-5
+#: The polish's quadratic programme enumerates the 2^m sets of active constraints.
+MAX_POLISH_OBJECTIVES = 8
+
+
+def _cone_step(u, a, eta, margin):
+    """The step ``delta`` that maximises ``c . delta - |delta|^2 / (2 eta)``, ``c = sum_i a_i``,
+    subject to ``u + a delta >= margin`` (``u`` ``(m,)`` the gains so far, ``a`` ``(m, d)`` their
+    Jacobian), exactly: the Karush-Kuhn-Tucker point among the ``2^m`` sets of active constraints
+    (for each, ``delta = eta (c + a_S^T lam_S)`` with the active rows at equality; the one whose
+    multipliers are non-negative and whose other rows hold, best objective first), and whether one
+    qualifies (zero where none does: the linearised constraints are inconsistent)."""
+    m = u.shape[0]
+    masks = jnp.asarray(np.array([[(k >> j) & 1 for j in range(m)] for k in range(2**m)], bool))
+    c = jnp.sum(a, 0)
+    # each constraint row scaled to unit length (the same constraints, better conditioned: near a
+    # singular design two objectives' gradients can be almost parallel and very unequal in size)
+    norm = jnp.linalg.norm(a, axis=1)
+    unit = jnp.where(norm > 0, norm, 1.0)
+    a, u, margin = a / unit[:, None], u / unit, margin / unit
+    gram = a @ a.T
+    tol = 1e-6 * (1.0 + jnp.abs(u) + eta * jnp.linalg.norm(c))
+
+    def candidate(mask):
+        both = mask[:, None] & mask[None, :]
+        lhs = jnp.where(both, eta * gram, 0.0) + jnp.diag(jnp.where(mask, 0.0, 1.0))
+        lam = jnp.linalg.solve(lhs, jnp.where(mask, margin - u - eta * (a @ c), 0.0))
+        delta = eta * (c + a.T @ lam)
+        slack = u + a @ delta - margin
+        ok = jnp.all(jnp.isfinite(lam)) & jnp.all(jnp.where(mask, lam >= 0, slack >= -tol))
+        return delta, ok, c @ delta - delta @ delta / (2 * eta)
+
+    deltas, ok, value = jax.vmap(candidate)(masks)
+    best = jnp.argmax(jnp.where(ok, value, -jnp.inf))
+    return jnp.where(jnp.any(ok) & jnp.all(jnp.isfinite(deltas[best])), deltas[best], 0.0), jnp.any(ok)
 
 
 def _polish(problem, pop, g, steps: int):
-    """Each survivor ``x``, refined by ``steps`` steps of L-BFGS (the line search of
-    :mod:`~jaxmorph.methods.gradient`: one value-and-gradient evaluation per step, after one at the
-    start) on the soft minimum ``-tau log sum_i exp(-u_i / tau)`` of its objectives' gains
-    ``u = (f - f(x)) / s`` over its own (``f`` turned to maximisation), in units ``s`` of each
-    objective's range over the population: the point climbs towards the front, every objective
-    gaining alike. The soft minimum is strictly increasing in every objective, so a point where it
-    converges is Pareto-stationary. The search is in the action box itself (``clip(x + delta, -1,
-    1)``; a tanh map would flatten the gradient near the box's edges, where the ends of a front
-    often lie). Each point ends at the best of its iterates, by that soft minimum, among those that
-    dominate its start (weakly): its start if none does. So every polished point dominates the
-    point it came from, and the population's hypervolume never falls. Returns the points and their
-    objectives (from the same evaluations)."""
-    from jaxmorph.methods import gradient
+    """Each survivor ``x`` moved towards the front within the set of points that dominate it, by
+    ``steps`` steps of a sequential quadratic programme on the differentiable objectives (one
+    evaluation of the objectives and their Jacobian per step, after one at the start).
 
+    In units ``s`` of each objective's range over the population, with ``f`` turned to maximisation
+    and ``u = (f - f(x)) / s`` a point's gains over its start: each step maximises the linearised
+    sum of the gains less ``|delta|^2 / (2 eta)``, subject to every linearised gain being at least
+    ``1e-5`` (:func:`_cone_step`: the margin keeps the float32 rounding of an objective that cannot
+    improve from undoing the step), or at least 0 where no step can (an objective that is flat
+    there). A trial point is kept if it dominates the start (no objective
+    worse) and its summed gain beats the current point's; ``eta`` then doubles, else it halves. The first trial step is 0.01 long in the action box; the search is in
+    the box itself (``clip(x + delta, -1, 1)``). So a point ends at a Pareto-stationary point of the
+    set that dominates its start (where the sum of the gains stops rising), or at its start where
+    no step is found. The hypervolume of the population never falls.
+
+    Why constraints rather than one smooth scalarisation: near a front whose slope is steep (one
+    objective changing fast against the other) the largest equal gain is tiny, below any softness
+    a soft minimum can have, and the soft minimum's maximiser then trades one objective for the
+    other instead of dominating the start. Returns the points and their objectives (from the same
+    evaluations)."""
+    m = g.shape[-1]
     _, scale = _best_and_range(g)
-    tau = jnp.asarray(_TAU, pop.dtype)
-    start, tell = gradient._lbfgs_fns(gradient.GradientConfig())
+    margin = jnp.asarray(_MARGIN, pop.dtype)
+
+    def value_and_jacobian(action):  # the signed objectives and their Jacobian, m reverse passes
+        f, vjp = jax.vjp(lambda a: _signed(problem, a), action)
+        (jac,) = jax.vmap(vjp)(jnp.eye(m, dtype=action.dtype))
+        return f, jac
 
     def one(x, f0):
-        def soft_min(delta):  # in the action box itself: a step from x, kept inside the box
-            action = jnp.clip(x + delta, -1.0, 1.0)
-            f = _signed(problem, action)
-            return -tau * jax.nn.logsumexp(-(f - f0) / (scale * tau), -1), (action, f)
-
-        def evaluate(delta):  # the soft minimum, its gradient, the action and its objectives
-            (value, (action, f)), grad = jax.value_and_grad(soft_min, has_aux=True)(delta)
-            return gradient._Point(action, value, -value, -grad), f
-
-        z0 = jnp.zeros_like(x)
-        p0, _ = evaluate(z0)
+        _, j0 = value_and_jacobian(x)
+        j0 = jnp.where(jnp.all(jnp.isfinite(j0)), j0, 0.0)  # an invalid start: no step, it stays
+        eta0 = _FIRST_STEP / jnp.maximum(jnp.linalg.norm(jnp.sum(j0 / scale[:, None], 0)), 1e-30)
 
         def step(carry, _):
-            s, best_a, best_f, best_r = carry
-            zt = s.z + s.alpha * s.direction
-            p, f = evaluate(zt)
-            better = jnp.all(f >= f0) & (p.reward > best_r)  # it dominates the start, and beats the best
-            keep = lambda new, old: jnp.where(better, new, old)  # noqa: E731
-            return (tell(s, zt, p), keep(p.action, best_a), keep(f, best_f), keep(p.reward, best_r)), None
+            a, f, jac, eta = carry
+            u = (f - f0) / scale
+            scaled = jac / scale[:, None]
+            delta, found = _cone_step(u, scaled, eta, margin)
+            # where no step gains the margin in every objective (one that is flat here cannot
+            # gain at all), one that loses nothing
+            delta = jnp.where(found, delta, _cone_step(u, scaled, eta, jnp.zeros_like(margin))[0])
+            trial = jnp.clip(a + delta, -1.0, 1.0)
+            ft, jt = value_and_jacobian(trial)
+            ut = (ft - f0) / scale
+            ok = jnp.all(ft >= f0) & (jnp.sum(ut) > jnp.sum(u)) & jnp.all(jnp.isfinite(jt))
+            keep = lambda new, old: jnp.where(ok, new, old)  # noqa: E731
+            return (keep(trial, a), keep(ft, f), keep(jt, jac), eta * jnp.where(ok, _GROW, _SHRINK)), None
 
-        (_, a, f, _), _ = jax.lax.scan(step, (start(p0, z0), x, f0, p0.reward), None, length=steps)
+        (a, f, _, _), _ = jax.lax.scan(step, (x, f0, j0, eta0), None, length=steps)
         return a, f
 
     return jax.vmap(one)(pop, g)
@@ -424,6 +466,10 @@ def optimize_front(method: str, problem: Problem, seeds=(0,), budget: int | None
     if method == "nsga2":
         _checks.check_int("pop_size", cfg.pop_size, minimum=4)
         _checks.check_int("polish", cfg.polish, minimum=0)
+        if cfg.polish and len(problem.objectives) > MAX_POLISH_OBJECTIVES:
+            raise ValueError(f"polish={cfg.polish} needs at most {MAX_POLISH_OBJECTIVES} objectives (its quadratic "
+                             f"programme enumerates 2^m active sets); this problem has {len(problem.objectives)}: "
+                             "pass polish=0")
         polish_evals = cfg.pop_size * (cfg.polish + 1) if cfg.polish else 0
         steps = (budget - polish_evals) // cfg.pop_size - 1
         if steps < 1:
