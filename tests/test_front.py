@@ -209,6 +209,41 @@ def test_a_polished_point_dominates_the_one_it_came_from(circle_problem):
     assert np.mean(np.any(after > before, -1)) > 0.9
 
 
+def test_the_polish_step_solves_its_quadratic_programme(rng):
+    # max c.d - |d|^2 / (2 eta), c = sum of a's rows, s.t. u + a d >= margin: the enumeration of
+    # active sets against SciPy's SLSQP on random programmes of 1 to 4 constraints
+    from scipy.optimize import minimize
+
+    step = jax.jit(fr._cone_step)
+    for trial in range(24):
+        m = 1 + trial % 4
+        d = m + 1 + trial % 3
+        a = rng.normal(size=(m, d))
+        u = rng.uniform(-0.02, 0.02, m)
+        eta, margin = 10.0 ** rng.uniform(-2, 0), 1e-3
+        c = a.sum(0)
+        ref = minimize(lambda x: -(c @ x) + x @ x / (2 * eta), np.zeros(d), jac=lambda x: -c + x / eta,
+                       constraints=[{"type": "ineq", "fun": lambda x: u + a @ x - margin, "jac": lambda x: a}],
+                       method="SLSQP", options={"ftol": 1e-14, "maxiter": 500})
+        assert ref.success
+        delta, found = step(jnp.asarray(u, jnp.float32), jnp.asarray(a, jnp.float32), jnp.float32(eta),
+                            jnp.float32(margin))
+        assert bool(found)
+        np.testing.assert_allclose(np.asarray(delta), ref.x, rtol=1e-3, atol=1e-5)
+    # inconsistent constraints (gain in x and in -x at once): no step
+    delta, found = step(jnp.zeros(2), jnp.asarray([[1.0], [-1.0]]), jnp.float32(1.0), jnp.float32(1e-3))
+    assert not bool(found) and np.all(np.asarray(delta) == 0)
+
+
+def test_the_polish_is_refused_for_more_objectives_than_it_can_enumerate():
+    names = ["w_bar", "r_max", "coverage", "r_min", "wn_bar", "band_penalty", "unreach_penalty", "length_penalty",
+             "n_reach"]
+    objectives = [(n, "max" if i % 2 == 0 else "min") for i, n in enumerate(names)]
+    prob = jm.Problem(jm.Circle(R), jm.ArmSpace(), kind="raw", n_points=16, objectives=objectives, name="nine")
+    with pytest.raises(ValueError, match="polish=20 needs at most 8 objectives.*has 9.*polish=0"):
+        fr.optimize_front("nsga2", prob, seeds=(0,), budget=2000)
+
+
 def test_the_hypervolume_is_bounded_by_the_true_fronts(circle_problem):
     """The area under the closed-form front (an integral) bounds every found front's hypervolume;
     the L-BFGS batch's front, on the curve, has the staircase area of the curve at its lengths."""
