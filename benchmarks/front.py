@@ -135,7 +135,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--budget", type=int, default=2000)
-    ap.add_argument("--quick", action="store_true", help="3 seeds, budget 800")
+    ap.add_argument("--quick", action="store_true", help="3 seeds, budget 1200")
     ap.add_argument("--figure", default=None, help="write the first seed's front here (PNG)")
     ap.add_argument("--circle-accuracy", action="store_true", help="the methods' distance to the circle's front")
     args = ap.parse_args(argv)
@@ -143,7 +143,7 @@ def main(argv=None) -> None:
         print(header())
         circle_accuracy()
         return
-    seeds, budget = (3, 800) if args.quick else (args.seeds, args.budget)
+    seeds, budget = (3, 1200) if args.quick else (args.seeds, args.budget)
     print(header())
     from pymoo.algorithms.moo.nsga2 import NSGA2
     from pymoo.optimize import minimize
