@@ -80,11 +80,11 @@ def pymoo_problem(prob):
     return Objectives
 
 
-def shortfall(objectives, r: float) -> str:
-    """Max / median shortfall of front points ``(w_bar, S)`` below ``(r/2) sqrt(S^2 - r^2)`` at
-    ``S > r``, relative to the front's largest manipulability, and the largest distance of a point
-    to that curve (manipulability in units of the curve's largest, length in units of its span,
-    ``S`` in ``[r, 1.2]``; on a grid of 1e-6 m)."""
+def accuracy(objectives, r: float) -> tuple[float, float, float, int]:
+    """Max and median shortfall of front points ``(w_bar, S)`` below ``(r/2) sqrt(S^2 - r^2)`` at
+    ``S > r``, relative to the front's largest manipulability; the largest distance of a point to
+    that curve (manipulability in units of the curve's largest, length in units of its span, ``S``
+    in ``[r, 1.2]``; on a grid of 1e-6 m); and the number of points with ``S > r``."""
     s, w = objectives[:, 1], objectives[:, 0]
     true = (r / 2) * np.sqrt(np.maximum(s**2 - r**2, 0))
     rel = np.abs(w - true)[s > r] / true.max()
@@ -94,7 +94,13 @@ def shortfall(objectives, r: float) -> str:
         grid = np.linspace(max(r, si - 0.02), si + 0.02, 40001)
         curve = (r / 2) * np.sqrt(np.maximum(grid**2 - r**2, 0))
         dist.append(np.hypot((wi - curve) / top, (si - grid) / span).min())
-    return f"{rel.max():.1e} / {np.median(rel):.1e}, distance {max(dist):.1e} ({rel.size} points)"
+    return float(rel.max()), float(np.median(rel)), float(max(dist)), int(rel.size)
+
+
+def shortfall(objectives, r: float) -> str:
+    """:func:`accuracy`, printed."""
+    worst, median, dist, n = accuracy(objectives, r)
+    return f"{worst:.1e} / {median:.1e}, distance {dist:.1e} ({n} points)"
 
 
 def circle_accuracy() -> None:
@@ -115,10 +121,10 @@ def circle_accuracy() -> None:
         label = f"{method} {budget} {kw or ''}"
         print(f"  {label:<44} " + "   ".join(shortfall(f.objectives, r) for f in res.fronts), flush=True)
     res = fr.optimize_front("nsga2", prob, seeds=tuple(range(10)), budget=2000)
-    worst = max(res.fronts, key=lambda f: float(shortfall(f.objectives, r).split(" / ")[0]))
-    dists = [float(shortfall(f.objectives, r).split("distance ")[1].split(" ")[0]) for f in res.fronts]
+    worst = max(res.fronts, key=lambda f: accuracy(f.objectives, r)[0])
+    dist = max(accuracy(f.objectives, r)[2] for f in res.fronts)
     print(f"  {'nsga2 2000 (default), seeds 0-9':<44} worst seed {shortfall(worst.objectives, r)}; "
-          f"largest distance over the seeds {max(dists):.1e}", flush=True)
+          f"largest distance over the seeds {dist:.1e}", flush=True)
     # pymoo's NSGA-II (pop 40) on the same jitted objectives, for two of the budgets
     from pymoo.algorithms.moo.nsga2 import NSGA2
     from pymoo.optimize import minimize
