@@ -175,8 +175,8 @@ def _distances(front):
     ("chebyshev", dict(inner="gradient"), 1e-6, 1e-6, 1e-6),
     ("chebyshev", dict(n_weights=8), 1e-4, 3e-4, 5e-5),  # measured here: 4.5e-5 / 7.7e-6 at most
     # NSGA-II's population alone lies ~2e-3 (median) below the front, at its spacing; its polish
-    # (the default) moves every point onto it: measured here, distance 1.6e-5 at most, shortfall
-    # 1.8e-4 / 1.5e-8 (plain NSGA-II: 2.2e-2 / 2.3e-3). The shortfall at a point's own length is
+    # (the default) moves every point onto it: measured here, distance 2.4e-5 at most, shortfall
+    # 2.1e-4 / 5.3e-9 (plain NSGA-II: 2.2e-2 / 2.3e-3). The shortfall at a point's own length is
     # the larger measure where the curve is steep (S near R: dw/dS grows without bound)
     ("nsga2", dict(), 1e-4, 1e-3, 1e-7),
 ], ids=["chebyshev-lbfgs", "chebyshev-cmaes", "nsga2"])

@@ -17,8 +17,8 @@ distance) survive. These are the usual defaults (pymoo's too). Then each survivo
 within the set of points that dominate it (``_polish``; a polished point dominates the one it came
 from): NSGA-II's population lies near the front, at a distance set by its spacing (a median 2e-3
 of the range on the circle's front at 2,000 evaluations, however large the budget); the polish
-moves the points onto it (on the circle, a median 2e-8 of the range; a few at its steep end stay
-up to 2e-4 away), each near where it was. ``polish=0`` is plain NSGA-II. The budget is
+moves the points onto it (on the circle, a median below 1e-8 of the range; a few at its steep end
+stay up to 1e-4 away), each near where it was. ``polish=0`` is plain NSGA-II. The budget is
 ``pop_size * (generations + 1)`` evaluations, plus ``pop_size * (polish + 1)`` evaluations of the
 objectives with their Jacobian for the polish (``m`` reverse passes each; at most
 :data:`MAX_POLISH_OBJECTIVES` objectives).
@@ -242,7 +242,9 @@ def _best_and_range(g):
 #: The polish: a step's length in the action box at the start (its first trial), the factors by
 #: which the step grows after a success and shrinks after a failure, and the gain in every
 #: objective (in units of its range over the population) that each step's linearisation asks for.
-_FIRST_STEP, _GROW, _SHRINK, _MARGIN = 0.01, 2.0, 0.5, 1e-5
+#: On the circle's front, growing by 1.5 rather than 2 left seeds 10-29 as they were and brought
+#: the one point of seeds 0-9 that 20 steps left 1.6e-4 from the front to 8e-5.
+_FIRST_STEP, _GROW, _SHRINK, _MARGIN = 0.01, 1.5, 0.5, 1e-5
 #: The polish's quadratic programme enumerates the 2^m sets of active constraints.
 MAX_POLISH_OBJECTIVES = 8
 
@@ -290,8 +292,8 @@ def _polish(problem, pop, g, steps: int):
     ``1e-5`` (:func:`_cone_step`: the margin keeps the float32 rounding of an objective that cannot
     improve from undoing the step), or at least 0 where no step can (an objective that is flat
     there). A trial point is kept if it dominates the start (no objective worse) and its summed
-    gain beats the current point's; ``eta`` then doubles, else it halves. The first trial step is
-    0.01 long in the action box; the search is in the box itself (``clip(x + delta, -1, 1)``). So
+    gain beats the current point's; ``eta`` then grows by half, else it halves. The first trial
+    step is 0.01 long in the action box; the search is in the box itself (``clip(x + delta, -1, 1)``). So
     a point ends at a Pareto-stationary point of the set that dominates its start (where the sum of
     the gains stops rising), or at its start where no step is found. The hypervolume of the
     population never falls.
