@@ -217,6 +217,7 @@ def main(argv=None) -> None:
     # budget of a ladder whose median hypervolume over the seeds reaches it.
     level = float(np.median(peer_hv))
     peer_reach = sum(next((t for t, hv in h if hv >= level), t_run) for h, t_run in zip(peer_hist, peer_t))
+
     def reaches(b):  # our call at budget b (compiled first): its wall time, if it reaches the level
         fr.optimize_front("nsga2", prob, seeds=tuple(range(seeds)), budget=b, reference=REFERENCE, polish=0)
         r, t_b = timed_front(prob, seeds, b, polish=0)
