@@ -57,6 +57,31 @@ def pytest_configure(config):
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     jax.config.update("jax_persistent_cache_min_compile_time_secs",
                       float(os.environ["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"]))
+    _compile_with_the_older_cpu_emitters()
+
+
+# The suite compiles with XLA's older CPU code emitters (``xla_cpu_use_fusion_emitters=false``):
+# compiling is most of the suite's time, and they compile its programs in 25-40% less (CMA-ES's
+# solve 1.0 -> 0.6 s, SAC's 2.6 -> 1.9 s on the 2-core machine) to the same arithmetic, bit for
+# bit for the checked CMA-ES, PSO and SAC runs and to float32 rounding elsewhere (PPO's training
+# differs in its last bits). Users and the benchmarks get XLA's defaults. The flag reaches the xdist
+# workers and the subprocesses through XLA_FLAGS (read when a process starts its backend); the
+# first process only checks that this XLA knows the option (an unknown flag in XLA_FLAGS would
+# abort every process) and, without xdist, runs with the defaults itself. JAXMORPH_TEST_XLA_FLAGS
+# holds the suite's own flags, for the subprocesses that set XLA_FLAGS from scratch.
+_TEST_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
+
+
+def _compile_with_the_older_cpu_emitters():
+    if "JAXMORPH_TEST_XLA_FLAGS" in os.environ:  # an xdist worker: its XLA_FLAGS already has them
+        return
+    try:
+        jax.jit(lambda x: x + 1, compiler_options={"xla_cpu_use_fusion_emitters": False})(np.float32(0))
+    except Exception:  # noqa: BLE001  (this XLA has no such option: the suite runs with the defaults)
+        os.environ["JAXMORPH_TEST_XLA_FLAGS"] = ""
+        return
+    os.environ["JAXMORPH_TEST_XLA_FLAGS"] = _TEST_XLA_FLAGS
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {_TEST_XLA_FLAGS}".strip()
 
 
 def pytest_unconfigure(config):

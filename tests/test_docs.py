@@ -281,8 +281,8 @@ if __name__ != "__main__":
             env = {**os.environ, "HOME": str(home), "XDG_CACHE_HOME": str(home / ".cache"),
                    "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
                    "MPLBACKEND": "Agg"}
-            for var in ("XLA_FLAGS", "JAXMORPH_CACHE_DIR"):  # the examples set what they need
-                env.pop(var, None)
+            env.pop("JAXMORPH_CACHE_DIR", None)  # the examples set what they need
+            env["XLA_FLAGS"] = os.environ.get("JAXMORPH_TEST_XLA_FLAGS", "")  # only the suite's (conftest.py)
             proc = subprocess.run([sys.executable, __file__, str(out), *group], env=env, cwd=ROOT,
                                   capture_output=True, text=True, timeout=600)
             done = json.loads(out.read_text()) if out.exists() else {}

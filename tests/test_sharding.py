@@ -25,7 +25,7 @@ FIELDS = ("best_reward", "greedy_reward", "best_action", "greedy_action", "curve
 _FOUR_DEVICES = textwrap.dedent(
     """
     import os, json
-    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+    os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=4"
     import jax, numpy as np
     import jaxmorph as jm
     from jaxmorph.methods import core
@@ -166,7 +166,7 @@ _WORKER = textwrap.dedent(
     """
     import os, sys, json
     pid, port = int(sys.argv[1]), sys.argv[2]
-    os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2"
+    os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2"
     import jax
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     jax.distributed.initialize(coordinator_address=f"localhost:{port}", num_processes=2, process_id=pid)
