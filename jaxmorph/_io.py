@@ -47,9 +47,11 @@ def _plt():
     return plt
 
 
-def _save(fig, path) -> Path:
-    """Write ``fig`` as a PNG to ``path`` atomically and close it."""
+def _save(fig, path, crop: bool = False) -> Path:
+    """Write ``fig`` as a PNG to ``path`` atomically and close it. The figures lay themselves out
+    (``tight_layout``); ``crop`` also trims the canvas to what is drawn (for a legend outside the
+    axes), at the cost of drawing the figure twice."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight" if crop else None)
     _plt().close(fig)
     return atomic_write(path, buf.getvalue())

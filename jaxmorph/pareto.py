@@ -204,7 +204,7 @@ def plot_front(front, problem, path=None, n_arms: int = 3):
         _draw_arms(axes[len(pairs):], front, problem, picks)
     fig.tight_layout()
     if path is not None:
-        _save(fig, path)
+        _save(fig, path, crop=True)
     return fig
 
 

@@ -302,7 +302,7 @@ def fig_training_curves(outcome: ex.Outcome, task: str, path) -> Path:
     for tol in ex.GAP_TOLS:
         a2.axhline(tol, color="k", ls=":", lw=0.8)
     a2.set_xlabel("reward evaluations (episodes)")
-    a2.set_ylabel(f"best-so-far gap to the optimum (median; floor {floor:g})")
+    a2.set_ylabel(f"best-so-far gap to the optimum\n(median over seeds; floor {floor:g})")
     a2.set_title(f"{task}: every method against the ground truth")
     a2.legend(fontsize=8, loc="lower left", ncol=2)
     fig.tight_layout()
@@ -340,7 +340,7 @@ def fig_annulus(outcome: ex.Outcome, task: str, path) -> Path:
     ax.legend(fontsize=8, loc="upper center", ncol=2)
     ax.set_xlim(-0.6, k + 0.6)
     fig.tight_layout()
-    return _save(fig, path)
+    return _save(fig, path, crop=True)  # a legend or title reaches past the axes
 
 
 def fig_morphology(outcome: ex.Outcome, task: str, path) -> Path:
@@ -440,7 +440,7 @@ def fig_circle_abs_error(outcome: ex.Outcome, path) -> Path:
     axes[1].set_xticks(range(len(runs)), [ex.label(r.method) for r in runs])
     axes[1].set_xlabel("method")
     fig.tight_layout()
-    return _save(fig, path)
+    return _save(fig, path, crop=True)  # a legend or title reaches past the axes
 
 
 def fig_arm(outcome: ex.Outcome, task: str, path, n_poses: int = 8) -> Path:

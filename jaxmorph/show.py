@@ -134,5 +134,5 @@ def draw(problem, design=None, path=None, n_poses: int = 8):
     ax.set_title(f"{values}\n{problem.kind} reward {reward:.4f}", fontsize=9)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
     if path is not None:
-        _save(fig, path)  # closes the figure (it is still returned, complete)
+        _save(fig, path, crop=True)  # closes the figure (it is still returned, complete)
     return fig
