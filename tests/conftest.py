@@ -62,9 +62,10 @@ def pytest_configure(config):
 
 # The suite compiles with XLA's older CPU code emitters (``xla_cpu_use_fusion_emitters=false``):
 # compiling is most of the suite's time, and they compile its programs in 25-40% less (CMA-ES's
-# solve 1.0 -> 0.6 s, SAC's 2.6 -> 1.9 s on the 2-core machine) to the same arithmetic, bit for
-# bit for the checked CMA-ES, PSO and SAC runs and to float32 rounding elsewhere (PPO's training
-# differs in its last bits). Users and the benchmarks get XLA's defaults. The flag reaches the xdist
+# solve 1.0 -> 0.6 s, SAC's 2.6 -> 1.9 s on the 2-core machine). On the paper's ellipse random
+# search, the grid, CMA-ES, PSO, L-BFGS and DDPG give the same bits as with XLA's defaults; BO, SAC
+# and PPO differ in float32 rounding (which training then carries on, as it does any perturbation).
+# Users and the benchmarks get XLA's defaults. The flag reaches the xdist
 # workers and the subprocesses through XLA_FLAGS (read when a process starts its backend); the
 # first process only checks that this XLA knows the option (an unknown flag in XLA_FLAGS would
 # abort every process) and, without xdist, runs with the defaults itself. JAXMORPH_TEST_XLA_FLAGS
