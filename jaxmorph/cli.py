@@ -170,6 +170,17 @@ def _file_scores(problem, actions):
     return terms._asdict(), rewards, problem.design(actions)
 
 
+_FILE_SCORES: list = []  # the jitted _file_scores, made on first use (the module does not import jax)
+
+
+def _file_scores_jit():
+    if not _FILE_SCORES:
+        from jaxmorph.runtime import latency_jit
+
+        _FILE_SCORES.append(latency_jit(_file_scores))
+    return _FILE_SCORES[0]
+
+
 def _timed_optimum(problem):
     """The float64 ground truth of ``problem`` and a note on where it came from."""
     from jaxmorph.ground_truth import optimum
@@ -391,7 +402,7 @@ def _run_file(method: str, path: str, seeds, budget, x64: bool, preset: str | No
 
     with jax.enable_x64(True):
         a = jnp.asarray(actions)
-        terms, rewards, designs = cache.stored_call("file_scores", jax.jit(_file_scores), None, (problem, a))
+        terms, rewards, designs = cache.stored_call("file_scores", _file_scores_jit(), None, (problem, a))
         terms = CellTerms(**jax.tree_util.tree_map(np.asarray, terms))
         rewards = np.asarray(rewards, np.float64)
         designs = np.asarray(designs, np.float64)
@@ -701,5 +712,44 @@ def _command(args, argv) -> int:
     return _ground_truth(args)
 
 
+def _exit_code(code) -> int:
+    """What ``SystemExit(code)`` exits with (a message is printed to stderr, then 1)."""
+    if code is None:
+        return 0
+    if isinstance(code, int):
+        return code
+    print(code, file=sys.stderr)
+    return 1
+
+
+def console_main() -> None:
+    """The ``jaxmorph`` command: :func:`main`, then the process ends at once.
+
+    A finished JAX process spends 0.15-0.25 s in Python's and XLA's teardown (every module, the
+    compiled programs, the thread pools) before it exits; the command has written everything by
+    then (its files atomically, JAX's cache entries when each program compiled), so it waits for
+    JAX's pending effects, flushes its output and leaves with ``os._exit``. An uncaught exception,
+    and a process of a multi-host JAX job, exit the usual way."""
+    try:
+        code = _exit_code(main())
+    except SystemExit as exc:
+        code = _exit_code(exc.code)
+    if "jax" in sys.modules:
+        import jax
+
+        if jax.distributed.is_initialized():
+            raise SystemExit(code)
+        jax.effects_barrier()
+    import logging
+
+    logging.shutdown()
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+    except (BrokenPipeError, ValueError):  # a closed pipe or stream: nothing more can be written
+        code = code or 1
+    os._exit(code)
+
+
 if __name__ == "__main__":
-    raise SystemExit(main())
+    console_main()

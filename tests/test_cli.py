@@ -288,3 +288,27 @@ def test_a_reader_that_goes_away_ends_the_command_quietly(unbuffered):
     finally:
         os.close(w)
     assert (p.returncode, p.stderr) == (1, "")
+
+
+def test_the_command_ends_at_once_with_its_exit_code_and_all_its_output(tmp_path):
+    """``python -m jaxmorph.cli`` (what the ``jaxmorph`` script runs): :func:`cli.console_main`
+    leaves with ``os._exit`` once the command is done, after every line is written."""
+    env = {k: v for k, v in os.environ.items() if k != "JAXMORPH_CACHE_DIR"}
+    env.update(XDG_CACHE_HOME=str(tmp_path), PYTHONPATH=os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]))
+
+    def run(*args):
+        return subprocess.run([sys.executable, "-m", "jaxmorph.cli", *args], capture_output=True, text=True,
+                              timeout=300, env=env, cwd=REPO)
+
+    ok = run("optimize", "--method", "random", "--seeds", "1", "2", "--budget", "64")
+    assert ok.returncode == 0, ok.stderr[-2000:]
+    lines = ok.stdout.splitlines()
+    assert [ln.split()[0] for ln in lines if re.match(r"^\s+[12]\s", ln)] == ["1", "2"]
+    # the footer, the last lines written; the executables it counts are on disk
+    assert lines[-2].startswith("jax ") and lines[-1].startswith("compilation cache ")
+    entries = int(re.search(r": (\d+) entr", lines[-1]).group(1))
+    on_disk = [p for p in (tmp_path / "jaxmorph").iterdir() if p.name.endswith("-cache")]
+    assert entries >= 1 and len(on_disk) == entries
+    bad = run("optimize", "--budget", "0")
+    assert (bad.returncode, bad.stdout) == (2, "")
+    assert "--budget must be >= 1, got 0" in bad.stderr
