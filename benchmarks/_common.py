@@ -40,6 +40,11 @@ def header(peers: Iterable[str] = ()) -> str:
         f"device {dev.device_kind} ({dev.platform}, {jax.device_count()} device(s)), {cpu_count()}, "
         f"{platform.processor() or platform.machine()}, python {platform.python_version()}",
     ]
+    from jaxmorph import runtime
+
+    opts = runtime.compiler_options("latency")
+    lines.append("search programs compiled with " + (", ".join(f"{k}={v}" for k, v in opts) if opts
+                                                     else "XLA's defaults") + "; RL training with XLA's defaults")
     peers = list(peers)
     if peers:
         lines.append("peers: " + ", ".join(f"{p} {version(p) or 'not installed'}" for p in peers))

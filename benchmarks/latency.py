@@ -253,7 +253,7 @@ def hlo_ops(method: str) -> int:
 
     m = registry.get_method(method)
     n_steps = core.n_steps_for_budget(m, None, n_seeds=1)
-    text = core._solve_seeds_jit.lower(m, n_steps, jm.problems.paper("ellipse"), core.keys_from_seeds((1,))).as_text()
+    text = core._solve_jit_for(m).lower(m, n_steps, jm.problems.paper("ellipse"), core.keys_from_seeds((1,))).as_text()
     return sum(" = stablehlo." in line or " = \"stablehlo." in line for line in text.splitlines())
 
 

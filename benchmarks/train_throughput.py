@@ -169,7 +169,7 @@ def compile_ours(method, problem, n_seeds: int, episodes: int, devices, base: in
         return max(first - run_s, 0.0), run
     keys0 = core.keys_from_seeds(np.arange(n_seeds))
     t0 = time.perf_counter()
-    compiled = core._solve_seeds_jit.lower(method, n_steps, problem, keys0).compile()
+    compiled = core._solve_jit_for(method).lower(method, n_steps, problem, keys0).compile()
     compile_s = time.perf_counter() - t0
 
     def run(r, seeds=None):  # explicit ``seeds`` (n_seeds of them) instead of the offset block

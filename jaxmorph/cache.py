@@ -296,7 +296,7 @@ def _can_serialize() -> bool:
     return importlib.util.find_spec("flatbuffers") is not None
 
 
-def stored_call(name: str, fun: Callable, static: Any, args: tuple):
+def stored_call(name: str, fun: Callable, static: Any, args: tuple, compile_for: str = "latency"):
     """``fun(*args)``, through the program store when it is on and the program can be keyed.
 
     ``fun`` is a jitted, pure function of ``args`` (pytrees of arrays whose classes are jaxmorph's
@@ -305,7 +305,8 @@ def stored_call(name: str, fun: Callable, static: Any, args: tuple):
     program is loaded and called; otherwise ``fun`` is exported (traced and lowered once), written
     atomically and called. Either way XLA compiles (or loads from JAX's cache) the same
     computation, so the results are those of ``fun(*args)``, which is what runs when the store is
-    off or cannot keep the program.
+    off or cannot keep the program. A loaded program is compiled for ``compile_for``
+    (:func:`jaxmorph.runtime.compiler_options`), as ``fun`` is.
     """
     key = None if _store is None or not _can_serialize() else _program_key(name, static, args)
     if key is None or key in _unstorable:
@@ -318,7 +319,7 @@ def stored_call(name: str, fun: Callable, static: Any, args: tuple):
             return fun(*jax.tree_util.tree_unflatten(treedef, xs))
 
         flat.__name__ = flat.__qualname__ = name  # the program's name in JAX's logs and cache entries
-        entry = _load_or_export(path, flat, leaves)
+        entry = _load_or_export(path, flat, leaves, compile_for)
         if entry is None:
             _unstorable.add(key)
             return fun(*args)
@@ -328,8 +329,11 @@ def stored_call(name: str, fun: Callable, static: Any, args: tuple):
     return entry[0](*leaves)
 
 
-def _load_or_export(path: Path, flat_fun: Callable, leaves: list) -> tuple[Callable, bytes] | None:
+def _load_or_export(path: Path, flat_fun: Callable, leaves: list,
+                    compile_for: str) -> tuple[Callable, bytes] | None:
     from jax import export
+
+    from jaxmorph.runtime import latency_jit
 
     try:
         blob = path.read_bytes()
@@ -350,7 +354,7 @@ def _load_or_export(path: Path, flat_fun: Callable, leaves: list) -> tuple[Calla
         return exported.call(*xs)
 
     call.__name__ = call.__qualname__ = flat_fun.__name__
-    return jax.jit(call), blob
+    return latency_jit(call, compile_for), blob
 
 
 def _write(path: Path, blob: bytes) -> None:

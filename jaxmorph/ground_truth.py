@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmorph import _checks
+from jaxmorph import _checks, runtime
 from jaxmorph.problem import Problem, check_single_task, paper
 
 __all__ = ["GroundTruth", "optimum", "score"]
@@ -51,7 +51,7 @@ class GroundTruth(NamedTuple):
     source: str = "searched"
 
 
-@partial(jax.jit, static_argnums=(2,))
+@partial(runtime.latency_jit, static_argnums=(2,))
 def _evaluate(problem, points, dims):
     """Rewards at actions whose ``dims`` coordinates are ``points`` (the others 0). Compiled once
     per problem structure and block shape; the problem itself is traced data."""
@@ -59,12 +59,12 @@ def _evaluate(problem, points, dims):
     return problem(a)
 
 
-@jax.jit
+@runtime.latency_jit
 def _score(problem, actions):
     return problem(actions)
 
 
-@jax.jit
+@runtime.latency_jit
 def _design(problem, action):
     return problem.design(action)
 

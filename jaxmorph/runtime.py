@@ -16,7 +16,21 @@ both layouts; sharding the seeds over several CPU devices (``devices`` here, ``d
 
 All three settings take effect only when JAX starts its backend (the first ``jax.devices()`` or
 array operation), so :func:`configure_cpu` must run before that; ``import jaxmorph`` does not start
-it. Nothing here changes a number: the same programs run with another thread layout.
+it. No thread layout changes a number: the same programs run with another layout.
+
+**How programs are compiled.** XLA's CPU compiler has two code emitters for fused loops: its newer
+"fusion emitters" (the default) and the older ones. The older ones compile jaxmorph's search
+programs (a method's run, a scoring, a ground-truth search) in 30-45% less time and run them as
+fast, so jaxmorph compiles those with them (``compile_for="latency"``: XLA's
+``xla_cpu_use_fusion_emitters=False`` for that program only). The RL agents' training programs run
+faster with the defaults (DDPG and SAC by 4-16%, PPO 2.4x), so they keep them (``compile_for="throughput"``,
+:attr:`jaxmorph.methods.core.Method.compile_for`). The two compile the reward's loops into
+different vector code, so about one reward in ten differs in its last bits in float32 (1e-16
+in float64): CMA-ES, L-BFGS and random search give the same results bit for bit either way, the grid
+the same designs with some rewards an ulp apart, PSO and BO runs that part in float32 rounding.
+:func:`set_latency_compile` turns this off (as does the environment variable
+``JAXMORPH_LATENCY_COMPILE=0``): every program then gets XLA's defaults, or what XLA_FLAGS says.
+Where this XLA does not know the option, or the backend is not the CPU, nothing changes.
 """
 
 from __future__ import annotations
@@ -27,7 +41,12 @@ from typing import Any
 
 import jax
 
-__all__ = ["configure_cpu", "cpu_runtime_info"]
+__all__ = ["configure_cpu", "cpu_runtime_info", "set_latency_compile", "latency_jit"]
+
+#: XLA's options for a program compiled for latency (see the module's docstring).
+LATENCY_OPTIONS = (("xla_cpu_use_fusion_emitters", False),)
+_latency = os.environ.get("JAXMORPH_LATENCY_COMPILE", "1").strip().lower() not in ("0", "false", "no", "off")
+_known: bool | None = None  # whether this XLA knows LATENCY_OPTIONS (None: not tried yet)
 
 
 def _backend_started() -> bool:
@@ -117,3 +136,71 @@ def cpu_runtime_info() -> dict:
         "devices": devices,
         "cores": cores,
     }
+
+
+def set_latency_compile(enabled: bool) -> bool:
+    """Compile jaxmorph's search programs with XLA's older CPU emitters (``True``, the default) or
+    with XLA's defaults (``False``); returns the previous setting. Programs compiled already keep
+    their code; the next call of a method compiles (or loads from JAX's cache) the program for the
+    new setting."""
+    global _latency
+    if not isinstance(enabled, bool):
+        raise TypeError(f"enabled must be True or False, got {enabled!r}")
+    previous, _latency = _latency, enabled
+    return previous
+
+
+def compiler_options(compile_for: str = "latency") -> tuple:
+    """XLA's options, as ``((name, value), ...)``, for a program compiled for ``compile_for``
+    (``"latency"`` or ``"throughput"``) here and now: ``()`` means XLA's defaults."""
+    if compile_for not in ("latency", "throughput"):
+        raise ValueError(f"compile_for must be 'latency' or 'throughput', got {compile_for!r}")
+    if compile_for == "throughput" or not _latency or _known is False or jax.default_backend() != "cpu":
+        return ()
+    return LATENCY_OPTIONS
+
+
+class latency_jit:
+    """``jax.jit(fun, **jit_kwargs)``, compiled with :func:`compiler_options` of ``compile_for``
+    at each call (one ``jax.jit`` per set of options). Attributes (``lower``, ``trace``, ...) are
+    those of the jit for the current options. If this XLA does not know an option, the first
+    compile says so and every later program gets XLA's defaults. Called inside a trace (another
+    jit, ``jax.export``, a ``vmap``), it is a plain ``jax.jit``: XLA compiles the outer program,
+    with the outer program's options."""
+
+    def __init__(self, fun, compile_for: str = "latency", **jit_kwargs):
+        if compile_for not in ("latency", "throughput"):  # (compiler_options would start the backend)
+            raise ValueError(f"compile_for must be 'latency' or 'throughput', got {compile_for!r}")
+        self._fun, self._compile_for, self._kwargs = fun, compile_for, jit_kwargs
+        self._jits: dict = {}
+        self.__wrapped__ = fun
+        self.__name__ = getattr(fun, "__name__", "latency_jit")
+
+    def _jit(self, options: tuple):
+        jitted = self._jits.get(options)
+        if jitted is None:
+            jitted = self._jits[options] = jax.jit(self._fun, compiler_options=dict(options) or None,
+                                                  **self._kwargs)
+        return jitted
+
+    def __call__(self, *args, **kwargs):
+        global _known
+        options = compiler_options(self._compile_for)
+        if options and any(isinstance(x, jax.core.Tracer) for x in jax.tree_util.tree_leaves((args, kwargs))):
+            options = ()  # a nested jit: JAX takes compiler options only on the outermost one
+        if not options or _known:
+            return self._jit(options)(*args, **kwargs)
+        try:
+            out = self._jit(options)(*args, **kwargs)
+        except jax.errors.JaxRuntimeError as exc:
+            if "No such compile option" not in str(exc):
+                raise
+            _known = False
+            return self._jit(())(*args, **kwargs)
+        _known = True
+        return out
+
+    def __getattr__(self, name):
+        if name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(self._jit(compiler_options(self._compile_for)), name)

@@ -482,7 +482,7 @@ def test_dedupe_obs_is_the_every_row_update(agent):
     def compiled(method, **options):
         """The driver's program for ``method`` (the one ``jm.optimize`` runs; for the one-row run,
         the single runs' program, already compiled), built with XLA ``options``, and its FLOP count."""
-        lowered = core._solve_seeds_jit.lower(method, PREFIX, circ, keys, progress=False)
+        lowered = core._solve_jit_for(method).lower(method, PREFIX, circ, keys, progress=False)
         program = lowered.compile(compiler_options=options or None)
         ca = program.cost_analysis()
         return program, float((ca[0] if isinstance(ca, (list, tuple)) else ca)["flops"])

@@ -17,6 +17,9 @@ import textwrap
 import numpy as np
 import pytest
 
+import jax
+import jax.numpy as jnp
+
 import jaxmorph as jm
 
 _RUN = textwrap.dedent(
@@ -136,3 +139,77 @@ def test_bad_arguments_name_the_argument_and_value(kwargs, exc, text):
     # checked before the backend state, so these raise even though this process's backend runs
     with pytest.raises(exc, match=text.replace("(", r"\(").replace(")", r"\)")):
         jm.configure_cpu(**kwargs)
+
+
+# ---------------------------------------------------------------------------------------------
+# How programs are compiled: for latency (XLA's older CPU emitters) or throughput (its defaults).
+# ---------------------------------------------------------------------------------------------
+
+from jaxmorph import ground_truth, runtime  # noqa: E402
+from jaxmorph.methods import core, registry  # noqa: E402
+
+
+def test_search_methods_compile_for_latency_and_the_rl_agents_for_throughput():
+    kinds = {name: registry.get_method(name).compile_for for name in registry.available()}
+    assert {k for k, v in kinds.items() if v == "throughput"} == {"sac", "ddpg", "ppo"}
+    assert all(v == "latency" for k, v in kinds.items() if k not in ("sac", "ddpg", "ppo"))
+    assert runtime.compiler_options("throughput") == ()
+    assert runtime.compiler_options("latency") == runtime.LATENCY_OPTIONS  # on this CPU, this XLA
+    previous = runtime.set_latency_compile(False)
+    try:
+        assert previous is True and runtime.compiler_options("latency") == ()
+    finally:
+        runtime.set_latency_compile(previous)
+
+
+def test_either_setting_gives_a_run_its_numbers():
+    ellipse = jm.problems.paper("ellipse")
+    # CMA-ES gives the same bits with both emitters (docs/cache.md); in the suite XLA_FLAGS asks
+    # for the older ones everywhere, so this checks that the switch reaches a fresh program and
+    # that both paths give the run the optimiser's numbers
+    runs = []
+    for enabled in (False, True):
+        previous = runtime.set_latency_compile(enabled)
+        try:
+            runs.append(jm.optimize("cmaes", ellipse, seeds=(3, 4), budget=120))
+        finally:
+            runtime.set_latency_compile(previous)
+    np.testing.assert_array_equal(np.asarray(runs[0].rewards), np.asarray(runs[1].rewards))
+    # BEST's reward is its design's, scored on its own in float64
+    for run in runs:
+        np.testing.assert_allclose(np.asarray(run.best_reward),
+                                   ground_truth.score(ellipse, np.asarray(run.best_action)), rtol=0, atol=1e-6)
+
+
+def test_an_option_this_xla_does_not_know_falls_back_to_the_defaults(monkeypatch):
+    monkeypatch.setattr(runtime, "LATENCY_OPTIONS", (("xla_cpu_no_such_option_for_jaxmorph", False),))
+    monkeypatch.setattr(runtime, "_known", None)
+    f = runtime.latency_jit(lambda x, k: jnp.sin(x) * k, static_argnums=(1,))
+    x = np.linspace(0.0, 1.0, 7, dtype=np.float32)
+    np.testing.assert_allclose(np.asarray(f(x, 3)), np.sin(x) * 3, rtol=1e-6)
+    assert runtime._known is False
+    assert runtime.compiler_options("latency") == ()  # every later program: XLA's defaults
+    np.testing.assert_allclose(np.asarray(f(x, 2)), np.sin(x) * 2, rtol=1e-6)
+
+
+def test_a_latency_program_inside_another_trace_is_a_plain_jit():
+    # JAX takes compiler options on the outermost jit only; nested, the outer program decides
+    f = runtime.latency_jit(lambda x: jnp.cos(x) + x)
+    x = np.linspace(-1.0, 1.0, 5, dtype=np.float32)
+    want = np.cos(x) + x
+    np.testing.assert_allclose(np.asarray(jax.jit(lambda y: f(y) * 2)(x)), want * 2, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(jax.vmap(f)(x[:, None])[:, 0]), want, rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(jax.grad(lambda y: f(y).sum())(x)), 1 - np.sin(x), rtol=1e-6)
+
+
+def test_bad_compile_settings_name_the_argument():
+    ellipse = jm.problems.paper("ellipse")
+    with pytest.raises(TypeError, match="enabled must be True or False, got 'yes'"):
+        runtime.set_latency_compile("yes")
+    with pytest.raises(ValueError, match="compile_for must be 'latency' or 'throughput', got 'fast'"):
+        runtime.latency_jit(lambda x: x, "fast")
+    with pytest.raises(ValueError, match="compile_for must be 'latency' or 'throughput', got 'fast'"):
+        runtime.compiler_options("fast")
+    odd = registry.get_method("random")._replace(compile_for="fast")
+    with pytest.raises(ValueError, match="method 'random': compile_for must be 'latency' or 'throughput'"):
+        jm.optimize(odd, ellipse, seeds=(1,), budget=32)

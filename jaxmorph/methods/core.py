@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmorph import _checks, _random
+from jaxmorph import _checks, _random, runtime
 from jaxmorph.methods import registry
 from jaxmorph.problem import Problem, check_single_task
 
@@ -86,6 +86,9 @@ class Method(NamedTuple):
       pools: whether the method accepts a task pool (a problem whose task has batch shape
         ``(K,)``: one policy for every task, as the RL agents do); a method that optimises one
         design for one task refuses a pool with advice.
+      compile_for: ``"latency"`` (XLA's older CPU emitters: less compile time, the default) or
+        ``"throughput"`` (XLA's defaults: the RL agents, whose training runs faster so); see
+        :mod:`jaxmorph.runtime`.
     """
 
     name: str
@@ -98,6 +101,7 @@ class Method(NamedTuple):
     config: Any = None
     extras: Callable | None = None
     pools: bool = False
+    compile_for: str = "latency"
 
 
 def check_keys(keys) -> jax.Array:
@@ -424,7 +428,17 @@ def _solve_seeds(method, n_steps, problem, keys, progress: bool = False):
     return jax.vmap(lambda k: _run(method, problem, k, n_steps, report), axis_name=_SEED_AXIS)(keys)
 
 
-_solve_seeds_jit = jax.jit(_solve_seeds, static_argnums=(0, 1), static_argnames=("progress",))
+_solve_seeds_jit = runtime.latency_jit(_solve_seeds, static_argnums=(0, 1), static_argnames=("progress",))
+_solve_seeds_throughput_jit = runtime.latency_jit(_solve_seeds, "throughput", static_argnums=(0, 1),
+                                                  static_argnames=("progress",))
+
+
+def _solve_jit_for(method: Method):
+    """The jitted :func:`_solve_seeds` that compiles ``method``'s run as its ``compile_for`` asks."""
+    if method.compile_for not in ("latency", "throughput"):
+        raise ValueError(f"method {method.name!r}: compile_for must be 'latency' or 'throughput', "
+                         f"got {method.compile_for!r}")
+    return _solve_seeds_throughput_jit if method.compile_for == "throughput" else _solve_seeds_jit
 
 
 def _builtin_config(method: Method):
@@ -447,18 +461,20 @@ def _builtin_config(method: Method):
 def _solve_seeds_call(method, n_steps, problem, keys, progress: bool):
     """``_solve_seeds_jit``, through the program store of :mod:`jaxmorph.cache` (when it is on,
     for a built-in method without progress reports), so that a later process skips its trace."""
-    run = functools.partial(_solve_seeds_jit, method, n_steps, progress=progress)
+    run = functools.partial(_solve_jit_for(method), method, n_steps, progress=progress)
     built = None if progress else _builtin_config(method)
     if built is None:
         return run(problem, keys)
     from jaxmorph import cache
 
-    return cache.stored_call("solve_seeds", run, (built, n_steps), (problem, keys))
+    return cache.stored_call("solve_seeds", run, (built, n_steps), (problem, keys), method.compile_for)
 
 
-@jax.jit
-def _score_greedy(problem, actions):
+def _score_greedy_impl(problem, actions):
     return jax.vmap(problem)(actions)
+
+
+_score_greedy = runtime.latency_jit(_score_greedy_impl)
 
 
 def _add_greedy_rewards(method: Method, problem: Problem, out: dict, n_lead: int = 1) -> dict:
@@ -624,7 +640,8 @@ def _sweep_impl(build, config, n_steps, problem, keys, values):
     return jax.vmap(lambda v: _solve_seeds(build(config.replace(**v)), n_steps, problem, keys))(values)
 
 
-_sweep_jit = jax.jit(_sweep_impl, static_argnums=(0, 1, 2))
+_sweep_jits = {kind: runtime.latency_jit(_sweep_impl, kind, static_argnums=(0, 1, 2))
+               for kind in ("latency", "throughput")}
 
 
 def sweep(
@@ -693,7 +710,9 @@ def sweep(
     n_runs = int(np.shape(keys)[0]) * next(iter(arrays.values())).shape[0]
     n_steps = n_steps_for_budget(m, budget, n_seeds=n_runs)
     traced = {k: jnp.asarray(a, dtype) for k, a in arrays.items()}
-    out = _add_greedy_rewards(m, problem, _sweep_jit(build, config, n_steps, problem, keys, traced), n_lead=2)
+    _solve_jit_for(m)  # checks m.compile_for
+    sweep_jit = _sweep_jits[m.compile_for]
+    out = _add_greedy_rewards(m, problem, sweep_jit(build, config, n_steps, problem, keys, traced), n_lead=2)
     n_evals = m.init_evals + n_steps * m.evals_per_step
     return Result(**out, n_evals=n_evals, method=m.name, problem=problem.name)
 
@@ -742,7 +761,7 @@ def _sharded_fn(method: Method, n_steps: int, devices: tuple, progress: bool):
         out_specs=P("seeds"),
         check_vma=False,
     )
-    return mesh, jax.jit(fn)
+    return mesh, runtime.latency_jit(fn, "throughput" if method.compile_for == "throughput" else "latency")
 
 
 def _solve_seeds_sharded(method, n_steps, problem, keys, devices, progress=False):

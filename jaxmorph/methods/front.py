@@ -47,7 +47,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxmorph import _checks, _random, cache, pareto
+from jaxmorph import _checks, _random, cache, pareto, runtime
 from jaxmorph.methods import core, registry
 from jaxmorph.problem import Problem
 
@@ -412,7 +412,7 @@ class FrontResult:
         return np.array([f.hypervolume for f in self.fronts])
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+@functools.partial(runtime.latency_jit, static_argnums=(0, 1, 2))
 def _run(method: str, cfg, steps: int, problem, keys):
     if method == "nsga2":
         return jax.vmap(lambda k: _nsga2(cfg, steps, problem, k))(keys)
@@ -420,7 +420,7 @@ def _run(method: str, cfg, steps: int, problem, keys):
     return jax.vmap(lambda k: _chebyshev(cfg, registry.get_method(inner), inner_steps, problem, k))(keys)
 
 
-@jax.jit
+@runtime.latency_jit
 def _score(problem, actions):
     return problem.objective_values(actions), problem.design(actions)
 

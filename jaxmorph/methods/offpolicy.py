@@ -230,6 +230,7 @@ def make_method(agent: Agent, config: OffPolicyConfig) -> core.Method:
         config=config,
         extras=lambda state, problem: agent.extras(state.params),
         pools=True,
+        compile_for="throughput",  # training runs 4-16% faster with XLA's default emitters
     )
 
 

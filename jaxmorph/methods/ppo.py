@@ -290,7 +290,8 @@ def build(config: PPOConfig) -> Method:
     def extras(state, problem):
         return {**state.params, "obs_shift": state.obs_shift, "obs_scale": state.obs_scale}  # actor, critic
 
-    return Method("ppo", init, step, recommend, config.rollout, 0, config.episodes, config, extras, pools=True)
+    return Method("ppo", init, step, recommend, config.rollout, 0, config.episodes, config, extras, pools=True,
+                  compile_for="throughput")  # a training loop: XLA's default emitters
 
 
 # ----------------------------------------------------------------------------------------------
