@@ -60,16 +60,17 @@ def pytest_configure(config):
     _compile_with_the_older_cpu_emitters()
 
 
-# The suite compiles with XLA's older CPU code emitters (``xla_cpu_use_fusion_emitters=false``):
-# compiling is most of the suite's time, and they compile its programs in 25-40% less (CMA-ES's
-# solve 1.0 -> 0.6 s, SAC's 2.6 -> 1.9 s on the 2-core machine). On the paper's ellipse random
-# search, the grid, CMA-ES, PSO, L-BFGS and DDPG give the same bits as with XLA's defaults; BO, SAC
-# and PPO differ in float32 rounding (which training then carries on, as it does any perturbation).
-# Users and the benchmarks get XLA's defaults. The flag reaches the xdist
-# workers and the subprocesses through XLA_FLAGS (read when a process starts its backend); the
-# first process only checks that this XLA knows the option (an unknown flag in XLA_FLAGS would
-# abort every process) and, without xdist, runs with the defaults itself. JAXMORPH_TEST_XLA_FLAGS
-# holds the suite's own flags, for the subprocesses that set XLA_FLAGS from scratch.
+# The suite compiles every program with XLA's older CPU code emitters
+# (``xla_cpu_use_fusion_emitters=false``): compiling is most of the suite's time, and they compile
+# its programs in 25-40% less (CMA-ES's solve 1.0 -> 0.6 s, SAC's 2.6 -> 1.9 s on the 2-core
+# machine). The library compiles its search programs that way itself (jaxmorph.runtime,
+# ``compile_for="latency"``); what the flag adds is the RL agents' training and the reward called
+# on its own, whose numbers here differ from users' in float32 rounding (docs/cache.md). The flag
+# reaches the xdist workers and the subprocesses through XLA_FLAGS (read when a process starts its
+# backend); the first process only checks that this XLA knows the option (an unknown flag in
+# XLA_FLAGS would abort every process) and, without xdist, runs as users do itself.
+# JAXMORPH_TEST_XLA_FLAGS holds the suite's own flags, for the subprocesses that set XLA_FLAGS from
+# scratch.
 _TEST_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
 
 
