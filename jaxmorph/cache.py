@@ -333,7 +333,7 @@ def _load_or_export(path: Path, flat_fun: Callable, leaves: list,
                     compile_for: str) -> tuple[Callable, bytes] | None:
     from jax import export
 
-    from jaxmorph.runtime import latency_jit
+    from jaxmorph.runtime import jit_for
 
     try:
         blob = path.read_bytes()
@@ -354,7 +354,7 @@ def _load_or_export(path: Path, flat_fun: Callable, leaves: list,
         return exported.call(*xs)
 
     call.__name__ = call.__qualname__ = flat_fun.__name__
-    return latency_jit(call, compile_for), blob
+    return jit_for(call, compile_for), blob
 
 
 def _write(path: Path, blob: bytes) -> None:

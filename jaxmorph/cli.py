@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import os
 import sys
 import threading
@@ -170,15 +171,12 @@ def _file_scores(problem, actions):
     return terms._asdict(), rewards, problem.design(actions)
 
 
-_FILE_SCORES: list = []  # the jitted _file_scores, made on first use (the module does not import jax)
-
-
+@functools.cache
 def _file_scores_jit():
-    if not _FILE_SCORES:
-        from jaxmorph.runtime import latency_jit
+    """The jitted :func:`_file_scores`, made on first use (the module does not import jax)."""
+    from jaxmorph.runtime import jit_for
 
-        _FILE_SCORES.append(latency_jit(_file_scores))
-    return _FILE_SCORES[0]
+    return jit_for(_file_scores)
 
 
 def _timed_optimum(problem):

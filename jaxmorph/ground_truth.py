@@ -51,7 +51,7 @@ class GroundTruth(NamedTuple):
     source: str = "searched"
 
 
-@partial(runtime.latency_jit, static_argnums=(2,))
+@partial(runtime.jit_for, static_argnums=(2,))
 def _evaluate(problem, points, dims):
     """Rewards at actions whose ``dims`` coordinates are ``points`` (the others 0). Compiled once
     per problem structure and block shape; the problem itself is traced data."""
@@ -59,12 +59,12 @@ def _evaluate(problem, points, dims):
     return problem(a)
 
 
-@runtime.latency_jit
+@runtime.jit_for
 def _score(problem, actions):
     return problem(actions)
 
 
-@runtime.latency_jit
+@runtime.jit_for
 def _design(problem, action):
     return problem.design(action)
 

@@ -41,9 +41,11 @@ from typing import Any
 
 import jax
 
-__all__ = ["configure_cpu", "cpu_runtime_info", "set_latency_compile", "latency_jit"]
+__all__ = ["configure_cpu", "cpu_runtime_info", "set_latency_compile", "compiler_options", "jit_for"]
 
-#: XLA's options for a program compiled for latency (see the module's docstring).
+#: What a program can be compiled for (see the module's docstring).
+COMPILE_FOR = ("latency", "throughput")
+#: XLA's options for a program compiled for latency.
 LATENCY_OPTIONS = (("xla_cpu_use_fusion_emitters", False),)
 _latency = os.environ.get("JAXMORPH_LATENCY_COMPILE", "1").strip().lower() not in ("0", "false", "no", "off")
 _known: bool | None = None  # whether this XLA knows LATENCY_OPTIONS (None: not tried yet)
@@ -150,17 +152,24 @@ def set_latency_compile(enabled: bool) -> bool:
     return previous
 
 
+def check_compile_for(value, name: str = "compile_for") -> str:
+    """``value`` if it is one of :data:`COMPILE_FOR`, else a ``ValueError`` naming ``name``."""
+    if value not in COMPILE_FOR:
+        raise ValueError(f"{name} must be 'latency' or 'throughput', got {value!r}")
+    return value
+
+
 def compiler_options(compile_for: str = "latency") -> tuple:
     """XLA's options, as ``((name, value), ...)``, for a program compiled for ``compile_for``
     (``"latency"`` or ``"throughput"``) here and now: ``()`` means XLA's defaults."""
-    if compile_for not in ("latency", "throughput"):
-        raise ValueError(f"compile_for must be 'latency' or 'throughput', got {compile_for!r}")
-    if compile_for == "throughput" or not _latency or _known is False or jax.default_backend() != "cpu":
+    if check_compile_for(compile_for) == "throughput" or not _latency or _known is False:
+        return ()
+    if jax.default_backend() != "cpu":
         return ()
     return LATENCY_OPTIONS
 
 
-class latency_jit:
+class jit_for:
     """``jax.jit(fun, **jit_kwargs)``, compiled with :func:`compiler_options` of ``compile_for``
     at each call (one ``jax.jit`` per set of options). Attributes (``lower``, ``trace``, ...) are
     those of the jit for the current options. If this XLA does not know an option, the first
@@ -169,12 +178,11 @@ class latency_jit:
     with the outer program's options."""
 
     def __init__(self, fun, compile_for: str = "latency", **jit_kwargs):
-        if compile_for not in ("latency", "throughput"):  # (compiler_options would start the backend)
-            raise ValueError(f"compile_for must be 'latency' or 'throughput', got {compile_for!r}")
+        check_compile_for(compile_for)
         self._fun, self._compile_for, self._kwargs = fun, compile_for, jit_kwargs
         self._jits: dict = {}
         self.__wrapped__ = fun
-        self.__name__ = getattr(fun, "__name__", "latency_jit")
+        self.__name__ = getattr(fun, "__name__", "jit_for")
 
     def _jit(self, options: tuple):
         jitted = self._jits.get(options)

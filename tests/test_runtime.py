@@ -184,7 +184,7 @@ def test_either_setting_gives_a_run_its_numbers():
 def test_an_option_this_xla_does_not_know_falls_back_to_the_defaults(monkeypatch):
     monkeypatch.setattr(runtime, "LATENCY_OPTIONS", (("xla_cpu_no_such_option_for_jaxmorph", False),))
     monkeypatch.setattr(runtime, "_known", None)
-    f = runtime.latency_jit(lambda x, k: jnp.sin(x) * k, static_argnums=(1,))
+    f = runtime.jit_for(lambda x, k: jnp.sin(x) * k, static_argnums=(1,))
     x = np.linspace(0.0, 1.0, 7, dtype=np.float32)
     np.testing.assert_allclose(np.asarray(f(x, 3)), np.sin(x) * 3, rtol=1e-6)
     assert runtime._known is False
@@ -194,7 +194,7 @@ def test_an_option_this_xla_does_not_know_falls_back_to_the_defaults(monkeypatch
 
 def test_a_latency_program_inside_another_trace_is_a_plain_jit():
     # JAX takes compiler options on the outermost jit only; nested, the outer program decides
-    f = runtime.latency_jit(lambda x: jnp.cos(x) + x)
+    f = runtime.jit_for(lambda x: jnp.cos(x) + x)
     x = np.linspace(-1.0, 1.0, 5, dtype=np.float32)
     want = np.cos(x) + x
     np.testing.assert_allclose(np.asarray(jax.jit(lambda y: f(y) * 2)(x)), want * 2, rtol=1e-6)
@@ -207,7 +207,7 @@ def test_bad_compile_settings_name_the_argument():
     with pytest.raises(TypeError, match="enabled must be True or False, got 'yes'"):
         runtime.set_latency_compile("yes")
     with pytest.raises(ValueError, match="compile_for must be 'latency' or 'throughput', got 'fast'"):
-        runtime.latency_jit(lambda x: x, "fast")
+        runtime.jit_for(lambda x: x, "fast")
     with pytest.raises(ValueError, match="compile_for must be 'latency' or 'throughput', got 'fast'"):
         runtime.compiler_options("fast")
     odd = registry.get_method("random")._replace(compile_for="fast")

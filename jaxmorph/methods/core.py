@@ -428,17 +428,18 @@ def _solve_seeds(method, n_steps, problem, keys, progress: bool = False):
     return jax.vmap(lambda k: _run(method, problem, k, n_steps, report), axis_name=_SEED_AXIS)(keys)
 
 
-_solve_seeds_jit = runtime.latency_jit(_solve_seeds, static_argnums=(0, 1), static_argnames=("progress",))
-_solve_seeds_throughput_jit = runtime.latency_jit(_solve_seeds, "throughput", static_argnums=(0, 1),
-                                                  static_argnames=("progress",))
+_solve_jits = {kind: runtime.jit_for(_solve_seeds, kind, static_argnums=(0, 1), static_argnames=("progress",))
+               for kind in runtime.COMPILE_FOR}
+_solve_seeds_jit = _solve_jits["latency"]
+
+
+def _compile_for(method: Method) -> str:
+    return runtime.check_compile_for(method.compile_for, f"method {method.name!r}: compile_for")
 
 
 def _solve_jit_for(method: Method):
     """The jitted :func:`_solve_seeds` that compiles ``method``'s run as its ``compile_for`` asks."""
-    if method.compile_for not in ("latency", "throughput"):
-        raise ValueError(f"method {method.name!r}: compile_for must be 'latency' or 'throughput', "
-                         f"got {method.compile_for!r}")
-    return _solve_seeds_throughput_jit if method.compile_for == "throughput" else _solve_seeds_jit
+    return _solve_jits[_compile_for(method)]
 
 
 def _builtin_config(method: Method):
@@ -474,7 +475,7 @@ def _score_greedy_impl(problem, actions):
     return jax.vmap(problem)(actions)
 
 
-_score_greedy = runtime.latency_jit(_score_greedy_impl)
+_score_greedy = runtime.jit_for(_score_greedy_impl)
 
 
 def _add_greedy_rewards(method: Method, problem: Problem, out: dict, n_lead: int = 1) -> dict:
@@ -640,8 +641,7 @@ def _sweep_impl(build, config, n_steps, problem, keys, values):
     return jax.vmap(lambda v: _solve_seeds(build(config.replace(**v)), n_steps, problem, keys))(values)
 
 
-_sweep_jits = {kind: runtime.latency_jit(_sweep_impl, kind, static_argnums=(0, 1, 2))
-               for kind in ("latency", "throughput")}
+_sweep_jits = {kind: runtime.jit_for(_sweep_impl, kind, static_argnums=(0, 1, 2)) for kind in runtime.COMPILE_FOR}
 
 
 def sweep(
@@ -710,8 +710,7 @@ def sweep(
     n_runs = int(np.shape(keys)[0]) * next(iter(arrays.values())).shape[0]
     n_steps = n_steps_for_budget(m, budget, n_seeds=n_runs)
     traced = {k: jnp.asarray(a, dtype) for k, a in arrays.items()}
-    _solve_jit_for(m)  # checks m.compile_for
-    sweep_jit = _sweep_jits[m.compile_for]
+    sweep_jit = _sweep_jits[_compile_for(m)]
     out = _add_greedy_rewards(m, problem, sweep_jit(build, config, n_steps, problem, keys, traced), n_lead=2)
     n_evals = m.init_evals + n_steps * m.evals_per_step
     return Result(**out, n_evals=n_evals, method=m.name, problem=problem.name)
@@ -761,7 +760,7 @@ def _sharded_fn(method: Method, n_steps: int, devices: tuple, progress: bool):
         out_specs=P("seeds"),
         check_vma=False,
     )
-    return mesh, runtime.latency_jit(fn, "throughput" if method.compile_for == "throughput" else "latency")
+    return mesh, runtime.jit_for(fn, _compile_for(method))
 
 
 def _solve_seeds_sharded(method, n_steps, problem, keys, devices, progress=False):

@@ -412,7 +412,7 @@ class FrontResult:
         return np.array([f.hypervolume for f in self.fronts])
 
 
-@functools.partial(runtime.latency_jit, static_argnums=(0, 1, 2))
+@functools.partial(runtime.jit_for, static_argnums=(0, 1, 2))
 def _run(method: str, cfg, steps: int, problem, keys):
     if method == "nsga2":
         return jax.vmap(lambda k: _nsga2(cfg, steps, problem, k))(keys)
@@ -420,7 +420,7 @@ def _run(method: str, cfg, steps: int, problem, keys):
     return jax.vmap(lambda k: _chebyshev(cfg, registry.get_method(inner), inner_steps, problem, k))(keys)
 
 
-@runtime.latency_jit
+@runtime.jit_for
 def _score(problem, actions):
     return problem.objective_values(actions), problem.design(actions)
 
