@@ -93,11 +93,12 @@ def test_defaults_are_the_papers_and_the_budget_counts_the_initial_swarm():
     c = m.config
     assert (c.n_particles, c.iterations, c.inertia, c.c1, c.c2, c.init_velocity) == (30, 120, 0.72, 1.49, 1.49, 0.05)
     assert c.velocity_units == "physical"
-    assert (m.init_evals, m.evals_per_step, m.default_budget) == (30, 30, 3630)
-    assert core.n_steps_for_budget(m, None) == 120
-    assert core.n_steps_for_budget(m, 100) == 2  # 30 + 2 x 30 = 90 <= 100
-    with pytest.raises(ValueError, match=r"budget=59 is too small for 'pso'"):
-        core.n_steps_for_budget(m, 59)
+    # the initial swarm is the first step's evaluation: 121 steps of 30 = 30 + 120 iterations x 30
+    assert (m.init_evals, m.evals_per_step, m.default_budget) == (0, 30, 3630)
+    assert core.n_steps_for_budget(m, None) == 121
+    assert core.n_steps_for_budget(m, 100) == 3  # the initial swarm + 2 iterations = 90 <= 100
+    with pytest.raises(ValueError, match=r"budget=29 is too small for 'pso'"):
+        core.n_steps_for_budget(m, 29)
 
 
 @pytest.mark.parametrize(
@@ -168,12 +169,20 @@ def test_initial_swarm(name, units, vmax):
     vmax = np.asarray(vmax)
     assert np.all(np.abs(v) <= vmax * (1 + 1e-6)) and np.all(np.abs(v).max(0) > 0.999 * vmax)
     np.testing.assert_allclose(v.var(0), vmax**2 / 3, rtol=0.03)
-    # init evaluates the swarm, and the bests are consistent with it
-    np.testing.assert_array_equal(np.asarray(ev.actions), x)
-    np.testing.assert_allclose(ev.rewards, reward(prob, state.x), rtol=2e-6, atol=1e-6)
-    np.testing.assert_array_equal(np.asarray(state.p_x), x)
-    i = int(np.argmax(np.asarray(ev.rewards)))
-    np.testing.assert_array_equal(np.asarray(state.g_x), x[i])
+    # init evaluates nothing; the first step evaluates the initial swarm, and the bests are then
+    # consistent with it
+    assert np.shape(ev.rewards) == (0,) and np.shape(ev.actions) == (0, x.shape[1])
+    key = np.asarray(core.keys_from_seeds([1]))[0]
+    first, ev1 = _host(jax.jit(m.step)(state, key, prob))
+    np.testing.assert_array_equal(np.asarray(ev1.actions), x)
+    r = np.asarray(ev1.rewards)
+    np.testing.assert_allclose(r, reward(prob, x), rtol=2e-6, atol=1e-6)
+    valid = ~np.isnan(r)
+    np.testing.assert_array_equal(np.asarray(first.p_x)[valid], x[valid])
+    np.testing.assert_array_equal(np.asarray(first.p_r)[valid], r[valid])
+    i = int(np.nanargmax(r))
+    np.testing.assert_array_equal(np.asarray(first.g_x), x[i])
+    assert float(first.g_r) == r[i]
 
 
 @functools.partial(jax.jit, static_argnums=1)
@@ -197,20 +206,23 @@ def test_one_step_matches_a_numpy_implementation():
     state = pso.PSOState(*(np.asarray(a, np.float32) for a in (x, v, p_x, p_r, p_x[g], p_r[g])))
     key = np.asarray(core.keys_from_seeds([42]))[0]  # jax.random.PRNGKey(42)
     new, ev = _host(jax.jit(m.step)(state, key, prob))
-    # the same uniforms r1, r2 (jax.random's, in one compiled program), and the update written out again
-    r1, r2 = np.asarray(_uniforms(key, (P, n)), np.float64)
-    v_ref = 0.72 * v + 1.49 * r1 * (p_x - x) + 1.49 * r2 * (p_x[g] - x)
-    x_ref = np.clip(x + v_ref, -1, 1)
-    np.testing.assert_allclose(new.v, v_ref, atol=1e-5)
-    np.testing.assert_allclose(new.x, x_ref, atol=1e-5)
-    assert np.any(np.abs(x + v_ref) > 1) and np.all(np.abs(new.x) <= 1)  # clipping happened
-    np.testing.assert_array_equal(ev.actions, new.x)
+    # the step evaluates the swarm it holds ...
+    np.testing.assert_array_equal(ev.actions, state.x)
     r = ev.rewards
-    np.testing.assert_allclose(r, reward(prob, new.x), rtol=2e-6, atol=1e-6)
-    # personal and global bests
+    np.testing.assert_allclose(r, reward(prob, x), rtol=2e-6, atol=1e-6)
+    # ... updates the personal and global bests ...
     better = r > p_r
-    np.testing.assert_array_equal(new.p_x, np.where(better[:, None], new.x, state.p_x))
+    p_x1 = np.where(better[:, None], state.x, state.p_x)
+    np.testing.assert_array_equal(new.p_x, p_x1)
     np.testing.assert_array_equal(new.p_r, np.where(better, r, p_r))
     assert float(new.g_r) == max(p_r.max(), r.max())
     j = int(np.argmax(new.p_r))
     np.testing.assert_array_equal(new.g_x, new.p_x[j])
+    # ... and moves it with the same uniforms r1, r2 (jax.random's, in one compiled program),
+    # the update written out again
+    r1, r2 = np.asarray(_uniforms(key, (P, n)), np.float64)
+    v_ref = 0.72 * v + 1.49 * r1 * (p_x1 - x) + 1.49 * r2 * (np.asarray(new.g_x, np.float64) - x)
+    x_ref = np.clip(x + v_ref, -1, 1)
+    np.testing.assert_allclose(new.v, v_ref, atol=1e-5)
+    np.testing.assert_allclose(new.x, x_ref, atol=1e-5)
+    assert np.any(np.abs(x + v_ref) > 1) and np.all(np.abs(new.x) <= 1)  # clipping happened

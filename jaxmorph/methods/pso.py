@@ -11,7 +11,15 @@ then the swarm is evaluated and ``p`` and ``g`` updated (synchronously, after th
 
 Paper settings (Appendix B): 30 particles, 120 iterations, ``w = 0.72``, ``c1 = c2 = 1.49``,
 positions uniform in the bounds, velocities ``U[-0.05, 0.05]``, positions clipped to the bounds.
-``init`` evaluates the initial swarm, so the paper's budget is ``30 + 120 x 30 = 3630``.
+The initial swarm is evaluated too, so the paper's budget is ``30 + 120 x 30 = 3630``.
+
+**One evaluation site.** ``init`` draws the swarm and evaluates nothing; each ``step`` evaluates
+the swarm it holds, updates ``p`` and ``g``, then moves the swarm (the move after the last
+evaluation is never evaluated). So the initial swarm is the first step's, and the reward is
+compiled once into a run's program, not twice (PSO's program compiles in a third less time). The
+arithmetic and the random numbers are those of the textbook order above: step ``i``'s move uses
+the driver's key ``i``, as iteration ``i + 1`` did (a split key's first ``n`` keys do not depend on
+how many are split).
 
 **Units.** Positions live in the action box ``[-1, 1]^dim``. The paper states the initial velocity
 in the units of its parameter (phi in radians), so by default (``velocity_units="physical"``)
@@ -112,34 +120,34 @@ def build(config: PSOConfig) -> Method:
         if config.velocity_units == "physical":
             v_max = v_max / problem.space.units_per_action(dtype)
         v = _random.uniform(k_v, (n_p, n), dtype, minval=-1.0, maxval=1.0) * v_max
-        rewards = problem(x)
-        r = nan_to_neginf(rewards).astype(dtype)
-        i = jnp.argmax(r)
-        return PSOState(x, v, x, r, x[i], r[i]), Evals(x, rewards)
+        none = jnp.full((n_p,), -jnp.inf, dtype)  # no personal best yet: the first step sets them
+        return PSOState(x, v, x, none, x[0], none[0]), Evals(x[:0], none[:0])
 
     def step(state, key, problem):
         dtype = state.x.dtype
+        # evaluate the swarm as it stands, then update the bests (synchronously)
+        rewards = problem(state.x)
+        r = nan_to_neginf(rewards).astype(dtype)
+        improved = r > state.p_r
+        p_x = jnp.where(improved[:, None], state.x, state.p_x)
+        p_r = jnp.where(improved, r, state.p_r)
+        g_x, g_r = keep_best(p_x, p_r, state.g_x, state.g_r)  # the best personal best, if better
+        # then move it, for the next step to evaluate
         k1, k2 = _random.split(key)
         r1 = _random.uniform(k1, state.x.shape, dtype)
         r2 = _random.uniform(k2, state.x.shape, dtype)
         v = (
             config.inertia * state.v
-            + config.c1 * r1 * (state.p_x - state.x)
-            + config.c2 * r2 * (state.g_x[None, :] - state.x)
+            + config.c1 * r1 * (p_x - state.x)
+            + config.c2 * r2 * (g_x[None, :] - state.x)
         )
         x = jnp.clip(state.x + v, -1.0, 1.0)
-        rewards = problem(x)
-        r = nan_to_neginf(rewards).astype(dtype)
-        improved = r > state.p_r
-        p_x = jnp.where(improved[:, None], x, state.p_x)
-        p_r = jnp.where(improved, r, state.p_r)
-        g_x, g_r = keep_best(p_x, p_r, state.g_x, state.g_r)  # the best personal best, if better
-        return PSOState(x, v, p_x, p_r, g_x, g_r), Evals(x, rewards)
+        return PSOState(x, v, p_x, p_r, g_x, g_r), Evals(state.x, rewards)
 
     budget = n_p * (config.iterations + 1)
     # no recommendation of its own: the global best g is the driver's BEST (the same point, found
     # by the same strict improvements), so GREEDY is BEST and needs no evaluation
-    return Method("pso", init, step, None, n_p, n_p, budget, config)
+    return Method("pso", init, step, None, n_p, 0, budget, config)
 
 
 register("pso", PSOConfig, build)
