@@ -20,7 +20,7 @@ it. No thread layout changes a number: the same programs run with another layout
 
 **How programs are compiled.** XLA's CPU compiler has two code emitters for fused loops: its newer
 "fusion emitters" (the default) and the older ones. The older ones compile jaxmorph's search
-programs (a method's run, a scoring, a ground-truth search) in 30-45% less time and run them as
+programs (a method's run, a scoring, a ground-truth search) in 25-55% less time and run them about as
 fast, so jaxmorph compiles those with them (``compile_for="latency"``: XLA's
 ``xla_cpu_use_fusion_emitters=False`` for that program only). The RL agents' training programs run
 faster with the defaults (DDPG and SAC by 4-16%, PPO 2.4x), so they keep them (``compile_for="throughput"``,
