@@ -27,8 +27,6 @@ import numpy as np
 
 import _common
 
-MODES = ("latency", "throughput")
-
 
 def _run_once(compiled, problem, keys):
     t0 = time.perf_counter()
@@ -38,6 +36,7 @@ def _run_once(compiled, problem, keys):
 
 def measure(name: str, seeds: int, repeats: int, episodes: int) -> dict:
     import jaxmorph as jm
+    from jaxmorph import runtime
     from jaxmorph.methods import core, registry
 
     problem = jm.problems.paper("ellipse")
@@ -45,7 +44,7 @@ def measure(name: str, seeds: int, repeats: int, episodes: int) -> dict:
     budget = episodes if name in ("sac", "ddpg", "ppo") else None
     n_steps = core.n_steps_for_budget(base, budget, n_seeds=seeds)
     out = {}
-    for mode in MODES:
+    for mode in runtime.COMPILE_FOR:
         m = base._replace(compile_for=mode)
         jitted = core._solve_jit_for(m)
         keys = core.keys_from_seeds(range(1, seeds + 1))
@@ -81,6 +80,7 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=5000, help="budget of the RL agents")
     args = ap.parse_args()
     from jaxmorph import runtime
+    from jaxmorph.methods import registry
 
     print(_common.header())
     if "xla_cpu_use_fusion_emitters" in os.environ.get("XLA_FLAGS", ""):
@@ -91,8 +91,6 @@ def main() -> None:
           f"{'run':>7}   {'compile ratio':>13} {'run ratio':>9}   bits")
     for name in args.methods:
         r = measure(name, args.seeds, args.repeats, args.episodes)
-        from jaxmorph.methods import registry
-
         default = registry.get_method(name).compile_for
         lat, thr = r["latency"], r["throughput"]
         print(f"{name:<10}{default:>12}  {lat['compile']:16.2f} {lat['run']:7.3f}   {thr['compile']:19.2f} "
