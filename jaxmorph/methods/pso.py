@@ -16,7 +16,7 @@ The initial swarm is evaluated too, so the paper's budget is ``30 + 120 x 30 = 3
 **One evaluation site.** ``init`` draws the swarm and evaluates nothing; each ``step`` evaluates
 the swarm it holds, updates ``p`` and ``g``, then moves the swarm (the move after the last
 evaluation is never evaluated). So the initial swarm is the first step's, and the reward is
-compiled once into a run's program, not twice (PSO's program compiles in a third less time). The
+compiled once into a run's program, not twice (about a fifth less compile time). The
 arithmetic and the random numbers are those of the textbook order above: step ``i``'s move uses
 the driver's key ``i``, as iteration ``i + 1`` did (a split key's first ``n`` keys do not depend on
 how many are split).
@@ -147,7 +147,10 @@ def build(config: PSOConfig) -> Method:
     budget = n_p * (config.iterations + 1)
     # no recommendation of its own: the global best g is the driver's BEST (the same point, found
     # by the same strict improvements), so GREEDY is BEST and needs no evaluation
-    return Method("pso", init, step, None, n_p, 0, budget, config)
+    # XLA's default emitters: with the older ones the swarm's reward compiles into code that differs
+    # with the number of vmapped seeds, and PSO amplifies those ulps, so a seed's run would depend
+    # on the other seeds in the call; with the defaults it does not (docs/cache.md)
+    return Method("pso", init, step, None, n_p, 0, budget, config, compile_for="throughput")
 
 
 register("pso", PSOConfig, build)
