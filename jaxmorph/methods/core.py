@@ -87,8 +87,8 @@ class Method(NamedTuple):
         ``(K,)``: one policy for every task, as the RL agents do); a method that optimises one
         design for one task refuses a pool with advice.
       compile_for: ``"latency"`` (XLA's older CPU emitters: less compile time, the default) or
-        ``"throughput"`` (XLA's defaults: the RL agents, whose training runs faster so); see
-        :mod:`jaxmorph.runtime`.
+        ``"throughput"`` (XLA's defaults: the RL agents, whose training runs faster so, and PSO,
+        whose seeds' runs then do not depend on the batch); see :mod:`jaxmorph.runtime`.
     """
 
     name: str
