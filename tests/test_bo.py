@@ -172,6 +172,15 @@ def test_a_budget_beyond_the_buffer_replaces_the_worst_observation():
     assert np.all(res.best_reward > 0.999)
 
 
+def test_a_budget_within_the_initial_points_evaluates_the_first_of_them():
+    prob = jm.problems.paper("ellipse")
+    full = _host(jm.optimize("bo", prob, seeds=(0, 1)))
+    short = _host(jm.optimize("bo", prob, seeds=(0, 1), budget=3))  # n_init = 5: no EI step
+    assert short.n_evals == 3
+    np.testing.assert_array_equal(short.rewards, full.rewards[:, :3])
+    np.testing.assert_array_equal(short.best_reward, full.rewards[:, :3].max(axis=1))
+
+
 @pytest.mark.parametrize(
     "kw, exc, msg",
     [

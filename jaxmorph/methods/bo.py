@@ -116,7 +116,8 @@ class BOConfig:
     :func:`~jaxmorph.methods.sweep` can vmap over them); the other fields are static.
 
     Args:
-      n_init: initial points drawn uniformly from the box (evaluated by ``init``).
+      n_init: initial points drawn uniformly from the box (by ``init``; the first ``n_init``
+        steps evaluate them, so a budget of at most ``n_init`` evaluates initial points only).
       n_iter: default number of EI iterations (one evaluation each); the default budget is
         ``n_init + n_iter`` and the observation buffer holds that many points.
       lengthscale: RBF lengthscale in action units (``None``: the space's
@@ -278,6 +279,9 @@ def build(config: BOConfig) -> Method:
         return jnp.zeros(x.shape[:-1] + (problem.dim,), dtype).at[..., jnp.asarray(dims)].set(x)
 
     def init(key, problem):
+        # The initial points are drawn here and evaluated by the first n_init steps, so the run's
+        # program holds one reward, the step's (evaluating them here would compile a second one:
+        # a fifth of BO's compile time on the paper's ellipse).
         dims, dtype, _, _ = setup(problem)
         k = len(dims)
         k_init, k_cand = _random.split(key)
@@ -286,12 +290,10 @@ def build(config: BOConfig) -> Method:
             cand = jnp.linspace(-1.0, 1.0, config.n_candidates, dtype=dtype)[:, None]
         else:
             cand = _random.uniform(k_cand, (config.n_candidates, k), dtype, -1.0, 1.0)
-        a0 = embed(x0, problem, dims, dtype)
-        r0 = problem(a0)
         x = jnp.zeros((capacity, k), dtype).at[: config.n_init].set(x0)
-        y = jnp.full((capacity,), -jnp.inf, dtype).at[: config.n_init].set(nan_to_neginf(r0))
-        state = {"x": x, "y": y, "n": jnp.asarray(config.n_init, jnp.int32), "cand": cand}
-        return state, Evals(a0, r0)
+        y = jnp.full((capacity,), -jnp.inf, dtype)
+        state = {"x": x, "y": y, "n": jnp.asarray(0, jnp.int32), "cand": cand}
+        return state, Evals(jnp.zeros((0, problem.dim), dtype), jnp.zeros((0,), dtype))
 
     def propose(state, key, problem):
         """The EI maximiser over the candidates (in search coordinates)."""
@@ -322,7 +324,9 @@ def build(config: BOConfig) -> Method:
 
     def step(state, key, problem):
         dims, dtype, _, _ = setup(problem)
-        x_new = propose(state, key, problem)
+        # the first n_init steps evaluate the initial points, the others EI's choice
+        x_new = jnp.where(state["n"] < config.n_init, state["x"][jnp.minimum(state["n"], config.n_init - 1)],
+                          propose(state, key, problem))
         a = embed(x_new[None], problem, dims, dtype)
         r = problem(a)
         r_store = nan_to_neginf(r[0])
@@ -348,7 +352,7 @@ def build(config: BOConfig) -> Method:
         step=step,
         recommend=recommend,
         evals_per_step=1,
-        init_evals=config.n_init,
+        init_evals=0,
         default_budget=capacity,
         config=config,
     )
