@@ -10,6 +10,7 @@ Matplotlib is imported only when a figure is drawn, with the non-interactive Agg
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import math
 import os
@@ -443,21 +444,35 @@ def fig_circle_abs_error(outcome: ex.Outcome, path) -> Path:
     return _save(fig, path, crop=True)  # a legend or title reaches past the axes
 
 
+@functools.cache
+def _path_and_poses():
+    """``(task, lengths, n_poses) -> (points, angles, ok)``: the task's 720 path samples and the
+    elbow-up IK at ``n_poses`` of them, spread evenly, as one compiled program (called eagerly,
+    its few dozen operations would each compile one of their own)."""
+    import jax
+
+    from jaxmorph.kinematics import inverse_kinematics
+
+    def path_and_poses(task, lengths, n_poses):
+        pts = task.sample(720)
+        angles, ok = inverse_kinematics(lengths, pts[np.linspace(0, 720, n_poses, endpoint=False).astype(int)])
+        return pts, angles, ok
+
+    return jax.jit(path_and_poses, static_argnums=2)
+
+
 def fig_arm(outcome: ex.Outcome, task: str, path, n_poses: int = 8) -> Path:
     """The 2R arm at the ground-truth optimum over its task path (elbow-up IK poses)."""
     import jax.numpy as jnp
 
     import jaxmorph as jm
-    from jaxmorph.kinematics import inverse_kinematics
 
     plt = _plt()
     truth = outcome.truth[task]
     problem = jm.problems.paper(task)
     l1, l2 = float(truth.design[0]), float(truth.design[1])
-    pts = np.asarray(problem.task.sample(720), np.float64)
-    poses = pts[np.linspace(0, len(pts), n_poses, endpoint=False).astype(int)]
-    angles, ok = inverse_kinematics(jnp.asarray([l1, l2]), jnp.asarray(poses))
-    angles, ok = np.asarray(angles, np.float64), np.asarray(ok)
+    pts, angles, ok = _path_and_poses()(problem.task, jnp.asarray([l1, l2]), n_poses)
+    pts, angles, ok = np.asarray(pts, np.float64), np.asarray(angles, np.float64), np.asarray(ok)
     fig, ax = plt.subplots(figsize=(5.5, 5.5))
     t = np.linspace(0, 2 * np.pi, 361)
     for rad, ls, lab in ((abs(l1 - l2), ":", "r_min = |L1 − L2|"), (l1 + l2, "--", "r_max = L1 + L2")):
