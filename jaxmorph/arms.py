@@ -73,7 +73,7 @@ import numpy as np
 
 from jaxmorph import _checks
 from jaxmorph.dynamics import path_terms
-from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH, safe_sqrt
+from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH, max_at, safe_sqrt
 from jaxmorph.reward import Terms, guarded_terms, penalties, reach_indicator
 from jaxmorph.spaces import BoxSpace, Space
 from jaxmorph.tasks import Points
@@ -168,7 +168,7 @@ def _max_manipulability1(lengths, iters: int):
     # Gradient by the envelope theorem: d w_max / dL = dw/dL at the maximising posture (held fixed),
     # so no derivative flows through the ascent.
     w = safe_sqrt(_det_jjt(jax.vmap(_jac1, (None, 0))(lengths, jax.vmap(ascend)(starts))))
-    return jnp.max(w)
+    return max_at(w)
 
 
 def max_manipulability(lengths, iters: int = 80) -> jax.Array:
@@ -190,7 +190,7 @@ def annulus(lengths) -> tuple[jax.Array, jax.Array]:
     i = jnp.argmax(lengths, axis=-1)
     n = lengths.shape[-1]
     is_max = jnp.arange(n) == i[..., None]
-    lmax = jnp.max(lengths, axis=-1)
+    lmax = max_at(lengths)
     others = jnp.sum(jnp.where(is_max, 0.0, lengths), axis=-1)
     return jnp.maximum(lmax - others, 0.0), jnp.sum(lengths, axis=-1)
 

@@ -54,6 +54,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph import _checks
+from jaxmorph.kinematics import min_at
 
 __all__ = [
     "AGGREGATES",
@@ -293,7 +294,7 @@ def aggregate(x, weight, how: str = "mean", alpha: float = 0.1, temperature: flo
     feasible = jnp.broadcast_to(jnp.asarray(feasible, weight.dtype), x.shape)
     if how == "min":
         counts = (weight > 0) & (feasible >= 0.5)
-        low = jnp.min(jnp.where(counts, x, jnp.inf), -1)
+        low = min_at(jnp.where(counts, x, jnp.inf))
         return jnp.where(jnp.any(counts, -1), low, 0.0)
     weight = weight * feasible
     total = jnp.sum(weight, -1)

@@ -63,7 +63,7 @@ import numpy as np
 
 from jaxmorph import _checks
 from jaxmorph import _struct as struct
-from jaxmorph.kinematics import safe_sqrt
+from jaxmorph.kinematics import max_at, safe_sqrt
 
 __all__ = [
     "MassModel",
@@ -488,9 +488,9 @@ def torque_stats(tau, qd, dt) -> TorqueStats:
     if dt.shape[-1:] != tau.shape[-2:-1]:
         raise ValueError(f"dt must have shape (..., N) with N = {tau.shape[-2]}, got {dt.shape}")
     w = dt[..., :, None]
-    peak = jnp.max(jnp.abs(tau), -2)
+    peak = max_at(jnp.abs(tau), -2)
     rms = safe_sqrt(jnp.sum(w * tau * tau, -2) / jnp.sum(w, -2))
-    speed = jnp.max(jnp.abs(qd), -2)
+    speed = max_at(jnp.abs(qd), -2)
     energy = jnp.sum(jnp.abs(tau * qd) * w, (-2, -1))
     return TorqueStats(peak, rms, speed, energy)
 
@@ -558,13 +558,13 @@ def path_terms(spec: Dynamics, lengths, q, tip, feasible, base_angle=0.0) -> dic
     counts = (feasible >= 0.5)[:, None]
     w = (traj.dt * feasible)[:, None]
     total = jnp.sum(w, 0)
-    peak = jnp.max(jnp.where(counts, jnp.abs(tau), 0.0), 0)
-    speed = jnp.max(jnp.where(counts, jnp.abs(traj.qd), 0.0), 0)
+    peak = max_at(jnp.where(counts, jnp.abs(tau), 0.0), 0)
+    speed = max_at(jnp.where(counts, jnp.abs(traj.qd), 0.0), 0)
     rms = safe_sqrt(jnp.sum(w * tau * tau, 0) / jnp.where(total > 0, total, 1.0))
     out = {}
     for k, v in (("peak_torque", peak), ("rms_torque", rms), ("peak_speed", speed)):
         out.update({f"{k}_{i + 1}": v[i] for i in range(n)})
-    out["peak_torque"] = jnp.max(peak)
+    out["peak_torque"] = max_at(peak)
     out["energy"] = jnp.sum(w * jnp.abs(tau * traj.qd))
     for name, limit, value in (("torque_excess", spec.torque_limit, peak), ("speed_excess", spec.speed_limit, speed)):
         if limit is not None:

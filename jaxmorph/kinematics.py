@@ -39,6 +39,25 @@ def safe_sqrt(x: jax.Array) -> jax.Array:
     return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, 1.0)), 0.0)
 
 
+def max_at(x: jax.Array, axis: int = -1) -> jax.Array:
+    """``jnp.max(x, axis)``, the same values, with the gradient on the first maximal entry.
+
+    ``jnp.max``'s gradient is the indicator of the entries equal to the maximum divided by their
+    count. XLA may compute ``x`` once for the maximum and again, in another fusion, for the
+    comparison; where the two round differently no entry equals the maximum, the count is 0 and
+    the gradient is ``inf``. Taking the entry at ``argmax`` compares nothing and divides by
+    nothing (at a tie the gradient goes to the first maximal entry: a subgradient).
+    """
+    i = jnp.argmax(x, axis=axis, keepdims=True)
+    return jnp.squeeze(jnp.take_along_axis(x, i, axis=axis), axis)
+
+
+def min_at(x: jax.Array, axis: int = -1) -> jax.Array:
+    """``jnp.min(x, axis)`` with the gradient on the first minimal entry (see :func:`max_at`)."""
+    i = jnp.argmin(x, axis=axis, keepdims=True)
+    return jnp.squeeze(jnp.take_along_axis(x, i, axis=axis), axis)
+
+
 def reach_tolerance(l1: jax.Array, l2: jax.Array, dtype) -> tuple[jax.Array, jax.Array]:
     """Tolerances on squared radii for the inner and outer edge of the reachable annulus.
 

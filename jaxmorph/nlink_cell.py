@@ -90,7 +90,7 @@ from jaxmorph import arms, cell
 from jaxmorph.arms import IKConfig, annulus
 from jaxmorph.cell import CellTerms, _indicator, _seen_from
 from jaxmorph.criteria import DIRECTIONAL, yoshikawa
-from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH, safe_sqrt
+from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH, max_at, safe_sqrt
 from jaxmorph.reward import penalties, reach_indicator, reward_from_terms
 from jaxmorph.scene import _crossing, _inv_len2, _seg_seg_sq
 from jaxmorph.tasks import Points
@@ -445,7 +445,7 @@ def _max_w_se2(lengths, ell, iters: int = 80):
         return jax.lax.fori_loop(0, iters, body, q)
 
     qs = jax.vmap(ascend)(starts)
-    return jnp.max(jax.vmap(lambda q: safe_sqrt(_h(lengths, q, ell, 3, 1.0)))(qs))
+    return max_at(jax.vmap(lambda q: safe_sqrt(_h(lengths, q, ell, 3, 1.0)))(qs))
 
 
 def _limits_of(space, dtype):

@@ -59,6 +59,7 @@ import numpy as np
 from jaxmorph import _checks
 from jaxmorph import _struct as struct
 from jaxmorph.arms import NLinkSpace
+from jaxmorph.kinematics import min_at
 from jaxmorph.cell import DESIGN_NAMES, ArmSpace, free_arm_terms
 from jaxmorph.criteria import aggregate
 from jaxmorph.problem import Problem, check_single_task
@@ -394,7 +395,7 @@ def _statistic(rewards, weight, statistic, alpha):
     elif statistic == "cvar":
         value = aggregate(safe, weight, "cvar", alpha)
     else:  # worst
-        value = jnp.min(jnp.where(weight > 0, safe, jnp.inf), -1)
+        value = min_at(jnp.where(weight > 0, safe, jnp.inf))
     return jnp.where(bad, jnp.nan, value)
 
 

@@ -9,6 +9,10 @@ problem as an argument, one batch shape per problem) and inputs are NumPy arrays
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -261,6 +265,29 @@ def test_gradients_of_the_nlink_reward_are_finite(rng):
     a[2] = [0.0, 0.0, 0.0]
     _, _, g = p3_eval(a)  # jax.grad of P3(x) per action
     assert np.all(np.isfinite(g)) and np.any(np.abs(g[2]) > 0)
+
+
+_GRADIENTS_AT_ANOTHER_ROUNDING = """
+import sys, numpy as np, jax
+from jaxmorph import arms
+a = np.load(sys.argv[1])
+p3 = arms.problem("ellipse", n=3, n_points=16)
+np.save(sys.argv[1], np.asarray(jax.jit(jax.vmap(jax.grad(lambda x: p3(x[None])[0])))(a)))
+"""
+
+
+def test_gradients_of_the_nlink_reward_stay_finite_when_xla_rounds_otherwise(rng, tmp_path):
+    # XLA's lowest backend optimisation level compiles the same program with other rounding (as
+    # another backend would). There a maximum once had no entry equal to it, and jnp.max's
+    # gradient divided by that count (0): +inf at the 5th of these actions.
+    a = rng.uniform(-1, 1, (8, 3)).astype(np.float32)
+    path = tmp_path / "a.npy"
+    np.save(path, a)
+    env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('JAXMORPH_TEST_XLA_FLAGS', '')} --xla_backend_optimization_level=0"}
+    subprocess.run([sys.executable, "-c", _GRADIENTS_AT_ANOTHER_ROUNDING, str(path)], env=env, check=True, timeout=300)
+    g = np.load(path)
+    assert np.all(np.isfinite(g))
+    np.testing.assert_allclose(g, p3_eval(a)[2], rtol=1e-3, atol=1e-4)  # the same gradients, to rounding
 
 
 def test_batched_tasks_broadcast_against_designs():

@@ -191,3 +191,23 @@ def test_safe_sqrt():
     np.testing.assert_allclose(y, [0.0, 0.0, 1e-15, 2.0], rtol=1e-6)
     assert np.all(np.isfinite(np.asarray(g)))
     np.testing.assert_allclose(g[-1], 0.25)
+
+
+# The max and min, their gradients, one program for every axis and input
+_extremes = jax.jit(lambda x: [(f(x, a), jax.grad(lambda y: jax.numpy.sum(f(y, a) * w))(x))
+                               for f in (K.max_at, K.min_at) for a, w in ((0, np.arange(1.0, 6.0)), (-1, np.arange(1.0, 5.0)))])
+
+
+def test_max_at_and_min_at_are_the_max_and_min_with_the_gradient_on_one_entry(rng):
+    x = rng.normal(size=(4, 5)).astype(np.float32)
+    x[1, 2] = x[1, 4] = x[1].max() + 1.0  # a tie along the last axis: the first entry gets it
+    x[3, 0] = np.nan  # NaN wins, as in jnp.max
+    for (value, grad), np_f, np_arg, axis, w in zip(
+            _extremes(x), (np.max, np.max, np.min, np.min), (np.argmax, np.argmax, np.argmin, np.argmin),
+            (0, -1, 0, -1), (np.arange(1.0, 6.0), np.arange(1.0, 5.0)) * 2):
+        np.testing.assert_array_equal(value, np_f(x, axis=axis))  # the same bits
+        want = np.zeros_like(x)  # the weight of each output on its first extreme entry
+        idx = np_arg(x, axis=axis)
+        for k, i in enumerate(idx):
+            want[(i, k) if axis == 0 else (k, i)] = w[k]
+        np.testing.assert_array_equal(grad, want)
