@@ -55,6 +55,7 @@ import numpy as np
 
 from jaxmorph import _checks
 from jaxmorph import _struct as struct
+from jaxmorph.kinematics import max_at, min_at
 from jaxmorph.tasks import DEFAULT_N_POINTS, Task, _check_center, _check_n, _leaf, _set
 
 __all__ = ["DiscRegion", "AnnulusRegion", "RectangleRegion", "PolygonRegion", "Polyline", "Spline", "SAMPLINGS"]
@@ -452,8 +453,8 @@ class PolygonRegion(Task):
         v = _absolute(self)
         d2 = _segment_distance_sq(v, jnp.roll(v, -1, -2))
         inside = jnp.vectorize(lambda w: _inside(jnp.zeros((1, 2), w.dtype), w)[0], signature="(v,d)->()")(v)
-        lo = jnp.where(inside, 0.0, jnp.sqrt(jnp.min(d2, -1)))
-        return lo, jnp.sqrt(jnp.max(jnp.sum(v * v, -1), -1))
+        lo = jnp.where(inside, 0.0, jnp.sqrt(min_at(d2)))
+        return lo, jnp.sqrt(max_at(jnp.sum(v * v, -1)))
 
     def mean_sq_radius(self):
         area, second = _polygon_moments(_absolute(self))
@@ -551,7 +552,7 @@ class Polyline(Task):
     def band(self):
         p, q = self._segments()
         v = _absolute(self)
-        return jnp.sqrt(jnp.min(_segment_distance_sq(p, q), -1)), jnp.sqrt(jnp.max(jnp.sum(v * v, -1), -1))
+        return jnp.sqrt(min_at(_segment_distance_sq(p, q))), jnp.sqrt(max_at(jnp.sum(v * v, -1)))
 
     def mean_sq_radius(self):
         p, q = self._segments()
@@ -677,8 +678,8 @@ def _spline_extent(p, closed):
             return jax.lax.fori_loop(0, 6, body, u)
 
         r2 = f(u)[0]
-        lo = jnp.minimum(jnp.min(r2), jnp.min(f(refine(u, 1.0))[0]))
-        hi = jnp.maximum(jnp.max(r2), jnp.max(f(refine(u, -1.0))[0]))
+        lo = jnp.minimum(min_at(jnp.ravel(r2)), min_at(jnp.ravel(f(refine(u, 1.0))[0])))
+        hi = jnp.maximum(max_at(jnp.ravel(r2)), max_at(jnp.ravel(f(refine(u, -1.0))[0])))
         k = _SPLINE_SUB
         x, w = jnp.asarray(_GL_X, p.dtype), jnp.asarray(_GL_W, p.dtype)
         uq = ((jnp.arange(k, dtype=p.dtype)[:, None] + x[None, :]) / k)[None]

@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxmorph import _checks
-from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH
+from jaxmorph.kinematics import MAX_LENGTH, MIN_LENGTH, max_at, min_at
 
 __all__ = ["Task", "Circle", "Ellipse", "Rectangle", "Points", "DEFAULT_N_POINTS"]
 
@@ -292,8 +292,8 @@ def _ellipse_extent(a, b, center, n_dense: int = 4096, newton: int = 4):
     t_lo = jnp.take_along_axis(jnp.broadcast_to(t, vals.shape), jnp.argmin(vals, -1)[..., None], -1)
     t_hi = jnp.take_along_axis(jnp.broadcast_to(t, vals.shape), jnp.argmax(vals, -1)[..., None], -1)
     both = f(refine(jnp.concatenate([t_lo, t_hi], -1)))  # one elementwise pass for the two
-    lo = jnp.minimum(jnp.min(vals, -1), both[..., 0])
-    hi = jnp.maximum(jnp.max(vals, -1), both[..., 1])
+    lo = jnp.minimum(min_at(vals), both[..., 0])
+    hi = jnp.maximum(max_at(vals), both[..., 1])
     return jnp.sqrt(lo), jnp.sqrt(hi)
 
 
@@ -441,9 +441,9 @@ class Points(Task):
     def band(self):
         r = jnp.sqrt(jnp.sum(jnp.asarray(self.xy) ** 2, axis=-1))
         if self.weights is None:
-            return jnp.min(r, -1), jnp.max(r, -1)
+            return min_at(r), max_at(r)
         used = jnp.asarray(self.weights) > 0
-        return jnp.min(jnp.where(used, r, jnp.inf), -1), jnp.max(jnp.where(used, r, -jnp.inf), -1)
+        return min_at(jnp.where(used, r, jnp.inf)), max_at(jnp.where(used, r, -jnp.inf))
 
     def mean_sq_radius(self):
         r2 = jnp.sum(jnp.asarray(self.xy) ** 2, axis=-1)
