@@ -59,9 +59,9 @@ import numpy as np
 from jaxmorph import _checks
 from jaxmorph import _struct as struct
 from jaxmorph.arms import NLinkSpace
-from jaxmorph.kinematics import min_at
 from jaxmorph.cell import DESIGN_NAMES, ArmSpace, free_arm_terms
 from jaxmorph.criteria import aggregate
+from jaxmorph.kinematics import min_at
 from jaxmorph.problem import Problem, check_single_task
 from jaxmorph.reward import reward_from_terms
 from jaxmorph.spaces import BoxSpace, PhiSpace
