@@ -44,7 +44,7 @@ def header(peers: Iterable[str] = ()) -> str:
 
     opts = runtime.compiler_options("latency")
     lines.append("search programs compiled with " + (", ".join(f"{k}={v}" for k, v in opts) if opts
-                                                     else "XLA's defaults") + "; RL training and PSO with XLA's defaults")
+                                                     else "XLA's defaults") + "; RL training with XLA's defaults")
     peers = list(peers)
     if peers:
         lines.append("peers: " + ", ".join(f"{p} {version(p) or 'not installed'}" for p in peers))

@@ -24,13 +24,11 @@ programs (a method's run, a scoring, a ground-truth search) in 25-55% less time 
 as fast, so jaxmorph compiles those with them (``compile_for="latency"``: XLA's
 ``xla_cpu_use_fusion_emitters=False`` for that program only). The RL agents' training programs
 run faster with the defaults (DDPG and SAC by 4-16%, PPO 2.4x), so they keep them
-(``compile_for="throughput"``, :attr:`jaxmorph.methods.core.Method.compile_for`), and so does
-PSO: with the older emitters its swarm's reward compiles into code that differs with the number
-of vmapped seeds, and the swarm amplifies those ulps, so a seed's run would depend on the other
-seeds in the call. The two emitters compile the reward's loops into different vector code, so
-about one reward in ten differs in its last bits in float32 (1e-16 in float64): CMA-ES, L-BFGS
-and random search give the same results bit for bit either way, the grid the same designs with
-some rewards an ulp apart, BO runs that part in float32 rounding. :func:`set_latency_compile`
+(``compile_for="throughput"``, :attr:`jaxmorph.methods.core.Method.compile_for`). The two
+emitters compile the reward's loops into different vector code, so about one reward in ten
+differs in its last bits in float32 (1e-16 in float64): CMA-ES, L-BFGS and random search give
+the same results bit for bit either way, the grid the same designs with some rewards an ulp
+apart, PSO the same BEST, BO runs that part in float32 rounding. :func:`set_latency_compile`
 turns this off (as does the environment variable ``JAXMORPH_LATENCY_COMPILE=0``): every program
 then gets XLA's defaults, or what XLA_FLAGS says. Where this XLA does not know the option, or the
 backend is not the CPU, nothing changes.

@@ -78,7 +78,7 @@ def _one_xla_thread_per_process():
 # (``xla_cpu_use_fusion_emitters=false``): compiling is most of the suite's time, and they compile
 # its programs in 25-40% less (CMA-ES's solve 1.0 -> 0.6 s, SAC's 2.6 -> 1.9 s on the 2-core
 # machine). The library compiles its search programs that way itself (jaxmorph.runtime,
-# ``compile_for="latency"``); what the flag adds is the RL agents' training, PSO and the reward
+# ``compile_for="latency"``); what the flag adds is the RL agents' training and the reward
 # called on its own, whose numbers here differ from users' in float32 rounding (docs/cache.md). The flag
 # reaches the xdist workers and the subprocesses through XLA_FLAGS (read when a process starts its
 # backend); the first process only checks that this XLA knows the option (an unknown flag in

@@ -96,6 +96,22 @@ def test_a_seeds_run_alone_first_last_or_among_seven_others_differs_by_rounding_
             assert abs(other_best - best) <= 4e-6
 
 
+def test_a_pso_run_is_the_same_bits_alone_first_last_or_among_seven_others(ellipse):
+    """PSO evaluates each seed's swarm padded to whole panels of the reward's vector-matrix product
+    (core.evaluate_in_panels), so a seed's whole run, fed back through ten swarm updates, is the
+    same bits in any batch."""
+
+    def run(seeds):
+        res = _host(jm.optimize("pso", ellipse, seeds=seeds, budget=330))
+        return res.rewards[seeds.index(3)], res.best_action[seeds.index(3)]
+
+    alone = run((3,))
+    for seeds in [(3, 9), (9, 3), (1, 2, 3, 4, 5, 6, 7, 8)]:
+        other = run(seeds)
+        np.testing.assert_array_equal(other[0], alone[0])
+        np.testing.assert_array_equal(other[1], alone[1])
+
+
 def test_same_key_identical_and_different_keys_differ(ellipse):
     a = jm.optimize("random", ellipse, seeds=(7,), budget=320)
     b = jm.optimize("random", ellipse, seeds=(7,), budget=320)

@@ -151,7 +151,7 @@ from jaxmorph.methods import core, registry  # noqa: E402
 
 def test_search_methods_compile_for_latency_and_the_rl_agents_for_throughput():
     kinds = {name: registry.get_method(name).compile_for for name in registry.available()}
-    defaults = {"sac", "ddpg", "ppo", "pso"}  # training loops; PSO (its seeds' independence)
+    defaults = {"sac", "ddpg", "ppo"}  # training loops
     assert {k for k, v in kinds.items() if v == "throughput"} == defaults
     assert all(v == "latency" for k, v in kinds.items() if k not in defaults)
     assert runtime.compiler_options("throughput") == ()

@@ -46,6 +46,7 @@ __all__ = [
     "numeric_fields",
     "keys_from_seeds",
     "n_steps_for_budget",
+    "evaluate_in_panels",
     "canonicalize",
     "check_seeds",
     "MAX_SEED",
@@ -87,8 +88,8 @@ class Method(NamedTuple):
         ``(K,)``: one policy for every task, as the RL agents do); a method that optimises one
         design for one task refuses a pool with advice.
       compile_for: ``"latency"`` (XLA's older CPU emitters: less compile time, the default) or
-        ``"throughput"`` (XLA's defaults: the RL agents, whose training runs faster so, and PSO,
-        whose seeds' runs then do not depend on the batch); see :mod:`jaxmorph.runtime`.
+        ``"throughput"`` (XLA's defaults: the RL agents, whose training runs faster so); see
+        :mod:`jaxmorph.runtime`.
     """
 
     name: str
@@ -249,6 +250,27 @@ class Result:
 def nan_to_neginf(rewards: jax.Array) -> jax.Array:
     """``rewards`` with NaN (an invalid design) replaced by ``-inf``, so that it never wins."""
     return jnp.where(jnp.isnan(rewards), -jnp.inf, rewards)
+
+
+#: :func:`evaluate_in_panels` pads a seed's batch of designs to a multiple of this many.
+PANEL = 16
+
+
+def evaluate_in_panels(problem: Problem, actions: jax.Array) -> jax.Array:
+    """``problem(actions)`` for ``(k, dim)`` actions, evaluated padded to a multiple of
+    :data:`PANEL` designs (the padding's rewards are dropped).
+
+    The reward's two sums over the samples are one vector-matrix product over every design of the
+    call (:func:`jaxmorph.reward.terms_from_radii`); under vmapped seeds, over every seed's designs
+    together. XLA's CPU kernel for it adds the columns of a last, partial panel in another order
+    than the others, so a design's reward could depend on where its seed sits in the call and on
+    how many seeds there are. Padded, each seed's designs fill whole panels (any panel width that
+    divides ``2 * PANEL``), alone or among others: the same bits either way.
+    """
+    pad = -actions.shape[0] % PANEL
+    if pad == 0:
+        return problem(actions)
+    return problem(jnp.concatenate([actions, jnp.zeros((pad,) + actions.shape[1:], actions.dtype)]))[: actions.shape[0]]
 
 
 def keep_best(actions: jax.Array, rewards: jax.Array, best_a: jax.Array, best_r: jax.Array):

@@ -16,7 +16,10 @@ The initial swarm is evaluated too, so the paper's budget is ``30 + 120 x 30 = 3
 **One evaluation site.** ``init`` draws the swarm and evaluates nothing; each ``step`` evaluates
 the swarm it holds, updates ``p`` and ``g``, then moves the swarm (the move after the last
 evaluation is never evaluated). So the initial swarm is the first step's, and the reward is
-compiled once into a run's program, not twice (about a fifth less compile time). The
+compiled once into a run's program, not twice (about a fifth less compile time). The swarm is
+evaluated padded to whole panels of the reward's vector-matrix product
+(:func:`~jaxmorph.methods.core.evaluate_in_panels`: 32 designs for 30 particles), so a seed's run
+is the same bits alone or among other seeds. The
 arithmetic and the random numbers are those of the textbook order above: step ``i``'s move uses
 the driver's key ``i``, as iteration ``i + 1`` did (a split key's first ``n`` keys do not depend on
 how many are split).
@@ -50,7 +53,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxmorph import _checks, _random
-from jaxmorph.methods.core import Evals, Method, keep_best, nan_to_neginf
+from jaxmorph.methods.core import Evals, Method, evaluate_in_panels, keep_best, nan_to_neginf
 from jaxmorph.methods.registry import register
 
 __all__ = ["PSOConfig", "PSOState", "build"]
@@ -126,7 +129,7 @@ def build(config: PSOConfig) -> Method:
     def step(state, key, problem):
         dtype = state.x.dtype
         # evaluate the swarm as it stands, then update the bests (synchronously)
-        rewards = problem(state.x)
+        rewards = evaluate_in_panels(problem, state.x)  # a seed's rewards whatever the batch
         r = nan_to_neginf(rewards).astype(dtype)
         improved = r > state.p_r
         p_x = jnp.where(improved[:, None], state.x, state.p_x)
@@ -147,10 +150,7 @@ def build(config: PSOConfig) -> Method:
     budget = n_p * (config.iterations + 1)
     # no recommendation of its own: the global best g is the driver's BEST (the same point, found
     # by the same strict improvements), so GREEDY is BEST and needs no evaluation
-    # XLA's default emitters: with the older ones the swarm's reward compiles into code that differs
-    # with the number of vmapped seeds, and PSO amplifies those ulps, so a seed's run would depend
-    # on the other seeds in the call; with the defaults it does not (docs/cache.md)
-    return Method("pso", init, step, None, n_p, 0, budget, config, compile_for="throughput")
+    return Method("pso", init, step, None, n_p, 0, budget, config)
 
 
 register("pso", PSOConfig, build)
