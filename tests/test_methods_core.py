@@ -98,9 +98,9 @@ def test_a_seeds_run_alone_first_last_or_among_seven_others_differs_by_rounding_
 
 def test_a_pso_run_is_the_same_bits_alone_first_last_or_among_seven_others(ellipse):
     """A seed's whole PSO run, fed back through ten swarm updates, is the same bits in any batch.
-    (With XLA's default threads, what makes it so is that PSO evaluates each seed's swarm padded to
-    whole panels of the reward's vector-matrix product, core.evaluate_in_panels; under this suite's
-    single XLA thread the unpadded swarm happened to pass this check too.)"""
+    (In a plain process what makes it so is that PSO evaluates each seed's swarm padded to whole
+    panels of the reward's vector-matrix product, core.evaluate_in_panels; under this suite's
+    settings the unpadded swarm happened to pass this check too, for a reason not pinned down.)"""
 
     def run(seeds):
         res = _host(jm.optimize("pso", ellipse, seeds=seeds, budget=330))
