@@ -11,9 +11,9 @@ paper's task; ``jaxmorph.designer.EllipseFamily()`` and ``RectangleFamily()``):
 2. The designer: ``jm.amortize(family)`` (ordered space, r_hyb, ``--steps`` Adam steps of
    ``--batch`` fresh tasks, then ``--finetune`` steps of ``4 x --batch``), float32; its answers are
    re-scored in float64 on each task. 0 evaluations per new task.
-3. Contextual PPO (the library's defaults, ordered space) trained on a pool of 16,384 tasks of the
-   same family with the same number of reward evaluations as the designer; its GREEDY answers
-   scored the same way.
+3. Contextual PPO (the paper's settings, ``preset="paper"``, ordered space) trained on a pool of
+   16,384 tasks of the same family with the same number of reward evaluations as the designer; its
+   GREEDY answers scored the same way.
 4. Per task: L-BFGS from the centre (``jm.optimize("gradient")``, 60 evaluations) and CMA-ES (the
    paper's settings, 720 evaluations), float32 as the library runs them, BEST re-scored in float64.
 5. L-BFGS warm-started from the designer's answer vs from the centre, in float64: evaluations until
@@ -95,7 +95,7 @@ def run_family(name, args, base):
         pool = family.sample(jax.random.PRNGKey(2024), 16384)
         prob = base.replace(task=pool, space=am.OrderedSpace(), name=f"{name}-pool")
         t0 = time.perf_counter()
-        res = jm.optimize("ppo", prob, seeds=(args.seed + 1,), budget=out.n_evals)
+        res = jm.optimize("ppo", prob, seeds=(args.seed + 1,), budget=out.n_evals, preset="paper")
         jax.block_until_ready(res.best_reward)
         t_ppo = time.perf_counter() - t0
         params = jax.tree_util.tree_map(lambda x: x[0], res.extras)

@@ -8,9 +8,10 @@ about the paper's 5,000 one-step episodes per seed; every design is rewarded by 
 ``problem(action)`` (float32) and its gap is taken to the float64 ground truth
 ``jaxmorph.ground_truth.optimum(problem, x64=True)``.
 
-* **ours**: ``jm.optimize("ppo" | "sac", problem, seeds=..., budget=episodes)`` with the defaults
-  (all seeds in one jit call). Timed twice: the first call compiles and runs, a second call with
-  other seeds (same shapes, cached) is the run alone; the designs reported are the first call's.
+* **ours**: ``jm.optimize("ppo" | "sac", problem, seeds=..., budget=episodes, preset="paper")``
+  (the paper's Table 5, whose knobs brax has too; all seeds in one jit call). Timed twice: the
+  first call compiles and runs, a second call with other seeds (same shapes, cached) is the run
+  alone; the designs reported are the first call's.
   GREEDY is the policy's deterministic output at the end, BEST the best design sampled in training.
 * **brax**: ``brax.training.agents.ppo.train`` / ``sac.train`` called unchanged on
   ``MorphologyEnv(problem)``, one call per seed (brax trains one seed per call and compiles on each
@@ -130,10 +131,11 @@ def run_brax(agent: str, problem, seeds, episodes: int, reward_scaling: float):
 
 def run_ours(agent: str, problem, seeds, episodes: int):
     t0 = time.perf_counter()
-    res = jax.block_until_ready(jm.optimize(agent, problem, seeds=tuple(seeds), budget=episodes))
+    res = jax.block_until_ready(jm.optimize(agent, problem, seeds=tuple(seeds), budget=episodes, preset="paper"))
     first = time.perf_counter() - t0
     t0 = time.perf_counter()
-    jax.block_until_ready(jm.optimize(agent, problem, seeds=tuple(int(s) + 1000 for s in seeds), budget=episodes))
+    jax.block_until_ready(jm.optimize(agent, problem, seeds=tuple(int(s) + 1000 for s in seeds), budget=episodes,
+                                      preset="paper"))
     run = time.perf_counter() - t0
     return dict(designs=res.canonical_designs("greedy"), greedy=np.asarray(res.greedy_reward),
                 best=np.asarray(res.best_reward), wall=np.array([first]), compile=np.array([first - run]),

@@ -4,7 +4,8 @@ Run:  python benchmarks/contextual.py [--agent ppo] [--episodes 50000] [--pool 1
       [--seeds 1 2 3] [--spaces box ordered] [--cmaes-budget 720] [--cmaes-seeds 5]
       [--gt-resolution 201]
 
-1. Train the agent (``jaxmorph.optimize(agent, problem)`` with ``problem.task`` a pool of ``--pool``
+1. Train the agent (``jaxmorph.optimize(agent, problem, preset="paper")``: the paper's Table 5
+   settings, with ``problem.task`` a pool of ``--pool``
    random ellipses, a in [0.30, 0.50], b in [0.15, 0.30]); every episode draws a pool task.
 2. Draw ``--tasks`` unseen ellipses (another key) and find each one's optimum with
    ``jaxmorph.ground_truth.optimum`` (dense grid + zoom, on the paper's box).
@@ -87,7 +88,7 @@ def main(argv=None):
     module = importlib.import_module(f"jaxmorph.methods.{args.agent}")
     if not hasattr(module, "policy_action"):
         raise SystemExit(f"agent {args.agent!r} has no policy_action(params, context, config); cannot run contextual mode")
-    method = jm.get_method(args.agent)
+    method = jm.get_method(args.agent, preset="paper")  # the paper's Table 5 settings
     spaces = {"box": base.space, "ordered": OrderedBox()}
 
     pool = cx.random_ellipses(jax.random.PRNGKey(0), args.pool, A_RANGE, B_RANGE)

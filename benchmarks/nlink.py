@@ -72,7 +72,7 @@ def methods(names, n_seeds):
         runs = {}
         for label, method, kw in (
             ("CMA-ES (720 evals)", "cmaes", {}),
-            ("SAC (5,000 episodes)", "sac", {}),
+            ("SAC (5,000 episodes, the paper's settings)", "sac", {"preset": "paper"}),
             ("CMA-ES long (5,000 evals, reference)", "cmaes", {"budget": 5000}),
         ):
             t0 = time.perf_counter()

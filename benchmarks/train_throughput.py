@@ -4,7 +4,9 @@ Run:  python benchmarks/train_throughput.py [--agents sac ddpg ppo] [--episodes 
       [--seeds 1 5 32 128] [--seeds-large 1 5 32] [--no-sb3] [--no-protocol] [--quick]
       [--cpu-devices N] [--cpu-threads N]
 
-Four parts, all in one run, on the paper's ellipse (a = 0.40, b = 0.25, r_hyb, N = 720):
+Four parts, all in one run, on the paper's ellipse (a = 0.40, b = 0.25, r_hyb, N = 720), every
+jaxmorph agent with the paper's settings (``preset="paper"``: Table 5, the settings SB3 can run
+too; the defaults' final policies: ``benchmarks/rl_defaults.py``):
 
 1. **Machine limit.** A 2048 x 2048 float32 matmul (``jax.jit(a @ b)``): the GFLOP/s this CPU
    reaches on the densest work there is.
@@ -22,7 +24,7 @@ Four parts, all in one run, on the paper's ellipse (a = 0.40, b = 0.25, r_hyb, N
    task context) with identical hyperparameters and network sizes (:func:`sb3_same_as_ours`), and
    the ratio of seed-episodes per second is printed (ours at 5 seeds / SB3 at 1 seed, and ours at
    1 seed / SB3).
-3. **The paper protocol** (Table 5: 5 seeds x 5,000 episodes) with each agent's defaults: wall
+3. **The paper protocol** (Table 5: 5 seeds x 5,000 episodes, ``preset="paper"``): wall
    time (compile + run), BEST and GREEDY gaps to the dense-grid optimum, and the wall time until
    the best design sampled is within 1e-3 of the optimum (median seed; every seed).
 4. **SB3 with its own defaults** (``SAC()``, ``DDPG()``, ``PPO()`` with no arguments, one seed
@@ -310,7 +312,7 @@ def throughput(args, problem, gemm: float, devices) -> dict:
           f"GFLOP/s of the updates (counted; % of the matmul's {gemm:.0f})")
     print(f"{'agent':<14} {'widths':<10} {'seeds':>5} {'compile s':>9} {'run s':>7} {'seed-ep/s':>10} "
           f"{'ms/seed-ep':>10} {'vs 1 seed':>9} {'GFLOP/s':>8} {'% matmul':>8}")
-    print("(sac, ddpg: the defaults, whose actor runs on one row of each minibatch of the single task's "
+    print("(every agent with the paper's settings, preset='paper'; sac, ddpg: their actor runs on one row of each minibatch of the single task's "
           "one context (dedupe_obs); 'all rows': dedupe_obs=False, every row as SB3 computes it, at "
           "5 seeds: the equal-work comparison)")
     ours = {}
@@ -320,7 +322,7 @@ def throughput(args, problem, gemm: float, devices) -> dict:
             if agent in ("sac", "ddpg"):
                 variants.append((agent + " all rows", dict(dedupe_obs=False), [5 if 5 in seed_list else seed_list[0]]))
             for label, overrides, seeds_run in variants:
-                method = registry.get_method(agent, widths=widths, **overrides)
+                method = registry.get_method(agent, preset="paper", widths=widths, **overrides)
                 cfg = method.config
                 flops = update_flops(agent, cfg, obs_dim, problem.dim)
                 total_flops_per_seed = flops * n_updates(agent, cfg, args.episodes)
@@ -361,7 +363,7 @@ def sb3_throughput(args, problem, ours: dict):
           f"{'ours 1 seed / SB3':>18} {'all rows, 5 seeds / SB3':>24}")
     for agent in args.agents:
         for widths in ((64, 64), (256, 256)):
-            cfg = registry.get_method(agent, widths=widths).config
+            cfg = registry.get_method(agent, preset="paper", widths=widths).config
 
             def one_run(seed):  # a fresh model per run, as ours runs other keys
                 model = sb3_same_as_ours(agent, cfg, make_env(problem, squash=(agent == "ppo")), seed=seed)
@@ -380,7 +382,7 @@ def sb3_throughput(args, problem, ours: dict):
 
 
 def protocol(args, problem, optimum: float, devices) -> dict:
-    print(f"\n== 3. The paper protocol with our defaults: 5 seeds x 5,000 episodes; gaps to the optimum "
+    print(f"\n== 3. The paper protocol with the paper's settings (preset='paper'): 5 seeds x 5,000 episodes; gaps to the optimum "
           f"{optimum:.6f}; time to a sampled design within {GAP_TOL:g} of it")
     print(f"{'agent':<5} {'compile s':>9} {'run s':>6} {'total s':>7} {'BEST gap med/max':>17} "
           f"{'GREEDY gap med/max':>19} {'to 1e-3: median s':>17} {'all seeds s':>11} {'episodes (median)':>17} "
@@ -393,7 +395,7 @@ def protocol(args, problem, optimum: float, devices) -> dict:
     if "sac" in args.agents:  # the remedy for GREEDY under the paper's fixed alpha
         runs.insert(args.agents.index("sac") + 1, ("sac*", "sac", dict(auto_alpha=True)))
     for label, agent, overrides in runs:
-        method = registry.get_method(agent, **overrides)
+        method = registry.get_method(agent, preset="paper", **overrides)
         episodes = method.config.episodes
         compile_s, run = compile_ours(method, problem, len(seeds), episodes, devices, base=1)
         t0 = time.perf_counter()

@@ -608,7 +608,7 @@ def main(argv=None) -> int:
     p_opt.add_argument("--budget", type=int, default=None, help="evaluations per seed (default: paper budget)")
     p_opt.add_argument("--x64", action="store_true", help="run the optimiser in float64 (the ground truth always is)")
     p_opt.add_argument("--preset", default=None, metavar="NAME",
-                       help="start from a named config preset (SAC, DDPG, PPO: paper, sb3, converge)")
+                       help="start from a named config preset (SAC, DDPG, PPO: paper, sb3)")
     _add_cache(p_opt)
 
     p_show = sub.add_parser("show", help="draw a problem file's cell: obstacles, task, annulus, arm, sample status")

@@ -16,7 +16,8 @@ The protocol (paper Sections 5.1-5.2, Tables 6-7 and Appendix B):
   equal-dex (``L1 = L2 = sqrt(E[r^2] / 2)``) and band-match (``L1 = (a + b) / 2``,
   ``L2 = (a - b) / 2`` for the band ``(b, a) = task.band()``).
 
-Every method runs all seeds in one jit call (``jaxmorph.optimize``) with its default config; two
+Every method runs all seeds in one jit call (``jaxmorph.optimize``) with its default config (the RL
+agents with the paper's Table 5, ``preset="paper"``: :func:`method_config`); two
 runs are in flight at a time on a machine with two or more cores (:func:`default_workers`).
 
 Conventions of the tables:
@@ -150,6 +151,15 @@ def quick(**overrides: Any) -> Protocol:
     return Protocol(**{"seeds": QUICK_SEEDS, "episodes": QUICK_EPISODES, "label": "quick", **overrides})
 
 
+def method_config(method: str) -> dict:
+    """The keyword arguments a reproduction passes ``optimize`` for ``method``: the RL agents run
+    their ``preset="paper"`` (the paper's Table 5, :mod:`jaxmorph.presets`), the other methods their
+    defaults."""
+    from jaxmorph import presets
+
+    return {"preset": "paper"} if presets.names(method) else {}
+
+
 class Planned(NamedTuple):
     task: str
     method: str
@@ -169,7 +179,7 @@ def min_episodes(protocol: Protocol) -> int:
     for t in protocol.tasks:
         for m in protocol.methods(t):
             if protocol.budget(t, m) is not None:
-                meth = get_method(m)
+                meth = get_method(m, **method_config(m))
                 need = max(need, meth.init_evals + meth.evals_per_step)
     return need
 
@@ -295,7 +305,8 @@ def run_one(protocol: Protocol, planned: Planned) -> Run:
 
     problem = jm.problems.paper(planned.task)
     t0 = time.perf_counter()
-    res = jm.optimize(planned.method, problem, seeds=protocol.seeds, budget=planned.budget)
+    res = jm.optimize(planned.method, problem, seeds=protocol.seeds, budget=planned.budget,
+                      **method_config(planned.method))
     res = jax.tree_util.tree_map(np.asarray, jax.block_until_ready(res))  # host arrays
     seconds = time.perf_counter() - t0
     r64 = rescore_actions(planned.task, np.stack([np.asarray(res.best_action), np.asarray(res.greedy_action)]))

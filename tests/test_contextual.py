@@ -8,6 +8,7 @@ import pytest
 
 import jaxmorph as jm
 from jaxmorph import contextual as cx
+from jaxmorph import presets
 from jaxmorph.methods import ppo
 
 
@@ -113,7 +114,9 @@ def test_heuristic_actions_are_the_papers_closed_forms(base):
 # ----------------------------------------------------------------------------------------------
 # Contextual PPO: one policy for a distribution of ellipses, asked about unseen ones.
 
-POOL_CFG = dict(widths=(32, 32))
+#: The paper's settings. The defaults are tuned for one task; with them (initial log_std -4.5),
+#: this budget's policy proposes designs below the equal-dex baseline on some unseen tasks.
+POOL_CFG = dict(presets.get("ppo", "paper"), widths=(32, 32))
 POOL_BUDGET = 10240
 
 

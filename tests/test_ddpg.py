@@ -10,6 +10,7 @@ import jax
 import numpy as np
 import pytest
 
+from jaxmorph import presets
 from jaxmorph.methods import bandit, ddpg, nets
 
 
@@ -41,7 +42,9 @@ def test_ddpg_specific_config_errors():
         ddpg.DDPGConfig(noise_std=-0.1)
 
 
-def test_defaults_follow_table_5():
-    c = ddpg.DDPGConfig()
+def test_the_paper_preset_follows_table_5():
+    c = ddpg.DDPGConfig(**presets.get("ddpg", "paper"))
     assert (c.episodes, c.batch_size, c.lr, c.buffer_size) == (5000, 256, 1e-3, 100_000)
     assert c.noise_std == 0.1 and c.widths == (64, 64)
+    d = ddpg.DDPGConfig()  # the defaults: the same budget, batch, learning rate and networks
+    assert (d.episodes, d.batch_size, d.lr, d.widths) == (5000, 256, 1e-3, (64, 64))

@@ -164,20 +164,20 @@ def test_budget_never_exceeded(ellipse):
 def test_a_preset_is_a_starting_config_that_overrides_win_over():
     from jaxmorph import presets
 
-    m = jm.get_method("ppo", preset="converge")
-    want = presets.get("ppo", "converge")
+    m = jm.get_method("ppo", preset="paper")
+    want = presets.get("ppo", "paper")
     assert all(getattr(m.config, k) == v for k, v in want.items())
-    m = jm.get_method("ppo", preset="converge", lr=2e-4)
-    assert m.config.lr == 2e-4 and m.config.rollout == want["rollout"]
-    assert jm.get_method("sac", preset="paper").config == jm.get_method("sac").config
-    with pytest.raises(ValueError, match=r"unknown preset 'fast' for 'sac'; accepted: converge, paper, sb3"):
+    m = jm.get_method("ppo", preset="paper", lr=2e-4)
+    assert m.config.lr == 2e-4 and m.config.rollout == want["rollout"] == 128
+    assert jm.get_method("sac", preset="paper").config != jm.get_method("sac").config
+    with pytest.raises(ValueError, match=r"unknown preset 'fast' for 'sac'; accepted: paper, sb3"):
         jm.get_method("sac", preset="fast")
     with pytest.raises(ValueError, match=r"no presets for method 'cmaes'"):
         jm.optimize("cmaes", jm.problems.paper("ellipse"), preset="paper")
     with pytest.raises(TypeError, match=r"preset must be a preset name, got 3"):
         jm.get_method("ppo", preset=3)
-    with pytest.raises(TypeError, match=r"\[\"preset='converge'\"\] need a method name"):
-        jm.optimize(jm.get_method("ppo"), jm.problems.paper("ellipse"), preset="converge")
+    with pytest.raises(TypeError, match=r"\[\"preset='paper'\"\] need a method name"):
+        jm.optimize(jm.get_method("ppo"), jm.problems.paper("ellipse"), preset="paper")
 
 
 def test_error_messages(ellipse):

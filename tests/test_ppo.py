@@ -1,7 +1,9 @@
 """PPO on the morphology bandit: quality against independent references, determinism, compile-once.
 
-CI-sized: (32, 32) networks and 2,560 episodes (20 updates). Every compiled run is a module-scoped
-fixture shared by the tests (each distinct config / seed count / problem structure compiles once).
+CI-sized: the paper's settings (``preset="paper"``: rollouts of 128) with (32, 32) networks and
+2,560 episodes (20 updates). Every compiled run is a module-scoped fixture shared by the tests (each
+distinct config / seed count / problem structure compiles once). The defaults' own test is
+``test_the_defaults_put_every_seeds_greedy_within_1e4_of_the_optimum``.
 
 The ellipse runs are in float64. PPO's training amplifies rounding chaotically (an irrelevant
 theta2 axis random-walks, and BEST picks one sample among thousands), so in float32 a seed run in a
@@ -22,7 +24,7 @@ import jaxmorph as jm
 from jaxmorph import ground_truth, presets
 from jaxmorph.methods import core, ppo
 
-CFG = dict(widths=(32, 32))
+CFG = dict(presets.get("ppo", "paper"), widths=(32, 32))
 BUDGET = 2560  # 20 updates of 128 episodes
 SEEDS = (1, 2, 3, 4, 5)
 
@@ -101,7 +103,7 @@ def test_ellipse_within_2_percent_of_the_dense_grid(five, ellipse, optimum):
     assert five.n_evals == BUDGET and five.n_seeds == 5 and five.best_reward.dtype == jnp.float64
     # BEST's and GREEDY's actions re-evaluated by the problem itself in float64, in one call
     # (ground_truth.score: the problem's reward under x64, jitted; its (10, 3) program is also the
-    # one that re-scores the converge test's ten ellipse seeds below)
+    # one that re-scores the defaults test's ten ellipse seeds below)
     r = ground_truth.score(ellipse, np.concatenate([five.best_action, five.greedy_action]))
     for rewards in (r[:5], r[5:]):
         rel_gap = (optimum - rewards) / optimum
@@ -166,14 +168,15 @@ def test_training_compiles_once(ellipse, counted, singles):
 
 
 def test_a_sweep_row_is_the_run_with_that_rows_values(ellipse, singles):
-    """``core.sweep`` vmaps the default config over numeric fields: a row is the single run with
-    that row's values, and rows differ. (At lr 1e-3 float64 rounding grows ~10x per update for the first updates and
+    """``core.sweep`` vmaps a config over numeric fields: a row is the single run with that row's
+    values, and rows differ. (At lr 1e-3 float64 rounding grows ~10x per update for the first updates and
     two runs of the same computation agree only to ~1e-7; at 1e-4 and 3e-4 they agree to ~1e-13.)
-    The second row holds the defaults, so its single run is ``singles[0]`` (compiled once for the
-    tests above) rather than a run of its own."""
-    assert (ppo.PPOConfig().lr, ppo.PPOConfig().clip_eps) == (3e-4, 0.2)
+    The second row holds the tests' config (the paper's), so its single run is ``singles[0]``
+    (compiled once for the tests above) rather than a run of its own."""
+    assert (CFG["lr"], CFG["clip_eps"]) == (3e-4, 0.2)
     with jax.enable_x64(True):
-        sw = core.sweep("ppo", ellipse, seeds=(SEEDS[0],), budget=BUDGET, overrides=CFG, lr=[1e-4, 3e-4],
+        fixed = {k: v for k, v in CFG.items() if k not in ("lr", "clip_eps")}  # the swept ones
+        sw = core.sweep("ppo", ellipse, seeds=(SEEDS[0],), budget=BUDGET, overrides=fixed, lr=[1e-4, 3e-4],
                         clip_eps=[0.3, 0.2])
     chex.assert_shape(sw.best_reward, (2, 1))
     assert_same_run(row(sw, 1), singles[0])
@@ -205,18 +208,18 @@ def test_extras_give_the_greedy_policy_for_any_context(five, ellipse):
 # Configuration.
 
 
-def test_defaults_follow_table_5():
-    c = ppo.PPOConfig()
+def test_the_paper_preset_follows_table_5_and_the_defaults_keep_its_budget():
+    c = ppo.PPOConfig(**presets.get("ppo", "paper"))
     assert (c.episodes, c.minibatch_size, c.lr, c.clip_eps) == (5000, 128, 3e-4, 0.2)
-    m = jm.get_method("ppo")
-    assert m.default_budget == 5000 and m.evals_per_step == c.rollout
-    assert core.n_steps_for_budget(m, None) * c.rollout <= 5000
+    for m in (jm.get_method("ppo"), jm.get_method("ppo", preset="paper")):
+        assert m.default_budget == 5000 and m.evals_per_step == m.config.rollout
+        assert core.n_steps_for_budget(m, None) * m.config.rollout == 4992
 
 
 @pytest.mark.parametrize(
     "kw, exc, msg",
     [
-        (dict(rollout=200), ValueError, r"rollout must be a multiple of minibatch_size=128, got 200"),
+        (dict(rollout=200), ValueError, r"rollout must be a multiple of minibatch_size=32, got 200"),
         (dict(epochs=0), ValueError, r"epochs must be >= 1, got 0"),
         (dict(minibatch_size=12.5), TypeError, r"minibatch_size must be an integer, got 12.5"),
         (dict(widths=(32, 0)), ValueError, r"widths must hold positive integers, got \(32, 0\)"),
@@ -266,20 +269,24 @@ def test_config_leaves_are_its_numeric_fields():
 
 
 def test_presets():
-    assert presets.names("ppo") == ("converge", "paper", "sb3")
-    assert ppo.PPOConfig(**presets.get("ppo", "paper")) == ppo.PPOConfig()  # Table 5 + the defaults
+    assert presets.names("ppo") == ("paper", "sb3")
+    # Table 5, with the rollout and initial spread the reproduction was run with
+    assert ppo.PPOConfig(**presets.get("ppo", "paper")) == ppo.PPOConfig(
+        episodes=5000, rollout=128, minibatch_size=128, lr=3e-4, clip_eps=0.2, log_std_init=-3.0
+    )
+    assert ppo.PPOConfig() != ppo.PPOConfig(**presets.get("ppo", "paper"))
     sb3 = ppo.PPOConfig(**presets.get("ppo", "sb3"))
     assert (sb3.rollout, sb3.minibatch_size, sb3.epochs) == (2048, 64, 10)
     assert (sb3.max_grad_norm, sb3.log_std_init, sb3.normalize_obs) == (0.5, 0.0, False)
 
 
 @pytest.mark.parametrize("name", ["ellipse", "rectangle"])
-def test_the_converge_preset_puts_every_seeds_greedy_within_1e4_of_the_optimum(name):
-    """``preset="converge"``: after the paper's 5,000 episodes the final policy's own answer, not
+def test_the_defaults_put_every_seeds_greedy_within_1e4_of_the_optimum(name):
+    """With the defaults, after the paper's 5,000 episodes the final policy's own answer, not
     only the best design sampled, is within 1e-4 of the dense-grid optimum for each of 10 seeds
     (float64 re-scoring of the returned actions)."""
     prob = jm.problems.paper(name)
-    res = jm.optimize("ppo", prob, seeds=tuple(range(10)), preset="converge")
+    res = jm.optimize("ppo", prob, seeds=tuple(range(10)))
     assert res.n_evals <= 5000
     gap = ground_truth.optimum(prob, x64=True).reward - ground_truth.score(prob, res.greedy_action)
     print(f"{name}: GREEDY gaps {np.array2string(gap, precision=2)}")

@@ -38,7 +38,10 @@ MODULES = {"sac": sac, "ddpg": ddpg}
 CONFIGS = {"sac": sac.SACConfig, "ddpg": ddpg.DDPGConfig}
 #: The pytree leaves of each config (every other field is static).
 NUMERIC = {"sac": ("lr", "alpha", "target_entropy"), "ddpg": ("lr", "noise_std")}
-SMALL = (("widths", (32, 32)),)
+#: The CI-sized runs: the paper's settings (``preset="paper"``: raw rewards, GREEDY from the last
+#: parameters, SAC's fixed alpha 0.2, DDPG's noise 0.1) with (32, 32) networks. The defaults have
+#: their own tests at the end of this file.
+SMALL = {agent: tuple(presets.get(agent, "paper").items()) + (("widths", (32, 32)),) for agent in AGENTS}
 SEEDS = (1, 2, 3, 4, 5)
 #: Circle runs (the 1-degree test). DDPG's GREEDY is the argmax of its critic: a ReLU critic is
 #: piecewise linear and, at (32, 32), places the flat top of sin(2 phi) only to 1-2 degrees, while
@@ -46,17 +49,17 @@ SEEDS = (1, 2, 3, 4, 5)
 #: entropy coefficient here (from the paper's 0.2): the circle's single-seed runs are also the
 #: one-row side of ``test_dedupe_obs_is_the_every_row_update``, which needs every loss SAC has
 #: (the fixed-alpha SAC is the ellipse runs').
-CIRCLE_KW = {"sac": SMALL + (("auto_alpha", True),), "ddpg": SMALL + (("activation", "tanh"),)}
+CIRCLE_KW = {"sac": SMALL["sac"] + (("auto_alpha", True),), "ddpg": SMALL["ddpg"] + (("activation", "tanh"),)}
 CIRCLE_BUDGET = {"sac": 1500, "ddpg": 2500}
 #: Ellipse runs (BEST within 2% of the dense-grid optimum), with the default activation. SAC with
 #: the paper's lr (3e-4) drives its samples to the optimum only with (64, 64) networks and most of
 #: the paper's 5,000 episodes; at (32, 32) it stays near the wide-annulus design its entropy bonus
 #: prefers and BEST is left to the luck of exploration, so CI uses lr 1e-3.
-ELLIPSE_KW = {"sac": SMALL + (("lr", 1e-3),), "ddpg": SMALL}
+ELLIPSE_KW = {"sac": SMALL["sac"] + (("lr", 1e-3),), "ddpg": SMALL["ddpg"]}
 ELLIPSE_BUDGET = {"sac": 2000, "ddpg": 1500}
 #: The task-pool runs (SAC tunes its entropy coefficient there too; with alpha starting at the
 #: paper's 0.2 its policy stays wide and reads the context more slowly than DDPG's).
-POOL_KW = {"sac": SMALL + (("auto_alpha", True),), "ddpg": SMALL}
+POOL_KW = {"sac": SMALL["sac"] + (("auto_alpha", True),), "ddpg": SMALL["ddpg"]}
 POOL_BUDGET = {"sac": 1500, "ddpg": 1000}
 #: Episodes of the single-seed circle runs compared with the five-seed ones (256 random, 144 updates).
 PREFIX = 400
@@ -75,7 +78,7 @@ def problem(name: str):
 
 
 @functools.cache
-def run(agent: str, name: str, seeds: tuple, budget: int, kw: tuple = SMALL) -> core.Result:
+def run(agent: str, name: str, seeds: tuple, budget: int, kw: tuple) -> core.Result:
     return jm.optimize(agent, problem(name), seeds=seeds, budget=budget, **dict(kw))
 
 
@@ -290,16 +293,17 @@ def test_training_compiles_once(agent):
 
 @pytest.mark.parametrize("agent", AGENTS)
 def test_a_sweep_row_is_the_run_with_that_rows_values(agent):
-    """``core.sweep`` vmaps the default config over numeric fields: a row is the single run with
-    that row's values (to float32 rounding: see the module docstring), and rows differ."""
-    lr = CONFIGS[agent]().lr
+    """``core.sweep`` vmaps a config over numeric fields: a row is the single run with that row's
+    values (to float32 rounding: see the module docstring), and rows differ."""
+    lr = CONFIGS[agent](**dict(CIRCLE_KW[agent])).lr
     field, default, other = {"sac": ("alpha", 0.2, 0.05), "ddpg": ("noise_std", 0.1, 0.3)}[agent]
     circ = problem("circle")
-    sw = core.sweep(agent, circ, seeds=(SEEDS[0],), budget=PREFIX, overrides=dict(CIRCLE_KW[agent]),
+    fixed = {k: v for k, v in CIRCLE_KW[agent] if k not in ("lr", field)}  # the swept ones
+    sw = core.sweep(agent, circ, seeds=(SEEDS[0],), budget=PREFIX, overrides=fixed,
                     lr=[lr / 3, lr], **{field: [other, default]})
     chex.assert_shape(sw.best_reward, (2, 1))
     chex.assert_shape(sw.rewards, (2, 1, PREFIX))
-    # the second row is the single run with its values, the defaults (to float32 rounding)
+    # the second row is the single run with its values, the circle runs' (to float32 rounding)
     alone = singles(agent)[0]  # that run, compiled once for the tests above
     np.testing.assert_allclose(np.asarray(sw.rewards)[1], np.asarray(alone.rewards), atol=1e-5, rtol=0)
     np.testing.assert_allclose(np.asarray(sw.greedy_action)[1], np.asarray(alone.greedy_action), atol=1e-4)
@@ -425,11 +429,20 @@ def test_replace_validates_like_the_constructor(agent):
 
 @pytest.mark.parametrize("agent", AGENTS)
 def test_presets(agent):
-    assert presets.names(agent) == ("converge", "paper", "sb3")
+    assert presets.names(agent) == ("paper", "sb3")
     cls = CONFIGS[agent]
-    assert cls(**presets.get(agent, "paper")) == cls()  # the defaults are the paper's Table 5
+    # the paper's Table 5, and the choices its reproduction was run with where the paper is silent
+    paper = cls(**presets.get(agent, "paper"))
+    table5 = {"sac": dict(lr=3e-4, alpha=0.2, auto_alpha=False, log_std_min=-20.0),
+              "ddpg": dict(lr=1e-3, noise_std=0.1)}[agent]
+    common = dict(episodes=5000, batch_size=256, buffer_size=100_000, widths=(64, 64), activation="relu",
+                  learning_starts=256, episodes_per_step=1, updates_per_step=1, dedupe_obs=True,
+                  standardize_rewards=False, greedy_average=0)
+    assert paper == cls(**common, **table5)
+    assert cls() != paper
     sb3 = cls(**presets.get(agent, "sb3"))
     assert sb3.buffer_size == 1_000_000 and sb3.learning_starts == 100 and sb3.batch_size == 256
+    assert not sb3.standardize_rewards and sb3.greedy_average == 0
     with pytest.raises(ValueError, match=r"unknown preset 'fast' for"):
         presets.get(agent, "fast")
 
@@ -635,3 +648,77 @@ def test_parts_dense_is_dense_on_the_concatenation():
     key = jax.ShapeDtypeStruct((2,), jnp.uint32)  # a threefry key's shape
     tree = jax.eval_shape(jm.methods.nets.Critic((8, 4)).init, key, obs, act)["params"]["MLP_0"]
     assert sorted(tree) == ["Dense_0", "Dense_1", "Dense_2"] and tree["Dense_0"]["kernel"].shape == (10, 8)
+
+
+# ----------------------------------------------------------------------------------------------
+# The defaults' two off-policy choices: standardised critic targets and an averaged GREEDY.
+
+
+def test_standardize_is_the_minibatch_z_score():
+    r = np.array([0.6480, 0.6485, 0.6479, 0.6484, 0.6486], np.float32)
+    z = np.asarray(jax.jit(offpolicy.standardize)(r))
+    r64 = r.astype(np.float64)
+    # to the float32 rounding of rewards near 0.65, in units of their spread (2.8e-4): about 2e-4
+    tol = 4 * np.finfo(np.float32).eps * np.abs(r64).max() / r64.std()
+    np.testing.assert_allclose(z, (r64 - r64.mean()) / r64.std(), rtol=0, atol=tol)
+    # a minibatch of equal rewards: zeros, not NaN
+    np.testing.assert_array_equal(np.asarray(jax.jit(offpolicy.standardize)(np.full(4, 0.65, np.float32))), 0.0)
+
+
+@pytest.mark.parametrize("agent", AGENTS)
+def test_greedy_is_the_average_of_the_actor_over_the_learning_steps(agent):
+    """``greedy_average=N``: the mean of the actor's parameters over the first N learning steps,
+    then an exponential average (weight 1/N) — checked against both sums computed in float64 from
+    the actor after every step, and GREEDY is the averaged actor's action."""
+    n, starts, steps = 3, 4, 9
+    m = jm.get_method(agent, widths=(8,), batch_size=4, learning_starts=starts, greedy_average=n)
+    ell = problem("ellipse")
+    actor_of = (lambda s: s.params.nets.actor) if agent == "sac" else (lambda s: s.params.actor)
+    step = jax.jit(lambda s, k: m.step(s, k, ell)[0])
+    state = m.init(np.asarray(jax.random.PRNGKey(0)), ell)[0]
+    initial = numpy_tree(actor_of(state))
+    keys = np.asarray(jax.random.split(jax.random.PRNGKey(1), steps))
+    actors, avgs = [], []
+    for k in keys:
+        state = step(state, k)
+        actors.append(numpy_tree(actor_of(state)))
+        avgs.append(numpy_tree(state.policy_avg))
+    leaves = lambda t: [np.asarray(x, np.float64) for x in jax.tree_util.tree_leaves(t)]  # noqa: E731
+    for i in range(steps):
+        learned = list(range(starts - 1, i + 1))  # steps (0-based) whose episodes reached learning_starts
+        if not learned:
+            want = leaves(initial)
+        elif len(learned) <= n:
+            want = [np.mean(xs, axis=0) for xs in zip(*(leaves(actors[j]) for j in learned))]
+        else:  # the mean of the first n, then weight 1/n for each later step
+            first = [np.mean(xs, axis=0) for xs in zip(*(leaves(actors[j]) for j in learned[:n]))]
+            later = learned[n:]
+            want = [
+                (1 - 1 / n) ** len(later) * f
+                + sum((1 / n) * (1 - 1 / n) ** (len(later) - 1 - t) * a for t, a in enumerate(xs))
+                for f, *xs in zip(first, *(leaves(actors[j]) for j in later))
+            ]
+        for got, w in zip(leaves(avgs[i]), want):
+            np.testing.assert_allclose(got, w, rtol=1e-5, atol=1e-6)
+    assert not all(np.allclose(a, b) for a, b in zip(leaves(avgs[-1]), leaves(actors[-1])))
+    # GREEDY (and the exported actor) is the averaged actor's deterministic action
+    greedy = np.asarray(jax.jit(lambda s: m.recommend(s, ell))(state))
+    ctx = np.asarray(bandit.first_context(ell))
+    want = np.asarray(MODULES[agent].policy_action(avgs[-1], ctx, m.config))
+    np.testing.assert_allclose(greedy, want, rtol=1e-6, atol=1e-6)
+    extras = jax.jit(lambda s: m.extras(s, ell))(state)
+    chex.assert_trees_all_close(numpy_tree(extras["actor"]), avgs[-1], rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("name", ["ellipse", "rectangle"])
+@pytest.mark.parametrize("agent", AGENTS)
+def test_the_defaults_put_greedy_within_1e4_of_the_optimum(agent, name):
+    """With the defaults and the paper's budget the final policy's own design (GREEDY), not only
+    the best one sampled, is within 1e-4 of the dense-grid optimum for every seed (float64
+    re-scoring; 4 seeds here, 10 in ``benchmarks/rl_defaults.py``)."""
+    prob = problem(name)
+    res = jm.optimize(agent, prob, seeds=(0, 1, 2, 3))
+    assert res.n_evals == 5000
+    gap = ground_truth.optimum(prob, x64=True).reward - ground_truth.score(prob, res.greedy_action)
+    print(f"{agent} {name}: GREEDY gaps {np.array2string(gap, precision=2)}")
+    assert np.all(gap <= 1e-4) and np.all(gap >= -1e-7)

@@ -11,6 +11,7 @@ import jax
 import numpy as np
 import pytest
 
+from jaxmorph import presets
 from jaxmorph.methods import bandit, nets, sac
 
 
@@ -54,7 +55,11 @@ def test_sac_specific_config_errors():
         sac.SACConfig(target_entropy="low")
 
 
-def test_defaults_follow_table_5():
-    c = sac.SACConfig()
+def test_the_paper_preset_follows_table_5():
+    c = sac.SACConfig(**presets.get("sac", "paper"))
     assert (c.episodes, c.batch_size, c.lr, c.buffer_size, c.alpha) == (5000, 256, 3e-4, 100_000, 0.2)
     assert c.auto_alpha is False and c.widths == (64, 64)
+    d = sac.SACConfig()  # the defaults: the same budget, batch and networks
+    assert (d.episodes, d.batch_size, d.widths, d.auto_alpha) == (5000, 256, (64, 64), False)
+    with pytest.raises(ValueError, match=r"log_std_min must be < 2.0, got 2.0"):
+        sac.SACConfig(log_std_min=2.0)

@@ -623,7 +623,7 @@ def optimize(
         are padded, and the padding runs dropped).
       progress: report progress on stderr while it runs (see :func:`solve_seeds`).
       preset: start from a named preset of the method's config instead of its defaults
-        (:mod:`jaxmorph.presets`: ``"paper"``, ``"sb3"`` and ``"converge"`` for SAC, DDPG and PPO).
+        (:mod:`jaxmorph.presets`: ``"paper"`` and ``"sb3"`` for SAC, DDPG and PPO).
       **overrides: config fields of the method (e.g. ``popsize=16`` for CMA-ES); they win over
         the preset's.
 

@@ -13,8 +13,9 @@ itself. Per update (SB3's order):
 3. one Adam step on the actor for ``-mean Q(s, mu(s))`` against the updated critic (on a single
    task every row's ``s`` is the one context: computed on one row, ``dedupe_obs``).
 
-GREEDY is the actor's output ``mu(s)`` (no noise). ``Result.extras`` holds the trained actor
-(``"actor"``) and critic (``"critic"``) parameters per seed; :func:`policy_action` asks the trained
+GREEDY is the output ``mu(s)`` (no noise) of the actor averaged over the learning steps
+(``greedy_average``; the last actor with ``greedy_average=0``). ``Result.extras`` holds that actor
+(``"actor"``) and the critic (``"critic"``) parameters per seed; :func:`policy_action` asks the trained
 policy for the design of any (unseen) task.
 """
 
@@ -26,6 +27,7 @@ import jax.numpy as jnp
 import optax
 
 from jaxmorph.methods import bandit, core, nets, offpolicy
+from jaxmorph.methods.bandit import static
 from jaxmorph.methods.registry import register
 
 __all__ = ["DDPGConfig", "build", "explore", "policy_action"]
@@ -39,15 +41,18 @@ __all__ = ["DDPGConfig", "build", "explore", "policy_action"]
 @struct.dataclass
 class DDPGConfig(offpolicy.OffPolicyConfig):
     """DDPG settings: those of :class:`~jaxmorph.methods.offpolicy.OffPolicyConfig` (``lr``: paper
-    1e-3), and
+    1e-3, the default too; ``buffer_size``: default 500), and
 
     Args:
       noise_std: standard deviation of the Gaussian exploration noise, in action units (the box
-        ``[-1, 1]``). Not in the paper; default 0.1 (the common DDPG/TD3 choice).
+        ``[-1, 1]``). Not in the paper; default 0.005 (samples close enough to the policy's action
+        that the critic resolves the reward's curvature there); the paper's runs used 0.1 (the
+        common DDPG/TD3 choice).
     """
 
     lr: float = 1e-3
-    noise_std: float = 0.1
+    buffer_size: int = static(500)
+    noise_std: float = 0.005
 
     def __post_init__(self):
         super().__post_init__()
@@ -102,13 +107,14 @@ def build(config: DDPGConfig) -> core.Method:
         actor_params, actor_opt = offpolicy.gradient_step(tx, actor_loss, n.actor, n.actor_opt)
         return offpolicy.ActorCritic(actor_params, critic_params, actor_opt, critic_opt)
 
-    def greedy(n: offpolicy.ActorCritic, problem, obs):
-        return mu(problem).apply(n.actor, obs)
+    def greedy(actor_params, problem, obs):
+        return mu(problem).apply(actor_params, obs)
 
-    def extras(n: offpolicy.ActorCritic):
-        return {"actor": n.actor, "critic": n.critic}
+    def extras(n: offpolicy.ActorCritic, actor_params):
+        return {"actor": actor_params, "critic": n.critic}
 
-    return offpolicy.make_method(offpolicy.Agent("ddpg", init, act, update, greedy, extras), config)
+    agent = offpolicy.Agent("ddpg", init, act, update, greedy, lambda n: n.actor, extras)
+    return offpolicy.make_method(agent, config)
 
 
 register("ddpg", DDPGConfig, build)

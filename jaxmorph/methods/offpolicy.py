@@ -15,11 +15,13 @@ An agent (:class:`Agent`) is its networks and optimisers (``init``), its explora
    keeps ``(obs, action, reward)``;
 4. *learn*: once ``learning_starts`` episodes are stored, ``updates_per_step`` updates, each on a
    minibatch drawn with replacement (an unbatched ``lax.cond``: the episode count is the same for
-   every seed).
+   every seed), its rewards standardised (``standardize_rewards``); then the running average of
+   the actor's parameters takes the new ones in (``greedy_average``).
 
 Every episode is terminal, so a critic's target is the reward itself: no discount, no bootstrap,
-no target network. GREEDY (``recommend``) is the agent's ``greedy`` action for every task
-(``(dim,)`` for one task, ``(K, dim)`` for a pool of ``K``, each scored on its own task).
+no target network. GREEDY (``recommend``) is the agent's ``greedy`` action, of the averaged actor
+(``greedy_average``) or the last one, for every task (``(dim,)`` for one task, ``(K, dim)`` for a
+pool of ``K``, each scored on its own task).
 
 :class:`OffPolicyConfig` holds the fields every off-policy agent's config has; ``lr`` is a pytree
 leaf, the rest is static.
@@ -48,14 +50,16 @@ __all__ = [
 
 @struct.dataclass
 class OffPolicyConfig:
-    """The settings every off-policy agent has. Defaults: the paper's Table 5 where it gives a
-    value, else stated here.
+    """The settings every off-policy agent has. Defaults: chosen so that GREEDY lands at the
+    optimum (docs/rl.md); the paper's Table 5 values are ``preset="paper"``
+    (:mod:`jaxmorph.presets`).
 
     Args:
       episodes: default budget (episodes = reward evaluations per seed). Paper: 5,000.
       batch_size: minibatch size per update. Paper: 256.
       lr: Adam learning rate of every network (a pytree leaf: it may be traced or swept).
-      buffer_size: replay capacity (FIFO). Paper: 1e5.
+      buffer_size: replay capacity (FIFO). Paper: 1e5; default 1,000 (the critics fit the data
+        near the current policy).
       widths: hidden layer widths of actor and critics. Not in the paper; default (64, 64).
       activation: hidden-layer activation, ``"relu"`` (default, SB3's), ``"tanh"`` or ``"elu"``.
       learning_starts: episodes with uniformly random actions before the first update (default
@@ -70,25 +74,40 @@ class OffPolicyConfig:
         the same loss and gradient up to float rounding, at 1/batch of the actor's FLOPs and of the
         critics' observation columns). Default True; False evaluates every row, as
         Stable-Baselines3 does. A task pool always uses every row.
+      standardize_rewards: the critics fit each minibatch's rewards standardised (minus their
+        mean, over their standard deviation; :func:`standardize`). Near the optimum the rewards
+        the policy collects differ by about 1e-4 around 0.65: fitted to them raw, a critic places
+        its maximum about 1e-2 off in the action; standardised, the variation it fits is of order
+        one, and an affine map of a minibatch's targets moves no maximum. Default True; False
+        (raw rewards) is the paper's and SB3's.
+      greedy_average: GREEDY (and ``Result.extras["actor"]``) from an average of the actor's
+        parameters over the learning steps: their mean over the first ``greedy_average`` steps,
+        then an exponential average with weight ``1 / greedy_average`` per step. The actor
+        jitters about the critics' maximum from update to update; the average does not.
+        Training is the same. Default 100; 0 takes the last parameters (the paper's and SB3's).
     """
 
     episodes: int = static(5000)
     batch_size: int = static(256)
     lr: float = 3e-4
-    buffer_size: int = static(100_000)
+    buffer_size: int = static(1000)
     widths: tuple[int, ...] = static((64, 64))
     activation: str = static("relu")
     learning_starts: int = static(256)
     episodes_per_step: int = static(1)
     updates_per_step: int = static(1)
     dedupe_obs: bool = static(True)
+    standardize_rewards: bool = static(True)
+    greedy_average: int = static(100)
 
     def __post_init__(self):
         object.__setattr__(self, "widths", bandit.check_widths("widths", self.widths))
         for name in ("episodes", "batch_size", "buffer_size", "episodes_per_step", "updates_per_step"):
             _checks.check_int(name, getattr(self, name), minimum=1)
         _checks.check_int("learning_starts", self.learning_starts, minimum=0)
+        _checks.check_int("greedy_average", self.greedy_average, minimum=0)
         bandit.check_bool("dedupe_obs", self.dedupe_obs)
+        bandit.check_bool("standardize_rewards", self.standardize_rewards)
         _checks.check_choice("activation", self.activation, tuple(bandit.ACTIVATIONS))
         bandit.check_real("lr", self.lr, low=0.0, low_open=True)
 
@@ -103,9 +122,11 @@ class Agent(NamedTuple):
         ``[-1, 1]``, the exploratory actions (``eps`` standard normal).
       update: ``(params, problem, (obs, action, reward), eps (update_noise, dim)) -> params``: one
         update on a minibatch; ``obs`` has one row on a single task (:func:`policy_rows`).
-      greedy: ``(params, problem, obs (..., obs_dim)) -> actions (..., dim)``: the deterministic
-        action (GREEDY).
-      extras: ``params -> dict``, exported in ``Result.extras`` (per seed).
+      greedy: ``(policy_params, problem, obs (..., obs_dim)) -> actions (..., dim)``: the
+        deterministic action (GREEDY) of the policy's parameters.
+      policy: ``params -> policy_params``: the parameters ``greedy`` takes (the actor's).
+      extras: ``(params, policy_params) -> dict``, exported in ``Result.extras`` (per seed);
+        ``policy_params`` are the parameters GREEDY comes from.
       update_noise: rows of standard normals each update draws (0: none).
     """
 
@@ -114,6 +135,7 @@ class Agent(NamedTuple):
     act: Callable
     update: Callable
     greedy: Callable
+    policy: Callable
     extras: Callable
     update_noise: int = 0
 
@@ -123,6 +145,7 @@ class State:
     params: Any  # the agent's networks and optimiser states
     buffer: Buffer
     episodes: jax.Array  # episodes done (int32; the same for every seed)
+    policy_avg: Any  # the running average of the policy's parameters (greedy_average > 0; else None)
 
 
 @struct.dataclass
@@ -149,6 +172,12 @@ def gradient_step(tx, loss: Callable, params, opt_state):
     return optax.apply_updates(params, updates), opt_state
 
 
+def standardize(reward: jax.Array) -> jax.Array:
+    """``(reward - mean) / std`` over the minibatch (``std`` taken as 1 where it is 0)."""
+    sd = jnp.std(reward)
+    return (reward - jnp.mean(reward)) / jnp.where(sd > 0, sd, jnp.ones_like(sd))
+
+
 def policy_rows(problem: Problem, obs: jax.Array, dedupe: bool = True) -> jax.Array:
     """The observations an update evaluates the policy (and the critics' observation columns) on.
 
@@ -167,14 +196,17 @@ def policy_rows(problem: Problem, obs: jax.Array, dedupe: bool = True) -> jax.Ar
 def make_method(agent: Agent, config: OffPolicyConfig) -> core.Method:
     """``agent`` in the off-policy loop (module docstring) as a :class:`~jaxmorph.methods.core.Method`."""
     n_episodes, n_updates, batch = config.episodes_per_step, config.updates_per_step, config.batch_size
+    first_learning_step = max(1, -(-config.learning_starts // n_episodes))  # 1-based
 
     def init(key, problem):
         bandit.n_tasks(problem)  # validates a pool's batch shape
         obs = bandit.first_context(problem)[None]
+        params = agent.init(key, problem, obs)
         state = State(
-            params=agent.init(key, problem, obs),
+            params=params,
             buffer=buffer_init(config.buffer_size, obs.shape[-1], problem.dim, obs.dtype),
             episodes=jnp.zeros((), jnp.int32),
+            policy_avg=agent.policy(params) if config.greedy_average else None,
         )
         return state, core.Evals(jnp.zeros((0, problem.dim), obs.dtype), jnp.zeros((0,), obs.dtype))
 
@@ -205,6 +237,8 @@ def make_method(agent: Agent, config: OffPolicyConfig) -> core.Method:
         def one_update(params, draws):
             rows, eps = draws
             obs_b, action_b, reward_b = buffer_sample(buffer, rows)
+            if config.standardize_rewards:
+                reward_b = standardize(reward_b)
             minibatch = (policy_rows(problem, obs_b, config.dedupe_obs), action_b, reward_b)
             return agent.update(params, problem, minibatch, eps)
 
@@ -213,11 +247,30 @@ def make_method(agent: Agent, config: OffPolicyConfig) -> core.Method:
                 return one_update(params, (bits_update[0], eps_update[0]))
             return jax.lax.scan(lambda p, d: (one_update(p, d), None), params, (bits_update, eps_update))[0]
 
-        params = jax.lax.cond(episodes >= config.learning_starts, learn, lambda p: p, state.params)
-        return State(params, buffer, episodes), core.Evals(actions, rewards)
+        learning = episodes >= config.learning_starts
+        if not config.greedy_average:
+            params = jax.lax.cond(learning, learn, lambda p: p, state.params)
+            return State(params, buffer, episodes, None), core.Evals(actions, rewards)
+
+        def learn_and_average(carry):
+            params = learn(carry[0])
+            # the mean of the policies since learning began, then an exponential average over the
+            # last greedy_average steps
+            steps = episodes // n_episodes - first_learning_step + 1  # learning steps so far
+            weight = jnp.maximum(1.0 / steps, 1.0 / config.greedy_average)
+            avg = jax.tree_util.tree_map(
+                lambda a, p: a + weight.astype(a.dtype) * (p - a), carry[1], agent.policy(params)
+            )
+            return params, avg
+
+        params, avg = jax.lax.cond(learning, learn_and_average, lambda c: c, (state.params, state.policy_avg))
+        return State(params, buffer, episodes, avg), core.Evals(actions, rewards)
+
+    def greedy_params(state: State):
+        return state.policy_avg if config.greedy_average else agent.policy(state.params)
 
     def recommend(state: State, problem):
-        return agent.greedy(state.params, problem, bandit.all_contexts(problem))
+        return agent.greedy(greedy_params(state), problem, bandit.all_contexts(problem))
 
     return core.Method(
         name=agent.name,
@@ -228,7 +281,7 @@ def make_method(agent: Agent, config: OffPolicyConfig) -> core.Method:
         init_evals=0,
         default_budget=config.episodes,
         config=config,
-        extras=lambda state, problem: agent.extras(state.params),
+        extras=lambda state, problem: agent.extras(state.params, greedy_params(state)),
         pools=True,
         compile_for="throughput",  # training runs 4-16% faster with XLA's default emitters
     )

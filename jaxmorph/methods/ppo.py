@@ -37,15 +37,17 @@ parameters.
 ``clip_eps``, ``ent_coef``, ``vf_coef``, ``max_grad_norm``, ``log_std_init``, ``adam_eps``) are
 pytree leaves, which :func:`build` uses only in traceable arithmetic, so a sweep over them is one
 ``vmap``; its shape-like fields are static. Table 5 gives lr 3e-4, clip 0.2, minibatch 128 and
-5,000 episodes; the paper leaves the rest open, and the defaults chosen here are: one minibatch per
-rollout of 128 (the number of updates is what buys progress, since each update moves the policy
-about as far as the clipped surrogate allows); ``log_std_init = -3`` (Adam moves the single free
-``log_std`` by at most ``lr`` per step, so the initial std stays the exploration scale of the whole
-run, and it sets how closely the Gaussian-smoothed optimum the mean tracks matches the true one);
-20 epochs; no gradient clipping (with a std of 0.05 the log-probability gradients are about 20, and
-a clip at SB3's 0.5 would act on every step; when set, the actor's and the critic's gradients are
-clipped separately); and SB3's PPO defaults for the rest ((64, 64) tanh networks, ``vf_coef`` 0.5,
-``ent_coef`` 0, ``adam_eps`` 1e-5, per-minibatch advantage normalisation).
+5,000 episodes (``preset="paper"``, with rollouts of 128 and ``log_std_init = -3``). The defaults
+are chosen so that the final policy's mean (GREEDY) lands at the optimum within those 5,000
+episodes (docs/rl.md): one minibatch per rollout of 32 (156 updates: the number of updates is what
+buys progress, since each update moves the policy about as far as the clipped surrogate allows);
+``log_std_init = -4.5`` (Adam moves the single free ``log_std`` by at most ``lr`` per step, so the
+initial std stays the exploration scale of the whole run, and the mean settles on the optimum of the
+reward smoothed by that spread, a bias that shrinks with its square); ``lr = 1e-4`` (less jitter at
+the end); 20 epochs; no gradient clipping (with a small std the log-probability gradients are large,
+and a clip at SB3's 0.5 would act on every step; when set, the actor's and the critic's gradients
+are clipped separately); and SB3's PPO defaults for the rest ((64, 64) tanh networks, ``vf_coef``
+0.5, ``ent_coef`` 0, ``adam_eps`` 1e-5, per-minibatch advantage normalisation).
 """
 
 from __future__ import annotations
@@ -80,38 +82,40 @@ class PPOConfig:
 
     Args:
       episodes: default budget (reward evaluations per seed). The driver never exceeds it, so a
-        run makes ``episodes // rollout`` updates (5,000 // 128 = 39 updates = 4,992 episodes).
-      rollout: episodes sampled per policy update (a multiple of ``minibatch_size``).
-      minibatch_size: episodes per gradient step (Table 5: batch size 128).
+        run makes ``episodes // rollout`` updates (5,000 // 32 = 156 updates = 4,992 episodes).
+      rollout: episodes sampled per policy update (a multiple of ``minibatch_size``; default 32,
+        the paper's runs 128).
+      minibatch_size: episodes per gradient step (Table 5: batch size 128; default 32).
       epochs: passes over each rollout.
       widths: hidden widths of the actor and the value network.
       activation: ``"tanh"`` (the PPO convention of SB3 / purejaxrl), ``"relu"`` or ``"elu"``.
       normalize_obs: standardise contexts over the task pool where they vary.
       normalize_advantages: standardise advantages per minibatch.
-      lr: Adam learning rate (Table 5: 3e-4).
+      lr: Adam learning rate (Table 5: 3e-4; default 1e-4).
       clip_eps: surrogate clip range (Table 5: 0.2).
       ent_coef: entropy bonus coefficient.
       vf_coef: value-loss coefficient.
       max_grad_norm: gradient-norm clip, applied to the actor and the critic separately (``inf``,
         the default, disables it; SB3 uses 0.5).
-      log_std_init: initial ``log_std`` of the Gaussian in pre-tanh units (SB3 uses 0).
+      log_std_init: initial ``log_std`` of the Gaussian in pre-tanh units (default -4.5; the
+        paper's runs -3, SB3 0).
       adam_eps: Adam's epsilon (1e-5 as in SB3 / purejaxrl).
     """
 
     episodes: int = static(5000)
-    rollout: int = static(128)
-    minibatch_size: int = static(128)
+    rollout: int = static(32)
+    minibatch_size: int = static(32)
     epochs: int = static(20)
     widths: tuple = static((64, 64))
     activation: str = static("tanh")
     normalize_obs: bool = static(True)
     normalize_advantages: bool = static(True)
-    lr: float = 3e-4
+    lr: float = 1e-4
     clip_eps: float = 0.2
     ent_coef: float = 0.0
     vf_coef: float = 0.5
     max_grad_norm: float = float("inf")
-    log_std_init: float = -3.0
+    log_std_init: float = -4.5
     adam_eps: float = 1e-5
 
     def __post_init__(self):

@@ -62,7 +62,7 @@ def _build(name: str, config: Any):
 def get_method(name: str, preset: str | None = None, **overrides: Any):
     """The :class:`~jaxmorph.methods.core.Method` ``name`` with its default config, with
     ``overrides`` of config fields applied; ``preset`` (a name from
-    :func:`jaxmorph.presets.names`, e.g. ``"paper"`` or ``"converge"`` for the RL agents) starts
+    :func:`jaxmorph.presets.names`, e.g. ``"paper"`` or ``"sb3"`` for the RL agents) starts
     from that preset's fields instead, and ``overrides`` still win."""
     config_cls, _ = lookup(name)
     if preset is not None:

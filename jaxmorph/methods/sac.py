@@ -12,8 +12,9 @@ Per update (SB3's order):
 4. one Adam step on the actor for ``mean(alpha log pi(a_pi|s) - min_i Q_i(s, a_pi))``, against the
    updated critics.
 
-GREEDY is the deterministic policy ``tanh(mean(s))``. ``Result.extras`` holds the trained actor
-(``"actor"``) and critics (``"critic"``) parameters and ``alpha`` per seed; :func:`policy_action`
+GREEDY is the deterministic policy ``tanh(mean(s))`` of the actor averaged over the learning steps
+(``greedy_average``; the last actor with ``greedy_average=0``). ``Result.extras`` holds that actor
+(``"actor"``) and the critics (``"critic"``) parameters and ``alpha`` per seed; :func:`policy_action`
 asks the trained policy for the design of any (unseen) task.
 """
 
@@ -41,25 +42,32 @@ __all__ = ["SACConfig", "SACParams", "build", "sample_action", "policy_action"]
 @struct.dataclass
 class SACConfig(offpolicy.OffPolicyConfig):
     """SAC settings: those of :class:`~jaxmorph.methods.offpolicy.OffPolicyConfig` (``lr``: paper
-    3e-4), and
+    3e-4, default 1e-3), and
 
     Args:
-      alpha: entropy coefficient (the initial one when ``auto_alpha``). Paper: 0.2.
+      alpha: entropy coefficient (the initial one when ``auto_alpha``). Paper: 0.2, the default
+        too (with standardised rewards it weighs the entropy against rewards of unit spread).
       auto_alpha: tune ``alpha`` to keep the policy entropy near ``target_entropy`` (SB3's
-        ``ent_coef="auto"``). Default False (the paper's fixed 0.2).
+        ``ent_coef="auto"``). Default False (the paper's fixed ``alpha``).
       target_entropy: the entropy target of ``auto_alpha`` (default ``None``: ``-dim``).
+      log_std_min: the floor of the policy's ``log_std`` (pre-tanh units; its ceiling is 2).
+        Default -20, SB3's.
     """
 
-    lr: float = 3e-4
+    lr: float = 1e-3
     alpha: float = 0.2
     auto_alpha: bool = static(False)
     target_entropy: float | None = None
+    log_std_min: float = static(-20.0)
 
     def __post_init__(self):
         super().__post_init__()
         bandit.check_bool("auto_alpha", self.auto_alpha)
         bandit.check_real("alpha", self.alpha, low=0.0, low_open=self.auto_alpha)
         bandit.check_real("target_entropy", self.target_entropy)
+        bandit.check_real("log_std_min", self.log_std_min, high=nets.GaussianActor.log_std_max)
+        if self.log_std_min >= nets.GaussianActor.log_std_max:
+            raise ValueError(f"log_std_min must be < {nets.GaussianActor.log_std_max}, got {self.log_std_min!r}")
 
 
 @struct.dataclass
@@ -104,7 +112,7 @@ def build(config: SACConfig) -> core.Method:
     activation = bandit.ACTIVATIONS[config.activation]
     critic = nets.DoubleCritic(config.widths, activation)
     tx = optax.adam(config.lr)
-    policy = lambda problem: nets.GaussianActor(config.widths, problem.dim, activation)  # noqa: E731
+    policy = lambda problem: nets.GaussianActor(config.widths, problem.dim, activation, log_std_min=config.log_std_min)  # noqa: E731
 
     def init(key, problem, obs):
         log_alpha = jnp.log(jnp.asarray(config.alpha, obs.dtype)) if config.auto_alpha else None
@@ -149,14 +157,16 @@ def build(config: SACConfig) -> core.Method:
         n = offpolicy.ActorCritic(actor_params, critic_params, actor_opt, critic_opt)
         return SACParams(n, log_alpha, alpha_opt)
 
-    def greedy(p: SACParams, problem, obs):
-        return jnp.tanh(policy(problem).apply(p.nets.actor, obs)[0])
+    def greedy(actor_params, problem, obs):
+        return jnp.tanh(policy(problem).apply(actor_params, obs)[0])
 
-    def extras(p: SACParams):
+    def extras(p: SACParams, actor_params):
         alpha = jnp.exp(p.log_alpha) if config.auto_alpha else jnp.asarray(config.alpha, jnp.result_type(float))
-        return {"actor": p.nets.actor, "critic": p.nets.critic, "alpha": alpha}
+        return {"actor": actor_params, "critic": p.nets.critic, "alpha": alpha}
 
-    agent = offpolicy.Agent("sac", init, act, update, greedy, extras, update_noise=config.batch_size)
+    agent = offpolicy.Agent(
+        "sac", init, act, update, greedy, lambda p: p.nets.actor, extras, update_noise=config.batch_size
+    )
     return offpolicy.make_method(agent, config)
 
 
