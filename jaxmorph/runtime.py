@@ -23,7 +23,7 @@ it. No thread layout changes a number: the same programs run with another layout
 programs (a method's run, a scoring, a ground-truth search) in 25-55% less time and run them about
 as fast, so jaxmorph compiles those with them (``compile_for="latency"``: XLA's
 ``xla_cpu_use_fusion_emitters=False`` for that program only). The RL agents' training programs
-run faster with the defaults (DDPG and SAC by 4-16%, PPO 2.4x), so they keep them
+run 1.3-1.5x faster with the defaults (docs/cache.md), so they keep them
 (``compile_for="throughput"``, :attr:`jaxmorph.methods.core.Method.compile_for`). The two
 emitters compile the reward's loops into different vector code, so about one reward in ten
 differs in its last bits in float32 (1e-16 in float64): CMA-ES, L-BFGS and random search give

@@ -283,7 +283,7 @@ def make_method(agent: Agent, config: OffPolicyConfig) -> core.Method:
         config=config,
         extras=lambda state, problem: agent.extras(state.params, greedy_params(state)),
         pools=True,
-        compile_for="throughput",  # training runs 4-16% faster with XLA's default emitters
+        compile_for="throughput",  # training runs 23-30% faster with XLA's default emitters (docs/cache.md)
     )
 
 
