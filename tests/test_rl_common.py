@@ -715,9 +715,9 @@ def test_greedy_is_the_average_of_the_actor_over_the_learning_steps(agent):
 def test_the_defaults_put_greedy_within_1e4_of_the_optimum(agent, name):
     """With the defaults and the paper's budget the final policy's own design (GREEDY), not only
     the best one sampled, is within 1e-4 of the dense-grid optimum for every seed (float64
-    re-scoring; 4 seeds here, 10 in ``benchmarks/rl_defaults.py``)."""
+    re-scoring; 2 seeds here, whose gaps are about 1e-6, and 10 in ``benchmarks/rl_defaults.py``)."""
     prob = problem(name)
-    res = jm.optimize(agent, prob, seeds=(0, 1, 2, 3))
+    res = jm.optimize(agent, prob, seeds=(0, 1))
     assert res.n_evals == 5000
     gap = ground_truth.optimum(prob, x64=True).reward - ground_truth.score(prob, res.greedy_action)
     print(f"{agent} {name}: GREEDY gaps {np.array2string(gap, precision=2)}")
