@@ -249,6 +249,9 @@ def test_seeds_do_not_wrap_and_bad_seeds_and_budgets_exit_2(capsys):
 
 
 def test_optimize_compiles_each_program_once_and_a_second_run_compiles_nothing(capsys):
+    # from empty in-memory caches: another test in this process may have compiled the same programs
+    # (the float64 re-scoring of two rectangle designs, say)
+    jax.clear_caches()
     compiled = []
 
     def listen(event, duration, fun_name=None, **kw):
