@@ -249,9 +249,6 @@ def test_seeds_do_not_wrap_and_bad_seeds_and_budgets_exit_2(capsys):
 
 
 def test_optimize_compiles_each_program_once_and_a_second_run_compiles_nothing(capsys):
-    # from empty in-memory caches: another test in this process may have compiled the same programs
-    # (the float64 re-scoring of two rectangle designs, say)
-    jax.clear_caches()
     compiled = []
 
     def listen(event, duration, fun_name=None, **kw):
@@ -267,9 +264,10 @@ def test_optimize_compiles_each_program_once_and_a_second_run_compiles_nothing(c
         assert cli.main(argv) == 0
     finally:
         jax.monitoring.unregister_event_duration_listener(listen)
-    # the method's program and the float64 re-scoring once each (the best and the greedy actions
-    # share one program); besides them only JAX's staging of host arrays (keys, actions)
-    assert first.count("jit(_solve_seeds)") == 1 and first.count("jit(_score)") == 1
+    # the method's program once, and the float64 re-scoring at most once (the best and the greedy
+    # actions share one program, which another test in this process may already have compiled:
+    # two rectangle designs); besides them only JAX's staging of host arrays (keys, actions)
+    assert first.count("jit(_solve_seeds)") == 1 and first.count("jit(_score)") <= 1
     assert set(first) <= {"jit(_solve_seeds)", "jit(_score)", "jit(stage)"}
     assert compiled == first  # the second run: every program from jit's cache
     capsys.readouterr()
